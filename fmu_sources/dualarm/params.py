@@ -22,13 +22,17 @@ from .errors import ParameterError
 PI = math.pi
 
 
-def _p(doc: str, unit: str = "1", check: str = "finite", choices: tuple = ()) -> Any:
-    """Field metadata: description, unit, validity rule, and (for enumerations) the choices."""
-    return {"doc": doc, "unit": unit, "check": check, "choices": choices}
+def _p(doc: str, unit: str = "1", check: str = "finite", choices: tuple = (),
+       flat: str | None = None) -> Any:
+    """Field metadata: description, unit, validity rule, the choices of an enumeration, and
+    the flat FMI name when it differs from the field name (``lam`` -> ``lambda``)."""
+    return {"doc": doc, "unit": unit, "check": check, "choices": choices, "flat": flat}
 
 
-def _vec(default: tuple, doc: str, unit: str = "1", check: str = "finite") -> Any:
-    return field(default=tuple(float(v) for v in default), metadata=_p(doc, unit, check))
+def _vec(default: tuple, doc: str, unit: str = "1", check: str = "finite",
+         flat: str | None = None) -> Any:
+    return field(default=tuple(float(v) for v in default), metadata=_p(doc, unit, check,
+                                                                        flat=flat))
 
 
 def _num(default: float, doc: str, unit: str = "1", check: str = "finite") -> Any:
@@ -184,7 +188,8 @@ class BsmcParams:
 
     c1_nominal: float = _num(10.0, "virtual-control gain c1", "1/s", "positive")
     c2_nominal: float = _num(3.0, "switching gain c2", "N m", "nonnegative")
-    lam: tuple = _vec((5.0,) * 4, "sliding-surface weight lambda_i", "N m s/rad", "positive")
+    lam: tuple = _vec((5.0,) * 4, "sliding-surface weight lambda_i", "N m s/rad", "positive",
+                      flat="lambda")
     sigma: float = _num(1e-3, "regulariser sigma of s z1'z2 / (s's + sigma)", "N2 m2 s2",
                         "positive")
     switching: str = field(default="sign", metadata=_p(
@@ -207,7 +212,8 @@ class FnnBsmcParams:
 
     c1_nominal: float = _num(10.0, "c1 when the fuzzy modifier is off", "1/s", "positive")
     c2_nominal: float = _num(3.0, "c2 when the fuzzy modifier is off", "N m", "nonnegative")
-    lam: tuple = _vec((5.0,) * 4, "sliding-surface weight lambda_i", "N m s/rad", "positive")
+    lam: tuple = _vec((5.0,) * 4, "sliding-surface weight lambda_i", "N m s/rad", "positive",
+                      flat="lambda")
     sigma: float = _num(1e-3, "regulariser sigma of s z1'z2 / (s's + sigma)", "N2 m2 s2",
                         "positive")
     switching: str = field(default="sign", metadata=_p(
@@ -272,18 +278,19 @@ def flat_variables(params: Any) -> Iterator[FlatVariable]:
             yield from flat_variables(value)
             continue
         meta = f.metadata
+        name = meta.get("flat") or f.name
         unit = meta.get("unit", "1")
         desc = f"{meta.get('doc', f.name)} [{unit}]"
         choices = meta.get("choices") or ()
         if choices and isinstance(choices[0], str):
             desc = f"{meta['doc']} (" + ", ".join(
                 f"{i} = {c}" for i, c in enumerate(choices)) + ")"
-            yield FlatVariable(f.name, int, choices.index(value), desc, choices)
+            yield FlatVariable(name, int, choices.index(value), desc, choices)
         elif isinstance(value, tuple):
             for i, v in enumerate(value):
-                yield FlatVariable(f"{f.name}[{i + 1}]", float, v, desc, ())
+                yield FlatVariable(f"{name}[{i + 1}]", float, v, desc, ())
         else:
-            yield FlatVariable(f.name, type(value), value, desc, choices)
+            yield FlatVariable(name, type(value), value, desc, choices)
 
 
 def to_flat(params: Any) -> dict:
@@ -313,17 +320,18 @@ def _from_flat(cls: type, flat: dict, used: set) -> Any:
             kwargs[f.name] = _from_flat(type(default), flat, used)
             continue
         choices = f.metadata.get("choices") or ()
+        name = f.metadata.get("flat") or f.name
         if isinstance(default, tuple):
             values = list(default)
             for i in range(len(values)):
-                key = f"{f.name}[{i + 1}]"
+                key = f"{name}[{i + 1}]"
                 if key in flat:
                     values[i] = float(flat[key])
                     used.add(key)
             kwargs[f.name] = tuple(values)
-        elif f.name in flat:
-            value = flat[f.name]
-            used.add(f.name)
+        elif name in flat:
+            value = flat[name]
+            used.add(name)
             if choices and isinstance(choices[0], str):
                 index = int(value)
                 if not 0 <= index < len(choices):
