@@ -65,8 +65,9 @@ def _validate_fields(obj: Any) -> None:
         if isinstance(value, tuple) and len(value) != 4:
             raise ParameterError(f"{f.name} must have 4 entries, got {len(value)}")
         ok, what = _CHECKS[check]
+        flat = f.metadata.get("flat") or f.name
         for i, v in enumerate(values):
-            name = f"{f.name}[{i + 1}]" if isinstance(value, tuple) else f.name
+            name = f"{flat}[{i + 1}]" if isinstance(value, tuple) else flat
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ParameterError(f"{name}={v!r} is invalid: expected a number")
             if not ok(v):
