@@ -1,0 +1,243 @@
+"""Reference trajectory: approach, semicircular carry, hold (spec section 4; paper eqs 32-37).
+
+Cartesian path, all analytic (position, velocity, acceleration)::
+
+    approach, 0 <= t < t_g (eqs 32-35), for each hand h = 1, 2 and each coordinate:
+        x_h(t) = x_fh + (x_ih - x_fh) exp(-a t^2)
+        dx_h   = (x_ih - x_fh) (-2 a t) exp(-a t^2)
+        ddx_h  = (x_ih - x_fh) (4 a^2 t^2 - 2 a) exp(-a t^2)
+    (x_ih, y_ih) = hands of q0 + dq_offset; grasp points
+        x_f1 = x0 - r_m + d1/2,  x_f2 = x0 - r_m - d1/2,  y_f1 = y_f2 = y0
+
+    carry, t_g <= t <= t_end = t_g + pi/phi (eqs 36-37 with theta from -pi to 0):
+        x_m = x0 + r_m cos(theta),  y_m = y0 + r_m sin(theta),  hands at x_m +- d1/2, y_m
+        "constant": theta = -pi + phi (t - t_g)          (the paper's; velocity jump r_m phi at t_g)
+        "quintic":  theta = -pi + pi s(tau), tau = (t - t_g) / (pi/phi),
+                    s = 10 tau^3 - 15 tau^4 + 6 tau^5  (zero speed and acceleration at both ends)
+
+    hold, t > t_end: the final point, zero velocity and acceleration.  t < 0 is treated as t = 0.
+
+The exponential approach ends at t_g with a residual (x_i - x_f) exp(-a t_g^2) (4e-18 of the
+distance for the defaults a = 10 1/s^2, t_g = 2 s), so the position is continuous to rounding.
+
+Joint references, per arm with its 2x2 hand Jacobian J (det J = l_a l_b sin q_b)::
+
+    q_arm = IK(hand),  qd_arm = J^-1 v,  qdd_arm = J^-1 (a - dJ/dt qd_arm)
+
+arm 1 with its base at (+d2/2, 0), arm 2 at (-d2/2, 0). The elbow branch is the one of the start
+posture q0 + dq_offset (sign of sin q2 and sin q4: +1 and -1 for the defaults), so that q_ref(0)
+is that posture and the reference never asks an arm to flip its elbow through a singularity.
+
+Angle continuity without state. ``atan2`` returns angles in (-pi, pi]; q3(0) = pi sits on its
+branch cut, so a raw IK angle jumps by 2 pi as soon as the hand moves slightly. Each IK angle is
+therefore shifted by the multiple of 2 pi that brings it closest to its start value
+q_start = q0 + dq_offset, i.e. mapped into (q_start - pi, q_start + pi]. This map depends only on
+the angle modulo 2 pi, so it is a function of t alone (``evaluate`` stays pure), and it is
+continuous wherever the continuous joint path stays inside that window; the 2 pi cut has merely
+been moved to q_start + pi, half a turn away from where the joint starts. The constructor checks
+on its grid that no joint reaches that cut (no step of more than pi between grid points).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from .errors import InputError, UnreachableError
+from .kinematics import arm_inverse_kinematics, hand_positions
+from .params import TrajectoryParams
+
+TWO_PI = 2.0 * math.pi
+
+#: Spacing of the reachability / continuity grid of the constructor [s].
+CHECK_STEP = 1e-3
+
+
+class ReferencePoint(NamedTuple):
+    """One point of the reference: joint values (each shape (4,)) and the load centre."""
+
+    q_ref: np.ndarray    # joint angles [rad]
+    qd_ref: np.ndarray   # joint speeds [rad/s]
+    qdd_ref: np.ndarray  # joint accelerations [rad/s2]
+    x_load_ref: float    # load centre x [m] (mean of the two hand references)
+    y_load_ref: float    # load centre y [m]
+
+
+def _nearest_turn(angle: float, anchor: float) -> float:
+    """``angle`` + 2 pi k, with k the integer that brings it into (anchor - pi, anchor + pi]."""
+    return angle + TWO_PI * math.floor((anchor - angle) / TWO_PI + 0.5)
+
+
+def _arm_reference(x: float, y: float, vx: float, vy: float, ax: float, ay: float,
+                   base_x: float, la: float, lb: float, elbow: float, arm: int,
+                   anchor_a: float, anchor_b: float) -> tuple:
+    """(q_a, q_b, qd_a, qd_b, qdd_a, qdd_b) of one arm for a hand position, velocity, accel."""
+    qa, qb = arm_inverse_kinematics(x, y, base_x, la, lb, elbow, arm)
+    qa = _nearest_turn(qa, anchor_a)
+    qb = _nearest_turn(qb, anchor_b)
+    sa, ca = math.sin(qa), math.cos(qa)
+    sab, cab = math.sin(qa + qb), math.cos(qa + qb)
+    j11, j12 = -la * sa - lb * sab, -lb * sab
+    j21, j22 = la * ca + lb * cab, lb * cab
+    inv_det = 1.0 / (j11 * j22 - j12 * j21)        # = 1 / (la lb sin qb), IK keeps it finite
+    qda = (j22 * vx - j12 * vy) * inv_det
+    qdb = (j11 * vy - j21 * vx) * inv_det
+    wab = qda + qdb
+    # a - dJ/dt qd, with dJ/dt as in kinematics.arm_jacobian_derivative
+    rx = ax + (la * ca * qda + lb * cab * wab) * qda + lb * cab * wab * qdb
+    ry = ay + (la * sa * qda + lb * sab * wab) * qda + lb * sab * wab * qdb
+    qdda = (j22 * rx - j12 * ry) * inv_det
+    qddb = (j11 * ry - j21 * rx) * inv_det
+    return qa, qb, qda, qdb, qdda, qddb
+
+
+class Reference:
+    """The joint reference of both arms, a pure function of time.
+
+    Parameters
+    ----------
+    params : TrajectoryParams
+
+    Raises
+    ------
+    UnreachableError
+        Some point of the path on a 1 ms grid over [0, t_end] is outside an arm's reach or
+        singular (message names the time and the arm), or a joint would wrap by 2 pi.
+    """
+
+    def __init__(self, params: TrajectoryParams) -> None:
+        p = params
+        self.params = p
+        self.t_grasp = p.t_grasp
+        self.t_end = p.t_end
+        self._duration = math.pi / p.phi
+        self._quintic = p.time_scaling == "quintic"
+        self._l = tuple(p.l)
+        self._half_d1 = 0.5 * p.d1
+        self._half_d2 = 0.5 * p.d2
+        self._start = tuple(float(a) + float(d) for a, d in zip(p.q0, p.dq_offset))
+        s2, s4 = math.sin(self._start[1]), math.sin(self._start[3])
+        if s2 == 0.0 or s4 == 0.0:
+            raise UnreachableError(
+                f"reference unreachable at t=0 s: the start posture q0 + dq_offset = "
+                f"{self._start} is singular (sin q2 = {s2:.3g}, sin q4 = {s4:.3g})")
+        self._elbow = (math.copysign(1.0, s2), math.copysign(1.0, s4))
+        hands = hand_positions(np.array(self._start), p)
+        self._hand_start = (float(hands[0, 0]), float(hands[0, 1]),
+                            float(hands[1, 0]), float(hands[1, 1]))
+        x_grasp = p.x0 - p.r_m
+        self._hand_grasp = (x_grasp + self._half_d1, p.y0, x_grasp - self._half_d1, p.y0)
+        self._lo, self._hi = self._check_path()
+
+    # --- Cartesian path ---------------------------------------------------------------------
+
+    def _carry_angle(self, t: float) -> tuple[float, float, float]:
+        """(theta [rad], dtheta [rad/s], ddtheta [rad/s2]) of the carry at t >= t_g."""
+        p = self.params
+        if t >= self.t_end:
+            return 0.0, 0.0, 0.0
+        if not self._quintic:
+            return -math.pi + p.phi * (t - self.t_grasp), p.phi, 0.0
+        T = self._duration
+        tau = (t - self.t_grasp) / T
+        s = tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
+        ds = 30.0 * tau * tau * (1.0 + tau * (-2.0 + tau))
+        dds = 60.0 * tau * (1.0 + tau * (-3.0 + 2.0 * tau))
+        return -math.pi + math.pi * s, math.pi * ds / T, math.pi * dds / (T * T)
+
+    def _hands(self, t: float) -> tuple:
+        """Hand 1 and hand 2 position, velocity, acceleration as 12 scalars.
+
+        Order: x1, y1, x2, y2, vx1, vy1, vx2, vy2, ax1, ay1, ax2, ay2 (SI units).
+        """
+        if t < self.t_grasp:
+            a = self.params.approach_rate
+            e = math.exp(-a * t * t)
+            fv = -2.0 * a * t * e
+            fa = (4.0 * a * a * t * t - 2.0 * a) * e
+            xi1, yi1, xi2, yi2 = self._hand_start
+            xf1, yf1, xf2, yf2 = self._hand_grasp
+            d = (xi1 - xf1, yi1 - yf1, xi2 - xf2, yi2 - yf2)
+            return (xf1 + d[0] * e, yf1 + d[1] * e, xf2 + d[2] * e, yf2 + d[3] * e,
+                    d[0] * fv, d[1] * fv, d[2] * fv, d[3] * fv,
+                    d[0] * fa, d[1] * fa, d[2] * fa, d[3] * fa)
+        p = self.params
+        th, thd, thdd = self._carry_angle(t)
+        c, s = math.cos(th), math.sin(th)
+        r = p.r_m
+        xm, ym = p.x0 + r * c, p.y0 + r * s
+        vx, vy = -r * s * thd, r * c * thd
+        ax = -r * c * thd * thd - r * s * thdd
+        ay = -r * s * thd * thd + r * c * thdd
+        h = self._half_d1
+        return (xm + h, ym, xm - h, ym, vx, vy, vx, vy, ax, ay, ax, ay)
+
+    def hand_reference(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Hand positions, velocities, accelerations at t, each shape (2, 2) (rows: hands)."""
+        t = float(t)
+        if not math.isfinite(t):
+            raise InputError(f"t={t!r} is invalid: time must be finite")
+        v = self._hands(max(t, 0.0))
+        return (np.array(v[0:4]).reshape(2, 2), np.array(v[4:8]).reshape(2, 2),
+                np.array(v[8:12]).reshape(2, 2))
+
+    # --- joint reference --------------------------------------------------------------------
+
+    def evaluate(self, t: float) -> ReferencePoint:
+        """The reference at time t [s] (t < 0 is treated as 0, t > t_end holds the end).
+
+        Raises
+        ------
+        InputError
+            t is not finite.
+        UnreachableError
+            The point is outside an arm's reach or singular ("reference unreachable at
+            t=... s: arm N ...").
+        """
+        t = float(t)
+        if not math.isfinite(t):
+            raise InputError(f"t={t!r} is invalid: time must be finite")
+        return self._evaluate(max(t, 0.0))
+
+    def _evaluate(self, t: float) -> ReferencePoint:
+        x1, y1, x2, y2, vx1, vy1, vx2, vy2, ax1, ay1, ax2, ay2 = self._hands(t)
+        l1, l2, l3, l4 = self._l
+        st = self._start
+        try:
+            a1 = _arm_reference(x1, y1, vx1, vy1, ax1, ay1, self._half_d2, l1, l2,
+                                self._elbow[0], 1, st[0], st[1])
+            a2 = _arm_reference(x2, y2, vx2, vy2, ax2, ay2, -self._half_d2, l3, l4,
+                                self._elbow[1], 2, st[2], st[3])
+        except UnreachableError as exc:
+            raise UnreachableError(f"reference unreachable at t={t:.6g} s: {exc}") from exc
+        return ReferencePoint(
+            np.array((a1[0], a1[1], a2[0], a2[1])),
+            np.array((a1[2], a1[3], a2[2], a2[3])),
+            np.array((a1[4], a1[5], a2[4], a2[5])),
+            0.5 * (x1 + x2), 0.5 * (y1 + y2))
+
+    def _check_path(self) -> tuple[np.ndarray, np.ndarray]:
+        """Evaluate on a CHECK_STEP grid over [0, t_end] (plus t_g, t_end); return q_ref range.
+
+        A step of more than pi between neighbouring grid points can only be a 2 pi wrap (the
+        joints move far less than pi in 1 ms), i.e. a joint reached q_start +- pi.
+        """
+        n = int(math.ceil(self.t_end / CHECK_STEP))
+        times = sorted({k * CHECK_STEP for k in range(n)} | {self.t_grasp, self.t_end})
+        q = np.empty((len(times), 4))
+        for i, t in enumerate(times):
+            q[i] = self._evaluate(t).q_ref
+        jumps = np.abs(np.diff(q, axis=0)) > math.pi
+        if jumps.any():
+            i, j = np.argwhere(jumps)[0]
+            raise UnreachableError(
+                f"reference not continuous at t={times[i + 1]:.6g} s: joint {j + 1} moves "
+                f"more than pi from its start {self._start[j]:.6g} rad, where the stateless "
+                "unwrapping wraps it by 2 pi")
+        return q.min(axis=0), q.max(axis=0)
+
+    def q_ref_range(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lowest, highest) q_ref over [0, t_end] on the 1 ms grid, each shape (4,) [rad]."""
+        return self._lo.copy(), self._hi.copy()
