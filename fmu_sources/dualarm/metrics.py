@@ -1,0 +1,106 @@
+"""Tracking metrics of a closed-loop run, computed from sampled time series.
+
+The same functions serve the monolithic run and the co-simulation master, so both report the
+same numbers for the same samples. All inputs are sampled at the communication points
+t_k = k h; ``tau`` row k is the torque the plant received over the interval ending at t_k
+(the recording convention of the co-simulation: a row holds the outputs after the step).
+
+With e = q - q_ref, per joint i:
+
+    rmse_i          = sqrt(mean_k e_i(t_k)^2)                       [rad]
+    max_abs_error_i = max_k |e_i(t_k)|                              [rad]
+    iae_i           = integral |e_i| dt (trapezoid)                 [rad s]
+    settling_time_i = first sample time after which |e_i| < band until t_grasp  [s]
+                      (approach phase only; None if |e_i| >= band at the last approach sample)
+    peak_torque_i   = max_k |tau_i(t_k)|                            [N m]
+
+and for the whole robot:
+
+    control_effort  = sum_k ||tau(t_k)||^2 h   (exact for the zero-order-hold torque) [N2 m2 s]
+    chattering      = sum_i sum_k |tau_i(t_k+1) - tau_i(t_k)| / T   (total variation per second,
+                      summed over the joints)                                         [N m/s]
+    min_slip_margin = min over t >= t_grasp of both hands' slip margins (None without data) [N]
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Default settling band on the joint error [rad] (the interface's default).
+SETTLING_BAND = 0.005
+
+
+def settling_time(time: np.ndarray, error: np.ndarray, t_grasp: float,
+                  band: float = SETTLING_BAND) -> float | None:
+    """First time after which |error| stays below ``band`` until ``t_grasp``.
+
+    Parameters
+    ----------
+    time : (N,) sample times [s], increasing.
+    error : (N,) error of one joint [rad].
+
+    Returns 0.0 when the error never leaves the band, None when it is outside the band at the
+    last sample before ``t_grasp`` (it did not settle in the approach phase).
+    """
+    approach = time < t_grasp
+    t = time[approach]
+    outside = np.abs(error[approach]) >= band
+    if t.size == 0:
+        return None
+    if not outside.any():
+        return 0.0
+    last = int(np.flatnonzero(outside)[-1])
+    if last + 1 >= t.size:
+        return None
+    return float(t[last + 1])
+
+
+def window_max_abs_error(time: np.ndarray, q: np.ndarray, q_ref: np.ndarray,
+                         t_start: float, t_stop: float) -> list:
+    """max |q - q_ref| per joint over samples with t_start <= t < t_stop; shape (4,) as list."""
+    mask = (time >= t_start) & (time < t_stop)
+    if not mask.any():
+        return [None] * q.shape[1]
+    return [float(v) for v in np.max(np.abs(q[mask] - q_ref[mask]), axis=0)]
+
+
+def tracking_metrics(time: np.ndarray, q: np.ndarray, q_ref: np.ndarray, tau: np.ndarray,
+                     slip_margin: np.ndarray | None = None, t_grasp: float = 2.0,
+                     band: float = SETTLING_BAND) -> dict:
+    """All metrics of the module docstring as a JSON-ready dict.
+
+    Parameters
+    ----------
+    time : (N,) [s]; q, q_ref : (N, 4) [rad]; tau : (N, 4) [N m];
+    slip_margin : (N, 2) [N] or None; t_grasp : grasp time [s]; band : settling band [rad].
+    """
+    time = np.asarray(time, dtype=float)
+    e = np.asarray(q, dtype=float) - np.asarray(q_ref, dtype=float)
+    tau = np.asarray(tau, dtype=float)
+    n_joints = e.shape[1]
+    duration = float(time[-1] - time[0]) if time.size > 1 else 0.0
+    h = float(np.diff(time).mean()) if time.size > 1 else 0.0
+    abs_e = np.abs(e)
+    if time.size > 1:
+        iae = np.sum(0.5 * (abs_e[1:] + abs_e[:-1]) * np.diff(time)[:, None], axis=0)
+    else:
+        iae = np.zeros(n_joints)
+    tv = np.sum(np.abs(np.diff(tau, axis=0)), axis=0) if time.size > 1 else np.zeros(n_joints)
+    chattering = tv / duration if duration > 0 else np.zeros(n_joints)
+    min_slip = None
+    if slip_margin is not None:
+        carry = time >= t_grasp
+        if carry.any():
+            min_slip = float(np.min(np.asarray(slip_margin)[carry]))
+    return {
+        "rmse": [float(v) for v in np.sqrt(np.mean(e * e, axis=0))],
+        "max_abs_error": [float(v) for v in abs_e.max(axis=0)],
+        "settling_time": [settling_time(time, e[:, i], t_grasp, band) for i in range(n_joints)],
+        "iae": [float(v) for v in iae],
+        "peak_torque": [float(v) for v in np.abs(tau).max(axis=0)],
+        "control_effort": float(np.sum(tau[1:] ** 2) * h),
+        "chattering": float(np.sum(chattering)),
+        "chattering_per_joint": [float(v) for v in chattering],
+        "min_slip_margin": min_slip,
+        "settling_band": band,
+    }
