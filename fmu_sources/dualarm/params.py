@@ -228,7 +228,8 @@ class FnnBsmcParams:
     delta: float = _num(0.01, "sigma-modification leakage delta", "1/s", "nonnegative")
     eta: float = _num(3.0, "RBF width eta (on the normalised input)", "1", "positive")
     n_neurons: int = field(default=25, metadata=_p("number of RBF neurons l", check="count"))
-    z_centre: tuple = _vec((0.0,) * 4, "RBF input centre for q (mid-range of q_ref)", "rad")
+    z_centre: tuple = _vec((0.484931, 1.729668, 2.259689, -1.584474), "RBF input centre z_c "
+                           "for q: mid-range of q_ref over [0, 8] s, default reference", "rad")
     z_scale: tuple = field(default=(1.0, 1.5, 10.0), metadata=_p(
         "RBF input scale for (q, qd, qdd_ref)", "rad, rad/s, rad/s2", check=None))
     fuzzy: bool = field(default=True, metadata=_p(
