@@ -1,0 +1,111 @@
+"""Joint disturbances and the load-mass schedule of the two scenarios (spec section 6).
+
+Scenario 1: T_d = 0 and the load mass stays ``load_mass_initial``.
+
+Scenario 2, joint i = 1..4 (the T_d of the paper's eq. 9, Fig. 8 reconstructed)::
+
+    T_di(t) = A_i sin(w_i t + p_i) + S_i 1(t >= T_i) + n_i(t)
+    load mass = load_mass_initial for t < mass_step_time, load_mass_final from it on (Fig. 9)
+
+The defaults give T_d1 = 2 sin 3t + 1(t >= 3), T_d2 = 1.5 cos 3t, T_d3 = 2 sin(3t + pi/3) +
+1(t >= 5), T_d4 = 1.5 cos 2t and the step 0.5 -> 1.0 kg at t = 4 s.
+
+Band-limited noise n_i (only when noise_std > 0), stateless in t: a sum of N = NOISE_TERMS
+sinusoids per joint::
+
+    n_i(t) = sum_k a sin(2 pi f_ik t + phi_ik),   a = noise_std sqrt(2 / N)
+    f_ik ~ uniform on (0, noise_bandwidth] Hz,   phi_ik ~ uniform on [0, 2 pi)
+
+drawn once in the constructor from ``numpy.random.default_rng(noise_seed)`` (joints independent,
+one (4, N) draw each for frequencies and phases). Each term has mean power a^2 / 2, and terms of
+different frequency are uncorrelated over long windows, so the long-run standard deviation is
+sqrt(N a^2 / 2) = noise_std; by the central limit theorem the amplitude distribution is close to
+Gaussian. No frequency lies above the bandwidth, so there is no spectral content above it. The
+value at t depends on t and the seed only: any FMU step size or restart sees the same signal.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .errors import InputError
+from .params import DisturbanceParams
+
+#: Number of sinusoids per joint in the band-limited noise.
+NOISE_TERMS = 32
+
+
+def _check_time(t: float) -> float:
+    t = float(t)
+    if not math.isfinite(t):
+        raise InputError(f"t={t!r} is invalid: time must be finite")
+    return t
+
+
+def joint_disturbance(t: float, params: DisturbanceParams) -> np.ndarray:
+    """Deterministic part of T_d at t: sinusoids plus steps (zero in scenario 1), shape (4,) [N m].
+
+    The noise is not included (it needs the seeded draw of ``DisturbanceSource``).
+    """
+    t = _check_time(t)
+    if params.scenario == 1:
+        return np.zeros(4)
+    p = params
+    return np.array([p.amplitude[i] * math.sin(p.omega[i] * t + p.phase[i])
+                     + (p.step[i] if t >= p.step_time[i] else 0.0) for i in range(4)])
+
+
+def load_mass_schedule(t: float, params: DisturbanceParams) -> float:
+    """Load mass at t [kg]: constant in scenario 1, a step at mass_step_time in scenario 2."""
+    t = _check_time(t)
+    if params.scenario == 2 and t >= params.mass_step_time:
+        return params.load_mass_final
+    return params.load_mass_initial
+
+
+class DisturbanceSource:
+    """T_d and the load mass as pure functions of t, with seeded band-limited noise.
+
+    Parameters
+    ----------
+    params : DisturbanceParams
+
+    Attributes
+    ----------
+    noise_frequency : np.ndarray, shape (4, NOISE_TERMS) [Hz] (zeros when there is no noise)
+    noise_phase : np.ndarray, shape (4, NOISE_TERMS) [rad]
+    noise_amplitude : float [N m], amplitude a of every term
+    """
+
+    def __init__(self, params: DisturbanceParams) -> None:
+        self.params = params
+        self._noisy = params.scenario == 2 and params.noise_std > 0.0
+        rng = np.random.default_rng(params.noise_seed)
+        # 1 - U[0, 1) lies in (0, 1]: frequencies in (0, bandwidth], as documented.
+        self.noise_frequency = params.noise_bandwidth * (1.0 - rng.random((4, NOISE_TERMS)))
+        self.noise_phase = 2.0 * math.pi * rng.random((4, NOISE_TERMS))
+        self.noise_amplitude = params.noise_std * math.sqrt(2.0 / NOISE_TERMS)
+        self._omega_noise = 2.0 * math.pi * self.noise_frequency
+
+    def noise(self, t: float) -> np.ndarray:
+        """The band-limited noise n(t), shape (4,) [N m] (zeros without noise)."""
+        t = _check_time(t)
+        if not self._noisy:
+            return np.zeros(4)
+        return self.noise_amplitude * np.sin(self._omega_noise * t + self.noise_phase).sum(axis=1)
+
+    def evaluate(self, t: float) -> tuple[np.ndarray, float]:
+        """(tau_dist shape (4,) [N m], load_mass [kg]) at time t [s].
+
+        Raises
+        ------
+        InputError
+            t is not finite.
+        """
+        t = _check_time(t)
+        tau = joint_disturbance(t, self.params)
+        if self._noisy:
+            tau = tau + self.noise(t)
+        return tau, load_mass_schedule(t, self.params)
