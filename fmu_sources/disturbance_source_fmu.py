@@ -1,0 +1,40 @@
+"""DisturbanceSource.fmu: joint disturbances and the load-mass schedule (MODEL.md section 6).
+
+A source: after doStep(t, h) it publishes T_d and the load mass at the float t + h, and after
+initialization their values at the start time (docs/design.md, sampling semantics).
+"""
+
+from dualarm.disturbance import DisturbanceSource as _Source
+from dualarm.params import DisturbanceParams, from_flat
+from dualarm_fmi import DualArmSlave
+
+
+class DisturbanceSource(DualArmSlave):
+    """Scenario 1 (none) or 2 (sinusoids, steps, seeded noise, load-mass step) as f(t)."""
+
+    description = ("Dual-arm robot scenarios: joint disturbance torques T_d and the load-mass "
+                   "schedule (scenario 1: none; scenario 2: sinusoids, steps, mass step)")
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.register_parameters(DisturbanceParams())
+        self.register_outputs("tau_dist", 4, "joint disturbance torque T_d [N m]")
+        self.register_outputs("load_mass", None, "load mass [kg]")
+        self.source = None
+        self.finish_setup()
+
+    def build(self, flat):
+        params = from_flat(DisturbanceParams, flat)
+        if self.source is None or self.source.params != params:
+            self.source = _Source(params)
+
+    def start(self, t0):
+        self._publish(t0)
+
+    def advance(self, t, h):
+        self._publish(t + h)
+
+    def _publish(self, t):
+        tau_dist, load_mass = self.source.evaluate(t)
+        self.outputs["tau_dist"][:] = tau_dist
+        self.outputs["load_mass"][0] = load_mass

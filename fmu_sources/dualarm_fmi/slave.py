@@ -1,0 +1,242 @@
+"""The FMI glue shared by the five wrappers: variables, initialisation, stepping, FMU state.
+
+``DualArmSlave`` is a pythonfmu ``Fmi2Slave`` that a wrapper specialises with three hooks:
+
+- ``__init__`` registers its variables with :meth:`register_parameters`,
+  :meth:`register_inputs` and :meth:`register_outputs`, then calls :meth:`finish_setup`;
+- ``build(flat)`` turns the flat parameter values into the wrapped object (once, at
+  ``exit_initialization_mode``; a ``ParameterError`` there fails that FMI call with its message);
+- ``start(t0)`` publishes the outputs at the start time, ``advance(t, h)`` performs one
+  communication step (one object call, results copied out).
+
+Every variable value lives in a numpy array of this instance (``self.inputs[name]``,
+``self.outputs[name]``; a scalar variable is an array of shape (1,)), so the FMU state is one
+dict and two instances in one process share nothing. The communication-point check follows the
+Reference-FMUs: ``doStep(t, h)`` must start where the previous step ended (or at the start time)
+and ``h`` must be positive, else the call fails with both values in the message.
+
+Failures raise: pythonfmu turns an exception into fmi2Fatal (the only failure status it can
+return besides fmi2Discard) and writes its text to the host's logger when logging is on.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from typing import Any, Iterable
+
+import numpy as np
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer
+from pythonfmu import Real
+
+from dualarm.params import flat_variables
+
+from . import state_codec
+
+__all__ = ["DualArmSlave", "FmiUsageError", "flat_parameter_names"]
+
+
+class FmiUsageError(ValueError):
+    """The host called the FMU out of order or with an invalid communication point."""
+
+
+def _with_unit(description: str) -> str:
+    """Every description carries a unit in brackets; dimensionless ones get ``[1]``."""
+    return description if "[" in description else f"{description} [1]"
+
+
+def flat_parameter_names(params: Any, exclude: Iterable[str] = ()) -> list[str]:
+    """The flat FMI parameter names of ``params`` (``dualarm.params.flat_variables``) minus
+    ``exclude``."""
+    skip = set(exclude)
+    return [v.name for v in flat_variables(params) if v.name not in skip]
+
+
+class DualArmSlave(Fmi2Slave):
+    """Base class of the wrappers (see the module docstring for the hooks)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.flat: dict[str, Any] = {}          # parameter values by flat FMI name
+        self.inputs: dict[str, np.ndarray] = {}
+        self.outputs: dict[str, np.ndarray] = {}
+        self.t0 = 0.0                           # start time from setup_experiment
+        self.t_next: float | None = None        # expected next communication point
+        self.h_last: float | None = None
+        self.initialized = False
+
+    # --- registration ---------------------------------------------------------------------
+
+    def register_parameters(self, params: Any, exclude: Iterable[str] = ()) -> None:
+        """Register the flat variables of parameter set ``params`` as fixed parameters.
+
+        Real for floats, Integer for integers and enumerations (index into the choices),
+        Boolean for flags; start values are the set's values.
+        """
+        skip = set(exclude)
+        for v in flat_variables(params):
+            if v.name in skip:
+                continue
+            if v.kind is bool:
+                self.add_parameter(v.name, Boolean, bool(v.default), v.description)
+            elif v.kind is int:
+                self.add_parameter(v.name, Integer, int(v.default), v.description)
+            elif v.kind is float:
+                self.add_parameter(v.name, Real, float(v.default), v.description)
+            else:
+                raise TypeError(f"parameter {v.name} of type {v.kind.__name__} has no FMI type")
+
+    def add_parameter(self, name: str, kind: type, default: Any, description: str) -> None:
+        """Register one fixed parameter stored in ``self.flat[name]``."""
+        self.flat[name] = default
+        convert = {Real: float, Integer: int, Boolean: bool}[kind]
+        self.register_variable(kind(
+            name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+            description=_with_unit(description),
+            getter=lambda n=name: self.flat[n],
+            setter=lambda value, n=name, c=convert: self._set_parameter(n, c(value))))
+
+    def _set_parameter(self, name: str, value: Any) -> None:
+        if self.initialized:
+            raise FmiUsageError(f"parameter {name} is fixed: it cannot be set to {value!r} "
+                                "after initialization (use fmi2Reset)")
+        self.flat[name] = value
+
+    def register_inputs(self, name: str, size: int | None, description: str,
+                        start: float | Iterable[float] = 0.0) -> None:
+        """Register a Real input: ``name[1]..name[size]``, or the scalar ``name`` if size is
+        None. Values are stored in ``self.inputs[name]`` (shape (size,) or (1,))."""
+        n = 1 if size is None else size
+        values = np.array(np.broadcast_to(np.asarray(start, dtype=float), (n,)))
+        self.inputs[name] = values
+        for i in range(n):
+            self.register_variable(Real(
+                name if size is None else f"{name}[{i + 1}]",
+                causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
+                description=_with_unit(description),
+                getter=lambda a=values, i=i: a[i],
+                setter=lambda value, a=values, i=i: a.__setitem__(i, value)))
+
+    def register_outputs(self, name: str, size: int | None, description: str) -> None:
+        """Register a Real output (``initial=exact``) read from ``self.outputs[name]``."""
+        n = 1 if size is None else size
+        values = np.zeros(n)
+        self.outputs[name] = values
+        for i in range(n):
+            self.register_variable(Real(
+                name if size is None else f"{name}[{i + 1}]",
+                causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
+                initial=Fmi2Initial.exact, description=_with_unit(description),
+                getter=lambda a=values, i=i: a[i]))
+
+    def finish_setup(self) -> None:
+        """Compute the outputs at t = 0 for the default parameters, so that the start values
+        in modelDescription.xml (read by the builder from a fresh instance) are the values
+        that initialisation with the defaults publishes."""
+        self.build(dict(self.flat))
+        self.start(0.0)
+
+    # --- hooks ----------------------------------------------------------------------------
+
+    def build(self, flat: dict) -> None:  # pragma: no cover - abstract
+        """Create the wrapped object from flat parameter values (may raise ParameterError)."""
+        raise NotImplementedError
+
+    def start(self, t0: float) -> None:  # pragma: no cover - abstract
+        """Publish the outputs at the start time ``t0``."""
+        raise NotImplementedError
+
+    def advance(self, t: float, h: float) -> None:  # pragma: no cover - abstract
+        """Perform the communication step [t, t + h)."""
+        raise NotImplementedError
+
+    def object_state(self) -> Any:
+        """State of the wrapped object (default: none, for pure functions of t)."""
+        return None
+
+    def set_object_state(self, state: Any) -> None:
+        """Restore what :meth:`object_state` returned."""
+
+    # --- FMI calls ------------------------------------------------------------------------
+
+    def setup_experiment(self, start_time: float, stop_time: float | None = None,
+                         tolerance: float | None = None) -> None:
+        if not math.isfinite(start_time):
+            raise FmiUsageError(f"start time {start_time!r} is not finite")
+        self.t0 = float(start_time)
+
+    def exit_initialization_mode(self) -> None:
+        self.build(dict(self.flat))
+        self.start(self.t0)
+        self.t_next = self.t0
+        self.h_last = None
+        self.initialized = True
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        self.check_communication_point(current_time, step_size)
+        self.advance(current_time, step_size)
+        self.t_next = current_time + step_size
+        self.h_last = step_size
+        return True
+
+    def check_communication_point(self, t: float, h: float) -> None:
+        """Raise FmiUsageError unless ``t`` is the expected point and ``h`` > 0.
+
+        The tolerance (1e-6 of the previous step, at least a few ulp) accepts a master that
+        computes t_k = k h from an integer count while the FMU expected t_(k-1) + h: both
+        differ in the last bit only. The FMU then continues from the t it was given.
+        """
+        if not self.initialized:
+            raise FmiUsageError(f"doStep at t={t!r} s before exitInitializationMode")
+        if not (h > 0.0 and math.isfinite(h)):
+            raise FmiUsageError(f"doStep at t={t!r} s: step size h={h!r} s must be > 0 and "
+                                "finite")
+        expected = self.t_next
+        tol = 8.0 * math.ulp(max(abs(expected), 1.0))
+        if self.h_last is not None:
+            tol = max(tol, 1e-6 * self.h_last)
+        if not abs(t - expected) <= tol:
+            raise FmiUsageError(f"doStep: expected currentCommunicationPoint = {expected!r} s "
+                                f"but was {t!r} s (step size {h!r} s)")
+
+    # --- FMU state (fmi2GetFMUstate / SetFMUstate / (De)SerializeFMUstate) ---------------
+
+    def _get_fmu_state(self) -> dict:
+        return {
+            "model": type(self).__name__,
+            "flat": dict(self.flat),
+            "inputs": {k: v.copy() for k, v in self.inputs.items()},
+            "outputs": {k: v.copy() for k, v in self.outputs.items()},
+            "t0": self.t0, "t_next": self.t_next, "h_last": self.h_last,
+            "initialized": self.initialized,
+            "object": copy.deepcopy(self.object_state()) if self.initialized else None,
+        }
+
+    def _set_fmu_state(self, state: dict) -> None:
+        if state.get("model") != type(self).__name__:
+            raise state_codec.StateFormatError(
+                f"FMU state belongs to model {state.get('model')!r}, not {type(self).__name__!r}")
+        if set(state["flat"]) != set(self.flat) or set(state["inputs"]) != set(self.inputs) \
+                or set(state["outputs"]) != set(self.outputs):
+            raise state_codec.StateFormatError("FMU state does not match this FMU's variables")
+        if state["initialized"] and (not self.initialized or state["flat"] != self.flat):
+            self.build(dict(state["flat"]))
+        self.flat = dict(state["flat"])
+        for group, saved in (("inputs", state["inputs"]), ("outputs", state["outputs"])):
+            for key, values in saved.items():
+                getattr(self, group)[key][:] = values   # in place: getters bind the arrays
+        self.t0, self.t_next, self.h_last = state["t0"], state["t_next"], state["h_last"]
+        self.initialized = state["initialized"]
+        if self.initialized:
+            self.set_object_state(copy.deepcopy(state["object"]))
+
+    # pythonfmu calls these two on the class, not on the instance: static, and the model
+    # name travels inside the state (checked by _set_fmu_state).
+    @staticmethod
+    def _fmu_state_to_bytes(state: dict) -> bytes:
+        return state_codec.to_bytes(state)
+
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes) -> dict:
+        return state_codec.from_bytes(data)
+
