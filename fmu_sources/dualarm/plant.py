@@ -1,0 +1,242 @@
+"""The robot plant: eq. (9) integrated by classical RK4 with equal substeps, inputs held.
+
+State x = (q, qd), x' = (qd, qdd(q, qd, tau, tau_dist, m)) with qdd from
+``dynamics`` (the implicit eq. 9, solved by Newton when the grasp forces act). One
+communication step [t, t + h) is split into ``n_substeps`` equal RK4 substeps; tau, tau_dist
+and the load mass are held constant over the whole step (zero-order hold, as the master
+delivers them). Whether the grasp forces act is decided once per substep from its start time,
+so no RK4 substep straddles the switch when t_g is a communication point.
+
+Outputs after ``step``: q, qd at t + h, and qdd, F, slip_margin evaluated at t + h with the held
+inputs (one more forward-dynamics solve), load_position from the kinematics. Before the grasp
+(F = 0) slip_margin is reported as (0, 0): there is no grip to slip. (With F = 0 the formula
+would give -m g / 2, a meaningless alarm for a load that is still resting on its support.)
+
+The Newton warm start is the last solved qdd. It changes the converged qdd only at rounding
+level, but runs must repeat bit for bit, so it is part of the plant state (``get_state``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import kinematics
+from .dynamics import _solve, constants
+from .errors import DivergenceError, InputError, ParameterError
+
+#: A (sub)step counts as grasped when it starts at t >= t_g - GRASP_TIME_TOL [s]. Communication
+#: points computed in floating point can land a hair below t_g (1999 * 0.001 + 0.001 =
+#: 1.9999999999999998); 1e-9 s is far above such rounding (~1e-15 t) and far below any step.
+GRASP_TIME_TOL = 1e-9
+
+_STATE_VECTORS = ("q", "qd", "qdd", "F", "slip_margin")
+
+
+def _input_vector(name: str, x) -> list:
+    """x as a list of 4 Python floats; InputError naming the entry (1-based) if not finite."""
+    v = x.tolist() if isinstance(x, np.ndarray) else [float(e) for e in x]
+    if len(v) != 4:
+        raise InputError(f"{name} must have 4 entries, got {len(v)}")
+    if not math.isfinite(sum(v)):       # one test for the common case; locate only on failure
+        for i, e in enumerate(v):
+            if not math.isfinite(e):
+                raise InputError(f"{name}[{i + 1}]={e!r} is not finite")
+    return v
+
+
+def _load_mass(load_mass) -> float:
+    m = float(load_mass)
+    if not math.isfinite(m):
+        raise InputError(f"load_mass={m!r} is not finite")
+    if m < 0.0:
+        raise InputError(f"load_mass={m!r} is invalid: must be >= 0")
+    return m
+
+
+class RobotPlant:
+    """Fixed-step RK4 integrator of the dual-arm robot.
+
+    Parameters
+    ----------
+    params : RobotParams.
+    n_substeps : RK4 substeps per communication step (>= 1).
+
+    Attributes (read-only, fresh numpy arrays on each access)
+    ----------
+    q, qd : (4,) [rad], [rad/s] at ``t``.
+    qdd : (4,) [rad/s^2] and F : (4,) [N], [F1, F_s1y, F2, F_s2y], at ``t`` with the last inputs.
+    slip_margin : (2,) [N], mu F_i - sqrt(F_siy^2 + (m g / 2)^2); (0, 0) before the grasp.
+    load_position : (2,) [m], the load centre (kinematics.load_centre).
+    t : float [s], time of the outputs.  grasped : bool, whether F acts at ``t``.
+    """
+
+    def __init__(self, params, n_substeps: int = 4) -> None:
+        if isinstance(n_substeps, bool) or not isinstance(n_substeps, int) or n_substeps < 1:
+            raise ParameterError(f"n_substeps={n_substeps!r} is invalid: must be an integer >= 1")
+        self.params = params
+        self.n_substeps = n_substeps
+        self._c = constants(params)
+        self.reset()
+
+    # --- outputs ------------------------------------------------------------------------
+
+    @property
+    def q(self) -> np.ndarray:
+        return np.array(self._q)
+
+    @property
+    def qd(self) -> np.ndarray:
+        return np.array(self._qd)
+
+    @property
+    def qdd(self) -> np.ndarray:
+        return np.array(self._qdd)
+
+    @property
+    def F(self) -> np.ndarray:
+        return np.array(self._F)
+
+    @property
+    def slip_margin(self) -> np.ndarray:
+        return np.array(self._slip)
+
+    @property
+    def load_position(self) -> np.ndarray:
+        return kinematics.load_centre(self._q, self.params)
+
+    @property
+    def t(self) -> float:
+        return self._t
+
+    @property
+    def grasped(self) -> bool:
+        return self._grasped
+
+    # --- life cycle ---------------------------------------------------------------------
+
+    def reset(self) -> None:
+        """State := (q0, qd0) at t = 0; outputs at t = 0 with zero torques, nominal load mass."""
+        p = self.params
+        self._q = [float(v) for v in p.q0]
+        self._qd = [float(v) for v in p.qd0]
+        self._qdd = None                # cold Newton start
+        self.initialize(0.0, (0.0,) * 4, (0.0,) * 4, p.load_mass)
+
+    def initialize(self, t0: float, tau, tau_dist, load_mass: float) -> None:
+        """Compute the outputs (qdd, F, slip_margin) at t0 for these inputs; q, qd unchanged."""
+        t0 = float(t0)
+        if not math.isfinite(t0):
+            raise InputError(f"t0={t0!r} is not finite")
+        tau = _input_vector("tau", tau)
+        tau_dist = _input_vector("tau_dist", tau_dist)
+        m = _load_mass(load_mass)
+        try:
+            self._outputs(t0, self._q, self._qd, tau, tau_dist, m, self._qdd)
+        except DivergenceError as exc:
+            raise DivergenceError(f"plant initialize at t={t0!r} s: {exc}") from exc
+
+    def step(self, t: float, h: float, tau, tau_dist, load_mass: float) -> None:
+        """Advance [t, t + h) with the inputs held; outputs at t + h.
+
+        Raises
+        ------
+        InputError
+            Non-finite t, tau, tau_dist or load_mass; load_mass < 0; h not > 0.
+        DivergenceError
+            Newton failed, or the new state is non-finite or has |qd_i| > max_joint_speed.
+            The plant keeps its state of time t in that case.
+        """
+        t, h = float(t), float(h)
+        if not math.isfinite(t):
+            raise InputError(f"t={t!r} is not finite")
+        if not (h > 0.0 and math.isfinite(h)):
+            raise InputError(f"h={h!r} is invalid: the step size must be finite and > 0")
+        tau = _input_vector("tau", tau)
+        tau_dist = _input_vector("tau_dist", tau_dist)
+        m = _load_mass(load_mass)
+
+        c = self._c
+        t_switch = self.params.t_grasp - GRASP_TIME_TOL
+        n = self.n_substeps
+        hs = h / n
+        half, sixth = 0.5 * hs, hs / 6.0
+        q, qd, guess = self._q, self._qd, self._qdd
+        try:
+            for i in range(n):
+                grasped = t + i * hs >= t_switch
+                k1 = guess = _solve(c, q, qd, tau, tau_dist, m, grasped, guess)[0]
+                q2 = [a + half * b for a, b in zip(q, qd)]
+                qd2 = [a + half * b for a, b in zip(qd, k1)]
+                k2 = guess = _solve(c, q2, qd2, tau, tau_dist, m, grasped, guess)[0]
+                q3 = [a + half * b for a, b in zip(q, qd2)]
+                qd3 = [a + half * b for a, b in zip(qd, k2)]
+                k3 = guess = _solve(c, q3, qd3, tau, tau_dist, m, grasped, guess)[0]
+                q4 = [a + hs * b for a, b in zip(q, qd3)]
+                qd4 = [a + hs * b for a, b in zip(qd, k3)]
+                k4 = guess = _solve(c, q4, qd4, tau, tau_dist, m, grasped, guess)[0]
+                q = [a + sixth * (v1 + 2.0 * (v2 + v3) + v4)
+                     for a, v1, v2, v3, v4 in zip(q, qd, qd2, qd3, qd4)]
+                qd = [a + sixth * (a1 + 2.0 * (a2 + a3) + a4)
+                      for a, a1, a2, a3, a4 in zip(qd, k1, k2, k3, k4)]
+            t_end = t + h
+            self._check_state(t_end, q, qd)
+            self._outputs(t_end, q, qd, tau, tau_dist, m, guess)
+        except DivergenceError as exc:
+            raise DivergenceError(f"plant step from t={t!r} s (h={h!r} s): {exc}") from exc
+        self._q, self._qd = q, qd
+
+    def _outputs(self, t, q, qd, tau, tau_dist, m, guess) -> None:
+        grasped = t >= self.params.t_grasp - GRASP_TIME_TOL
+        qdd, F, _ = _solve(self._c, q, qd, tau, tau_dist, m, grasped, guess)
+        if grasped:
+            c = self._c
+            w2 = (0.5 * m * c.g) ** 2
+            slip = [c.mu * F[0] - math.sqrt(F[1] * F[1] + w2),
+                    c.mu * F[2] - math.sqrt(F[3] * F[3] + w2)]
+        else:
+            slip = [0.0, 0.0]
+        self._qdd, self._F, self._slip, self._t, self._grasped = qdd, F, slip, t, grasped
+
+    def _check_state(self, t, q, qd) -> None:
+        if not math.isfinite(sum(q) + sum(qd)):
+            for name, v in (("q", q), ("qd", qd)):
+                for i, e in enumerate(v):
+                    if not math.isfinite(e):
+                        raise DivergenceError(f"joint {i + 1}: {name}[{i + 1}]={e!r} is not "
+                                              f"finite at t={t!r} s")
+        vmax = self.params.max_joint_speed
+        if max(qd) > vmax or min(qd) < -vmax:
+            for i, e in enumerate(qd):
+                if abs(e) > vmax:
+                    raise DivergenceError(
+                        f"joint {i + 1}: speed qd[{i + 1}]={e!r} rad/s exceeds "
+                        f"max_joint_speed={vmax!r} rad/s at t={t!r} s")
+
+    # --- state --------------------------------------------------------------------------
+
+    def get_state(self) -> dict:
+        """Everything that determines the future and the outputs, as copies.
+
+        Keys: q, qd, qdd (also the Newton warm start), F (4,); slip_margin (2,);
+        t (float); grasped (bool).
+        """
+        return {"q": self.q, "qd": self.qd, "qdd": self.qdd, "F": self.F,
+                "slip_margin": self.slip_margin, "t": self._t, "grasped": self._grasped}
+
+    def set_state(self, state: dict) -> None:
+        """Restore a ``get_state`` result bit for bit."""
+        missing = [k for k in (*_STATE_VECTORS, "t", "grasped") if k not in state]
+        if missing:
+            raise InputError(f"plant state lacks {missing}")
+        values = {}
+        for k in _STATE_VECTORS:
+            v = np.asarray(state[k], dtype=float).ravel().tolist()
+            size = 2 if k == "slip_margin" else 4
+            if len(v) != size:
+                raise InputError(f"plant state {k} must have {size} entries, got {len(v)}")
+            values[k] = v
+        self._q, self._qd, self._qdd = values["q"], values["qd"], values["qdd"]
+        self._F, self._slip = values["F"], values["slip_margin"]
+        self._t, self._grasped = float(state["t"]), bool(state["grasped"])
