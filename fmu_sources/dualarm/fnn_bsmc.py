@@ -1,0 +1,114 @@
+"""FNN-BSMC: the BSMC law with an adaptive RBF estimate of K and fuzzy gains (the paper's eq. 26).
+
+Law, eq. (26) in the corrected form of ``bsmc`` (M-dot z2 included unless ``mdot_term`` is off)::
+
+    tau = -( s (z1' z2) / (s's + sigma) + c2 sw(s) + lam z1_dot + f_hat(Z) + M_dot z2 - M alpha_dot )
+
+with f_hat(Z) = W_hat' H(Z) (eqs 22-25, see ``rbf``), Z = [q; qd; qdd_ref], W_hat(0) = 0, and the
+adaptation, eq. (30) with sigma-modification::
+
+    dW_hat/dt = Gamma (H(Z) s' - delta W_hat)
+
+Gains: (c1_raw, c2_raw) from the Mamdani modifier (``fuzzy``) on e = q1 - q1_ref and
+de/dt = qd1 - qd1_ref, low-pass filtered with time constant T (exact discretisation of
+T c_dot = c_raw - c over the step h, c_raw held)::
+
+    c <- c + (1 - exp(-h / T)) (c_raw - c)          (T = 0: c = c_raw)
+
+On the first step after ``reset`` the filter starts at the raw value. With the modifier off,
+c1 = c1_nominal and c2 = c2_nominal. The gains apply to all four joints. M is the nominal model
+of ``params.robot`` at the measured q.
+
+Sampling of ``step(t, h, ...)``, with the inputs of the communication point t_k:
+
+1. the gains: c_raw(t_k), then the filter update above, giving the gains in force at t_k;
+2. the torque tau_k from W_hat_k and those gains (held over [t_k, t_k + h) by the caller);
+3. the weights advance by explicit Euler over h with H and s of t_k:
+   W_hat_(k+1) = W_hat_k + h Gamma (H_k s_k' - delta W_hat_k).
+
+The outputs are ControllerOutput(tau_k, s_k, c1, c2) with the gains used in tau_k.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import dynamics
+from .bsmc import ControllerOutput, bsmc_torque, validate_inputs
+from .errors import InputError
+from .fuzzy import FuzzyGainModifier
+from .rbf import input_normalisation, rbf_activations, rbf_centres, weight_derivative
+
+
+class FnnBsmcController:
+    """FNN-BSMC controller; its state is W_hat (l, 4) and the gain filter.
+
+    Parameters
+    ----------
+    params : FnnBsmcParams.
+    n_grid : points per output universe of the fuzzy modifier.
+    """
+
+    def __init__(self, params, n_grid: int = 1001) -> None:
+        self.params = params
+        self._lam = np.array(params.lam, dtype=float)
+        self._centres = rbf_centres(int(params.n_neurons))
+        self._z_c, self._z_s = input_normalisation(params.z_centre, params.z_scale)
+        self._fuzzy = FuzzyGainModifier(params, n_grid) if params.fuzzy else None
+        self.reset()
+
+    def reset(self) -> None:
+        """W_hat := 0; the gain filter restarts from the raw value at the next step."""
+        self.W = np.zeros((int(self.params.n_neurons), 4))
+        self.c1 = float(self.params.c1_nominal)
+        self.c2 = float(self.params.c2_nominal)
+        self._first = True
+
+    def get_state(self) -> dict:
+        """Copies of W_hat (l, 4), the filter states c1, c2 and the first-step flag."""
+        return {"W": self.W.copy(), "c1": self.c1, "c2": self.c2, "first_step": self._first}
+
+    def set_state(self, state: dict) -> None:
+        """Restore a state from ``get_state`` bit for bit (W is copied)."""
+        try:
+            W = np.array(state["W"], dtype=float)
+            c1, c2, first = float(state["c1"]), float(state["c2"]), bool(state["first_step"])
+        except KeyError as exc:
+            raise InputError(f"FnnBsmcController state lacks {exc.args[0]!r}") from None
+        if W.shape != self.W.shape:
+            raise InputError(f"state W must have shape {self.W.shape}, got {W.shape}")
+        self.W, self.c1, self.c2, self._first = W, c1, c2, first
+
+    def _update_gains(self, h: float, e: float, ed: float) -> None:
+        if self._fuzzy is None:
+            return
+        c1_raw, c2_raw = self._fuzzy.gains(e, ed)
+        T = self.params.fuzzy_time_constant
+        if self._first or T == 0.0:
+            self.c1, self.c2 = c1_raw, c2_raw
+        else:
+            a = 1.0 - math.exp(-h / T)
+            self.c1 += a * (c1_raw - self.c1)
+            self.c2 += a * (c2_raw - self.c2)
+
+    def step(self, t: float, h: float, q, qd, q_ref, qd_ref, qdd_ref) -> ControllerOutput:
+        """Torque at t_k from W_hat_k and the filtered gains, then W_hat_k -> W_hat_(k+1)."""
+        x = validate_inputs(t, h, q, qd, q_ref, qd_ref, qdd_ref)
+        q, qd, q_ref, qd_ref, qdd_ref = x
+        p = self.params
+        self._update_gains(h, q[0] - q_ref[0], qd[0] - qd_ref[0])
+        self._first = False
+        c1, c2 = self.c1, self.c2
+        Z = np.concatenate((q, qd, qdd_ref))
+        H = rbf_activations(Z, self._centres, self._z_c, self._z_s, p.eta)
+        K_hat = H @ self.W                                            # W_hat' H, eq. (22)
+        robot = p.robot
+        M = dynamics.mass_matrix(q, robot)
+        Mdot = dynamics.mass_matrix_derivative(q, qd, robot) if p.mdot_term else None
+        tau, s = bsmc_torque(q, qd, q_ref, qd_ref, qdd_ref, K_hat, c1, c2, self._lam, p.sigma,
+                             M, Mdot, p.switching, p.boundary_layer, p.mdot_term)
+        # Rebinding (not +=) keeps arrays handed out by get_state untouched.
+        self.W = self.W + h * weight_derivative(self.W, H, s, p.gamma, p.delta)
+        return ControllerOutput(tau, s, c1, c2)
