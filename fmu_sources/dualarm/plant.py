@@ -27,8 +27,9 @@ from .dynamics import _solve, constants
 from .errors import DivergenceError, InputError, ParameterError
 
 #: A (sub)step counts as grasped when it starts at t >= t_g - GRASP_TIME_TOL [s]. Communication
-#: points computed in floating point can land a hair below t_g (1999 * 0.001 + 0.001 =
-#: 1.9999999999999998); 1e-9 s is far above such rounding (~1e-15 t) and far below any step.
+#: points computed in floating point can land a hair below t_g (a clock accumulated by t += h
+#: reaches 1.9999999999998905 after 2000 steps of 0.001; k h + h and k h_ns / 1e9 can be off by
+#: an ulp); 1e-9 s is far above such rounding (~1e-13 s) and far below any step size.
 GRASP_TIME_TOL = 1e-9
 
 _STATE_VECTORS = ("q", "qd", "qdd", "F", "slip_margin")
