@@ -1,0 +1,20 @@
+"""BsmcController.fmu: backstepping sliding-mode control, eq. (21) with M-dot z2 (MODEL.md 7).
+
+K-hat is the nominal model (its parameters are the plant's names). The gain parameters are
+``c1_nominal`` and ``c2_nominal``: FMI forbids a parameter and an output of one name, and the
+outputs ``c1``, ``c2`` report the gains in force. Interface and sampling: dualarm_fmi.controller.
+"""
+
+from dualarm.bsmc import BsmcController as _Controller
+from dualarm.params import BsmcParams
+from dualarm_fmi.controller import ControllerSlave
+
+
+class BsmcController(ControllerSlave):
+    """BSMC with the nominal model as K-hat; tau computed in doStep(t, h), held over the step."""
+
+    description = ("Backstepping sliding-mode controller (BSMC) of the dual-arm robot, "
+                   "nominal-model compensation; parameters c1_nominal, c2_nominal are the "
+                   "gains c1, c2 (outputs c1, c2 report the gains in force)")
+    params_class = BsmcParams
+    controller_class = _Controller
