@@ -123,19 +123,21 @@ def validate_inputs(t: float, h: float, q, qd, q_ref, qd_ref, qdd_ref) -> np.nda
     """
     if not (math.isfinite(t) and math.isfinite(h) and h > 0.0):
         if not math.isfinite(t):
-            raise InputError(f"t={t!r} is not finite")
-        raise InputError(f"step size h={h!r} is invalid: must be finite and > 0")
+            raise InputError(f"t={float(t)!r} is not finite")
+        raise InputError(f"step size h={float(h)!r} is invalid: must be finite and > 0")
     try:
         x = np.array((q, qd, q_ref, qd_ref, qdd_ref), dtype=float)
-    except (ValueError, TypeError) as exc:
-        raise InputError(f"controller inputs must be 4-vectors of numbers: {exc}") from None
-    if x.shape != (5, 4):
+    except (ValueError, TypeError):
+        x = None
+    if x is None or x.shape != (5, 4):
         for name, v in zip(INPUT_NAMES, (q, qd, q_ref, qd_ref, qdd_ref)):
             if np.shape(v) != (4,):
                 raise InputError(f"{name} must have shape (4,), got {np.shape(v)}")
+        raise InputError("controller inputs must be 4-vectors of numbers")
     if not np.isfinite(x).all():
         row, col = np.argwhere(~np.isfinite(x))[0]
-        raise InputError(f"{INPUT_NAMES[row]}[{col + 1}]={x[row, col]!r} is not finite")
+        value = float(x[row, col])
+        raise InputError(f"{INPUT_NAMES[row]}[{col + 1}]={value!r} is not finite")
     return x
 
 
