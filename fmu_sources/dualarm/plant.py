@@ -220,15 +220,15 @@ class RobotPlant:
     def get_state(self) -> dict:
         """Everything that determines the future and the outputs, as copies.
 
-        Keys: q, qd, qdd (also the Newton warm start), F (4,); slip_margin (2,);
-        t (float); grasped (bool).
+        Keys: q, qd, qdd (also the Newton warm start), F (4,); slip_margin (2,); t (float,
+        the time of the outputs; ``grasped`` follows from it).
         """
         return {"q": self.q, "qd": self.qd, "qdd": self.qdd, "F": self.F,
-                "slip_margin": self.slip_margin, "t": self._t, "grasped": self._grasped}
+                "slip_margin": self.slip_margin, "t": self._t}
 
     def set_state(self, state: dict) -> None:
         """Restore a ``get_state`` result bit for bit."""
-        missing = [k for k in (*_STATE_VECTORS, "t", "grasped") if k not in state]
+        missing = [k for k in (*_STATE_VECTORS, "t") if k not in state]
         if missing:
             raise InputError(f"plant state lacks {missing}")
         values = {}
@@ -240,4 +240,5 @@ class RobotPlant:
             values[k] = v
         self._q, self._qd, self._qdd = values["q"], values["qd"], values["qdd"]
         self._F, self._slip = values["F"], values["slip_margin"]
-        self._t, self._grasped = float(state["t"]), bool(state["grasped"])
+        self._t = float(state["t"])
+        self._grasped = self._t >= self.params.t_grasp - GRASP_TIME_TOL
