@@ -96,7 +96,7 @@ class RobotParams:
     max_joint_speed: float = _num(50.0, "joint speed beyond which the run is reported as "
                                   "diverged", "rad/s", "positive")
     paper_literal: bool = field(default=False, metadata=_p(
-        "paper-literal dynamics: m12 = m34 = 0, Coriolis without the factor 2, friction "
+        "paper-literal dynamics: m12 = m21 = 0, Coriolis without the factor 2, friction "
         "counted twice (off: the corrected model)"))
 
     def __post_init__(self) -> None:
