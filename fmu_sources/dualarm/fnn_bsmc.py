@@ -2,7 +2,8 @@
 
 Law, eq. (26) in the corrected form of ``bsmc`` (M-dot z2 included unless ``mdot_term`` is off)::
 
-    tau = -( s (z1' z2) / (s's + sigma) + c2 sw(s) + lam z1_dot + f_hat(Z) + M_dot z2 - M alpha_dot )
+    tau = -( s (z1' z2) / (s's + sigma) + c2 sw(s) + lam z1_dot + f_hat(Z) + M_dot z2
+             - M alpha_dot )
 
 with f_hat(Z) = W_hat' H(Z) (eqs 22-25, see ``rbf``), Z = [q; qd; qdd_ref], W_hat(0) = 0, and the
 adaptation, eq. (30) with sigma-modification::
