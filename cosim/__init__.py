@@ -1,0 +1,177 @@
+"""cosim: the fmpy co-simulation master of the dual-arm FMUs.
+
+    result = cosim.run(case=2, controller="fnn-bsmc", stop_time=8.0, step_size=1e-3)
+    result["plant.q[1]"], result.time, result.metrics, result.status
+
+Layers: ``system`` (the plain-data description and its checks against the model descriptions),
+``master`` (the stepping loop on fmpy's FMU2Slave), ``results`` (table, CSV, metrics),
+``plots``, ``cli``. The master knows FMUs, variables and connections only; the robot lives in the
+FMUs.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import sys
+import time as _time
+from pathlib import Path
+from typing import Any, Mapping
+
+from .master import ALGORITHMS, CLOCKS, CosimError, simulate, validate_run_options
+from .results import Result, run_metrics
+from .system import (ConfigurationError, Connection, Instance, MissingFmuError, System,
+                     check_system, default_system, parameter_value)
+
+__all__ = ["run", "compare", "run_system", "simulate", "default_system", "System", "Instance",
+           "Connection", "Result", "CosimError", "ConfigurationError", "MissingFmuError",
+           "ALGORITHMS", "CONTROLLER_CHOICES"]
+
+logging.getLogger(__name__).addHandler(logging.NullHandler())
+_log = logging.getLogger(__name__)
+
+CONTROLLER_CHOICES = ("fnn-bsmc", "bsmc")
+
+
+def _progress_printer(label: str):
+    """Progress for runs longer than about 2 s of wall time: a bar on a TTY, else lines."""
+    tty = sys.stderr.isatty()
+
+    def report(fraction: float, t: float, wall: float) -> None:
+        if wall / fraction < 2.0:  # projected run shorter than ~2 s: stay silent
+            return
+        if tty:
+            bar = "#" * round(20 * fraction)
+            end = "\n" if fraction >= 1.0 else ""
+            sys.stderr.write(f"\r{label} [{bar:<20}] {fraction:4.0%} t={t:.3f} s "
+                             f"{wall:.1f} s wall{end}")
+            sys.stderr.flush()
+        else:
+            print(f"{label}: {fraction:.0%} (t={t:.3f} s, {wall:.1f} s wall)", flush=True)
+    return report
+
+
+def run_system(system: System, stop_time: float = 8.0, step_size: float = 1e-3,
+               algorithm: str = "gauss-seidel", out: str | Path | None = None,
+               quiet: bool = True, clock: str = "step-count", t_grasp: float | None = None,
+               label: str = "cosim", plots: bool = True) -> Result:
+    """Simulate any ``System``, add metrics, and write the files to ``out`` (None: no files).
+
+    On a failure during the run the partial result is written (with its status) and the
+    ``CosimError`` is re-raised; ``error.result`` holds the rows so far.
+    """
+    if out is not None:
+        out = prepare_out(out)
+    if t_grasp is None:
+        try:
+            t_grasp = float(parameter_value(system, "plant", "t_grasp"))
+        except ConfigurationError:
+            t_grasp = None
+    progress = None if quiet else _progress_printer(label)
+    error = None
+    try:
+        result = simulate(system, stop_time, step_size, algorithm, clock=clock,
+                          progress=progress)
+    except CosimError as err:
+        error, result = err, err.result
+    result.metrics = run_metrics(result, t_grasp)
+    n = len(result) - 1
+    if result.wall_time_s and n > 0:
+        result.metrics["wall_time_per_step_us"] = 1e6 * result.wall_time_s / n
+    result.metrics.update(algorithm=algorithm, step_size=step_size, stop_time=stop_time,
+                          clock=clock)
+    result.info = {"system": system.to_dict(), "t_grasp": t_grasp}
+    result.error = error
+    if out is not None:
+        write_outputs(result, system, out, plots=plots)
+    if error is not None:
+        raise error
+    return result
+
+
+def prepare_out(out: str | Path) -> Path:
+    """Create the output folder and check it is writable (ConfigurationError otherwise)."""
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".cosim_write_test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise ConfigurationError(f"cannot write to output folder {str(out)!r}: "
+                                 f"{exc.strerror or exc}") from None
+    return out
+
+
+def write_outputs(result: Result, system: System | None, out: Path, plots: bool = True) -> list:
+    """result.csv, metrics.json and the PNG plots of one run."""
+    files = [result.write_csv(out / "result.csv"), result.write_metrics(out / "metrics.json")]
+    if plots and len(result) >= 2:
+        from .plots import obstacle_point, write_run_plots
+        files += write_run_plots(result, out, obstacle_point(system))
+    return files
+
+
+def _check_common(case: Any, stop_time: float, step_size: float, algorithm: str) -> None:
+    if isinstance(case, bool) or case not in (1, 2):
+        raise ConfigurationError(f"case={case!r} is invalid: expected 1 or 2")
+    validate_run_options(stop_time, step_size, algorithm)
+
+
+def run(case: int = 2, controller: str | Path = "fnn-bsmc", stop_time: float = 8.0,
+        step_size: float = 1e-3, algorithm: str = "gauss-seidel",
+        overrides: Mapping[str, Any] | None = None, out: str | Path | None = None,
+        fmu_dir: str | Path | None = None, quiet: bool = True,
+        clock: str = "step-count") -> Result:
+    """Run the interface's system (INTERFACE.md) and return its ``Result``.
+
+    Parameters mirror ``python -m cosim run``: case 1 or 2; controller 'fnn-bsmc', 'bsmc' or a
+    path to a controller FMU; stop_time and step_size [s] (a whole number of steps); algorithm
+    'gauss-seidel' or 'jacobi'; overrides {"plant.m[1]": 1.2}; out: folder for result.csv,
+    metrics.json and plots (None: no files); fmu_dir: the built FMUs (default build/fmus).
+
+    Raises ConfigurationError (a ValueError) for invalid options, MissingFmuError when the FMUs
+    are not built, CosimError (a RuntimeError, with ``.result``) on a failure during the run.
+    """
+    _check_common(case, stop_time, step_size, algorithm)
+    system = default_system(case, controller, fmu_dir, overrides)
+    result = run_system(system, stop_time, step_size, algorithm, out=out, quiet=quiet,
+                        clock=clock, label=f"case {case} {Path(str(controller)).stem}")
+    result.metrics.update(case=case, controller=str(controller))
+    if out is not None:
+        result.write_metrics(Path(out) / "metrics.json")
+    return result
+
+
+def compare(case: int = 2, controllers: tuple = CONTROLLER_CHOICES, stop_time: float = 8.0,
+            step_size: float = 1e-3, algorithm: str = "gauss-seidel",
+            overrides: Mapping[str, Any] | None = None, out: str | Path | None = None,
+            fmu_dir: str | Path | None = None, quiet: bool = True) -> dict:
+    """Run each controller on the same scenario; return {controller: Result}.
+
+    Unlike ``run``, a failed run does not raise: its partial Result has ``status`` != "ok"
+    and ``.error`` set, and the other runs still happen. With ``out``, each run's files go to
+    ``out/<controller>/``, the overlay plots and ``compare.md`` to ``out``.
+    """
+    _check_common(case, stop_time, step_size, algorithm)
+    systems = {str(c): default_system(case, c, fmu_dir, overrides) for c in controllers}
+    if out is not None:
+        out = prepare_out(out)
+    results = {}
+    for label, system in systems.items():
+        name = Path(label).stem if label.lower().endswith(".fmu") else label
+        sub = None if out is None else out / name
+        try:
+            results[name] = run_system(system, stop_time, step_size, algorithm, out=sub,
+                                       quiet=quiet, label=f"case {case} {name}")
+        except CosimError as err:
+            results[name] = err.result
+        results[name].metrics.update(case=case, controller=label)
+        if sub is not None:
+            results[name].write_metrics(sub / "metrics.json")
+    if out is not None:
+        from .plots import obstacle_point, write_compare_plots
+        from .report import compare_table
+        (out / "compare.md").write_text(compare_table(results, case))
+        write_compare_plots(results, out, obstacle_point(next(iter(systems.values()))))
+    return results

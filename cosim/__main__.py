@@ -1,0 +1,5 @@
+"""``python -m cosim``: see cosim.cli."""
+
+from .cli import entry
+
+entry()

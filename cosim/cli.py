@@ -1,0 +1,153 @@
+"""Command line: ``python -m cosim run`` and ``python -m cosim compare`` (INTERFACE.md).
+
+Exit status: 0 ok; 1 a failure during the run (one line naming instance, time and reason; the
+rows so far and metrics.json are still written); 2 a bad option, value, variable name, output
+folder or missing FMUs (one line naming it). No traceback unless --debug.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import os
+import sys
+from pathlib import Path
+
+from .master import ALGORITHMS
+from .system import DEFAULT_FMU_DIR, ConfigurationError, MissingFmuError
+
+
+class UsageError(Exception):
+    """A bad command line; exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line instead of argparse's usage dump
+        raise UsageError(message)
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be finite and > 0")
+    return value
+
+
+def _assignment(text: str) -> tuple:
+    name, eq, value = text.partition("=")
+    if not eq or "." not in name or not value.strip():
+        raise argparse.ArgumentTypeError(f"{text!r} is not of the form INSTANCE.VARIABLE=VALUE")
+    return name.strip(), value.strip()
+
+
+def _case(text: str) -> int:
+    if text not in ("1", "2"):
+        raise argparse.ArgumentTypeError(f"{text!r} is not 1 or 2")
+    return int(text)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="python -m cosim",
+                     description="Co-simulate the dual-arm FMUs with the fmpy master.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for name, text in (("run", "run one controller"),
+                       ("compare", "run both controllers and compare")):
+        p = sub.add_parser(name, help=text, description=text)
+        p.add_argument("--case", type=_case, default=2, help="scenario 1 or 2 (default 2)")
+        if name == "run":
+            p.add_argument("--controller", default="fnn-bsmc",
+                           help="fnn-bsmc, bsmc or PATH.fmu (default fnn-bsmc)")
+        p.add_argument("--stop-time", type=_positive, default=8.0, help="[s] (default 8)")
+        p.add_argument("--step-size", type=_positive, default=1e-3, help="[s] (default 1e-3)")
+        p.add_argument("--algorithm", choices=ALGORITHMS, default="gauss-seidel")
+        p.add_argument("--clock", choices=("step-count", "libcosim"), default="step-count",
+                       help="t_k = k h (default) or libcosim's integer-nanosecond clock")
+        p.add_argument("--set", type=_assignment, action="append", default=[],
+                       metavar="INSTANCE.VARIABLE=VALUE", help="parameter value (repeatable)")
+        p.add_argument("--out", type=Path, default=Path("results"),
+                       help="output folder (default results/)")
+        p.add_argument("--fmu-dir", type=Path, default=DEFAULT_FMU_DIR,
+                       help=f"folder of the built FMUs (default {DEFAULT_FMU_DIR})")
+        p.add_argument("--debug", action="store_true", help="FMU logs and tracebacks")
+        p.add_argument("--quiet", action="store_true", help="no progress or summary")
+    return parser
+
+
+def _summary(result, out: Path) -> str:
+    m = result.metrics
+    parts = [f"status {result.status}"]
+    if "max_abs_error" in m:
+        parts.append("max |e| " + " ".join(f"{v:.3g}" for v in m["max_abs_error"]) + " rad")
+    if m.get("wall_time_s"):
+        parts.append(f"{m['wall_time_s']:.2f} s wall (x{m['real_time_factor']:.2f} real time)")
+    return f"{out}: " + ", ".join(parts)
+
+
+def _execute(args) -> int:
+    import cosim
+
+    overrides = dict(args.set)
+    if args.command == "run":
+        result = cosim.run(case=args.case, controller=args.controller,
+                           stop_time=args.stop_time, step_size=args.step_size,
+                           algorithm=args.algorithm, overrides=overrides, out=args.out,
+                           fmu_dir=args.fmu_dir, quiet=args.quiet, clock=args.clock)
+        if not args.quiet:
+            print(_summary(result, args.out))
+        return 0
+    results = cosim.compare(case=args.case, stop_time=args.stop_time,
+                            step_size=args.step_size, algorithm=args.algorithm,
+                            overrides=overrides, out=args.out, fmu_dir=args.fmu_dir,
+                            quiet=args.quiet)
+    failed = [r for r in results.values() if not r.ok]
+    if not args.quiet:
+        for name, r in results.items():
+            print(_summary(r, args.out / name))
+        print(f"{args.out / 'compare.md'}")
+    if failed:
+        raise failed[0].error
+    return 0
+
+
+def main(argv: list | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    debug = "--debug" in argv
+    logging.basicConfig(level=logging.DEBUG if debug else logging.CRITICAL + 1,
+                        format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    from .master import CosimError
+
+    try:
+        args = build_parser().parse_args(argv)
+        return _execute(args)
+    except UsageError as exc:
+        return _fail(2, f"error: {exc}", debug)
+    except MissingFmuError as exc:
+        return _fail(2, f"error: {exc}{'' if 'build_fmus' in str(exc) else ' (run python build_fmus.py)'}",
+                     debug)
+    except ConfigurationError as exc:
+        return _fail(2, f"error: {exc}", debug)
+    except CosimError as exc:
+        return _fail(1, f"failed: {exc}", debug)
+    except KeyboardInterrupt:
+        return _fail(130, "interrupted", debug)
+
+
+def _fail(code: int, line: str, debug: bool) -> int:
+    if debug:
+        import traceback
+        traceback.print_exc()
+    sys.stderr.write("python -m cosim: " + " ".join(line.split()) + "\n")
+    return code
+
+
+def entry() -> None:
+    """Exit without the interpreter's final cleanup: a pythonfmu FMU that raised can leave the
+    shared interpreter in a state whose final garbage collection crashes now and then."""
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)

@@ -1,0 +1,34 @@
+"""Test double: a PD controller with the controller interface (tau from the inputs at t_k)."""
+
+from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
+
+
+class DblPdController(Fmi2Slave):
+    author = "cosim tests"
+    description = "tau = qdd_ref + kp (q_ref - q) + kd (qd_ref - qd), per joint"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.kp = 100.0
+        self.kd = 20.0
+        for name in ("q", "qd", "q_ref", "qd_ref", "qdd_ref", "tau"):
+            setattr(self, name, [0.0] * 4)
+        for name in ("q", "qd", "q_ref", "qd_ref", "qdd_ref"):
+            for i in range(4):
+                self.register_variable(Real(
+                    f"{name}[{i + 1}]", causality=Fmi2Causality.input, description=f"{name} [1]",
+                    getter=lambda n=name, i=i: getattr(self, n)[i],
+                    setter=lambda v, n=name, i=i: getattr(self, n).__setitem__(i, v)))
+        for i in range(4):
+            self.register_variable(Real(
+                f"tau[{i + 1}]", causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
+                description="joint torque [N m]", getter=lambda i=i: self.tau[i]))
+        for name in ("kp", "kd"):
+            self.register_variable(Real(name, causality=Fmi2Causality.parameter,
+                                        variability=Fmi2Variability.tunable,
+                                        description=f"{name} gain"))
+
+    def do_step(self, current_time, step_size):
+        self.tau = [self.qdd_ref[i] + self.kp * (self.q_ref[i] - self.q[i])
+                    + self.kd * (self.qd_ref[i] - self.qd[i]) for i in range(4)]
+        return True
