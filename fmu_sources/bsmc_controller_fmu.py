@@ -7,7 +7,10 @@ outputs ``c1``, ``c2`` report the gains in force. Interface and sampling: dualar
 
 from dualarm.bsmc import BsmcController as _Controller
 from dualarm.params import BsmcParams
+from dualarm_fmi import keep_namespace
 from dualarm_fmi.controller import ControllerSlave
+
+keep_namespace(globals())   # pythonfmu 0.7 instantiation bug: see dualarm_fmi.slave
 
 
 class BsmcController(ControllerSlave):

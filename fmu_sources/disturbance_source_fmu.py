@@ -6,7 +6,9 @@ initialization their values at the start time (docs/design.md, sampling semantic
 
 from dualarm.disturbance import DisturbanceSource as _Source
 from dualarm.params import DisturbanceParams, from_flat
-from dualarm_fmi import DualArmSlave
+from dualarm_fmi import DualArmSlave, keep_namespace
+
+keep_namespace(globals())   # pythonfmu 0.7 instantiation bug: see dualarm_fmi.slave
 
 
 class DisturbanceSource(DualArmSlave):

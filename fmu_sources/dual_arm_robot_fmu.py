@@ -8,8 +8,10 @@ parameter here: the ``load_mass`` input (start = nominal) is the load mass in fo
 
 from dualarm.params import RobotParams, from_flat
 from dualarm.plant import RobotPlant
-from dualarm_fmi import DualArmSlave
+from dualarm_fmi import DualArmSlave, keep_namespace
 from pythonfmu import Integer
+
+keep_namespace(globals())   # pythonfmu 0.7 instantiation bug: see dualarm_fmi.slave
 
 _NOMINAL = RobotParams()
 

@@ -8,7 +8,10 @@ modifier is off): FMI forbids a parameter and an output of one name, and the out
 
 from dualarm.fnn_bsmc import FnnBsmcController as _Controller
 from dualarm.params import FnnBsmcParams
+from dualarm_fmi import keep_namespace
 from dualarm_fmi.controller import ControllerSlave
+
+keep_namespace(globals())   # pythonfmu 0.7 instantiation bug: see dualarm_fmi.slave
 
 
 class FnnBsmcController(ControllerSlave):

@@ -6,7 +6,9 @@ initialization the reference at the start time (docs/design.md, sampling semanti
 
 from dualarm.params import TrajectoryParams, from_flat
 from dualarm.trajectory import Reference
-from dualarm_fmi import DualArmSlave
+from dualarm_fmi import DualArmSlave, keep_namespace
+
+keep_namespace(globals())   # pythonfmu 0.7 instantiation bug: see dualarm_fmi.slave
 
 
 class TrajectoryGenerator(DualArmSlave):

@@ -5,6 +5,6 @@ builds the frozen parameters at exitInitializationMode, checks communication poi
 and restores the complete FMU state; ``state_codec`` serialises that state exactly.
 """
 
-from .slave import DualArmSlave, FmiUsageError, flat_parameter_names
+from .slave import DualArmSlave, FmiUsageError, flat_parameter_names, keep_namespace
 
-__all__ = ["DualArmSlave", "FmiUsageError", "flat_parameter_names"]
+__all__ = ["DualArmSlave", "FmiUsageError", "flat_parameter_names", "keep_namespace"]

@@ -17,11 +17,22 @@ and ``h`` must be positive, else the call fails with both values in the message.
 
 Failures raise: pythonfmu turns an exception into fmi2Fatal (the only failure status it can
 return besides fmi2Discard) and writes its text to the host's logger when logging is on.
+
+pythonfmu 0.7's C++ error path (``handle_py_exception``) releases its references to the model
+class, the instance and the instance's log queue, keeps the pointers, and releases them again
+in fmi2FreeInstance (or fmi2Reset). One failed call therefore over-releases three objects: the
+log list is freed while the instance still holds it and the next garbage collection crashes
+the host (seen here as a segfault in pytest after a test of a failing doStep). Every FMI entry
+point is therefore wrapped by :func:`_fmi_entry`, which takes one extra reference to those three
+objects just before the exception leaves Python. If a later pythonfmu fixes its error path,
+this costs three small leaked objects per failed instance, never a crash.
 """
 
 from __future__ import annotations
 
 import copy
+import ctypes
+import functools
 import math
 from typing import Any, Iterable
 
@@ -33,11 +44,39 @@ from dualarm.params import flat_variables
 
 from . import state_codec
 
-__all__ = ["DualArmSlave", "FmiUsageError", "flat_parameter_names"]
+__all__ = ["DualArmSlave", "FmiUsageError", "flat_parameter_names", "keep_namespace"]
 
 
 class FmiUsageError(ValueError):
     """The host called the FMU out of order or with an invalid communication point."""
+
+
+def keep_namespace(namespace: dict) -> None:
+    """Call as ``keep_namespace(globals())`` at the top level of every wrapper script.
+
+    pythonfmu 0.7's fmi2Instantiate (``findClass``) re-executes the script with the module's
+    ``__dict__`` as globals and then releases that dict although it only borrowed it: each
+    instantiation takes one reference too many, and after a few instances the wrapper module's
+    namespace is freed under the running code (segfault on the next instantiation). The
+    re-execution runs this call, so each instantiation adds exactly the reference it will lose
+    (plus one harmless extra reference from the first import).
+    """
+    ctypes.pythonapi.Py_IncRef(ctypes.py_object(namespace))
+
+
+def _fmi_entry(method):
+    """Wrap an FMI entry point: on an exception, pre-pay pythonfmu's extra releases (above)."""
+
+    @functools.wraps(method)
+    def entry(self, *args):
+        try:
+            return method(self, *args)
+        except BaseException:
+            for obj in (type(self), self, self.log_queue):
+                ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
+            raise
+
+    return entry
 
 
 def _with_unit(description: str) -> str:
@@ -159,12 +198,14 @@ class DualArmSlave(Fmi2Slave):
 
     # --- FMI calls ------------------------------------------------------------------------
 
+    @_fmi_entry
     def setup_experiment(self, start_time: float, stop_time: float | None = None,
                          tolerance: float | None = None) -> None:
         if not math.isfinite(start_time):
             raise FmiUsageError(f"start time {start_time!r} is not finite")
         self.t0 = float(start_time)
 
+    @_fmi_entry
     def exit_initialization_mode(self) -> None:
         self.build(dict(self.flat))
         self.start(self.t0)
@@ -172,6 +213,7 @@ class DualArmSlave(Fmi2Slave):
         self.h_last = None
         self.initialized = True
 
+    @_fmi_entry
     def do_step(self, current_time: float, step_size: float) -> bool:
         self.check_communication_point(current_time, step_size)
         self.advance(current_time, step_size)
@@ -199,8 +241,33 @@ class DualArmSlave(Fmi2Slave):
             raise FmiUsageError(f"doStep: expected currentCommunicationPoint = {expected!r} s "
                                 f"but was {t!r} s (step size {h!r} s)")
 
+    @_fmi_entry
+    def set_real(self, vrs, values):
+        super().set_real(vrs, values)
+
+    @_fmi_entry
+    def set_integer(self, vrs, values):
+        super().set_integer(vrs, values)
+
+    @_fmi_entry
+    def set_boolean(self, vrs, values):
+        super().set_boolean(vrs, values)
+
+    @_fmi_entry
+    def set_string(self, vrs, values):
+        super().set_string(vrs, values)
+
+    @_fmi_entry
+    def enter_initialization_mode(self):
+        super().enter_initialization_mode()
+
+    @_fmi_entry
+    def terminate(self):
+        super().terminate()
+
     # --- FMU state (fmi2GetFMUstate / SetFMUstate / (De)SerializeFMUstate) ---------------
 
+    @_fmi_entry
     def _get_fmu_state(self) -> dict:
         return {
             "model": type(self).__name__,
@@ -212,7 +279,10 @@ class DualArmSlave(Fmi2Slave):
             "object": copy.deepcopy(self.object_state()) if self.initialized else None,
         }
 
+    @_fmi_entry
     def _set_fmu_state(self, state: dict) -> None:
+        if "invalid" in state:
+            raise state_codec.StateFormatError(state["invalid"])
         if state.get("model") != type(self).__name__:
             raise state_codec.StateFormatError(
                 f"FMU state belongs to model {state.get('model')!r}, not {type(self).__name__!r}")
@@ -238,5 +308,10 @@ class DualArmSlave(Fmi2Slave):
 
     @staticmethod
     def _fmu_state_from_bytes(data: bytes) -> dict:
-        return state_codec.from_bytes(data)
+        # Called on the class: an exception here would hit pythonfmu's error path without an
+        # instance to protect (module docstring), so bad bytes fail in _set_fmu_state instead.
+        try:
+            return state_codec.from_bytes(data)
+        except state_codec.StateFormatError as exc:
+            return {"invalid": str(exc)}
 

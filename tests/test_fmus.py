@@ -1,0 +1,568 @@
+"""The built FMUs through fmpy: archive layout, validation, the public interface, isolation of the
+bundled code, failures reported to the host's log, instance independence, reset and FMU state.
+
+The FMUs are built once per session (``fmu_paths`` in conftest.py). "Bit for bit" below means
+exact float equality: the sliding-mode loop amplifies any last-bit difference (FMI_NOTES.md), so
+a looser tolerance would hide a state that is not fully saved or an instance leaking into another.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import math
+import os
+import re
+import subprocess
+import sys
+import textwrap
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+fmpy = pytest.importorskip("fmpy")
+from fmpy import extract, read_model_description  # noqa: E402
+from fmpy.fmi1 import FMICallException  # noqa: E402
+from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE,  # noqa: E402
+                       fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
+                       fmi2CallbackLoggerTYPE, free)
+from fmpy.logging import addLoggerProxy  # noqa: E402
+from fmpy.validation import validate_fmu  # noqa: E402
+
+from dualarm.params import (BsmcParams, DisturbanceParams, FnnBsmcParams,  # noqa: E402
+                            RobotParams, TrajectoryParams, flat_variables)
+
+REPO = Path(__file__).resolve().parents[1]
+
+SCRIPTS = {
+    "DualArmRobot": "dual_arm_robot_fmu.py",
+    "TrajectoryGenerator": "trajectory_generator_fmu.py",
+    "BsmcController": "bsmc_controller_fmu.py",
+    "FnnBsmcController": "fnn_bsmc_controller_fmu.py",
+    "DisturbanceSource": "disturbance_source_fmu.py",
+}
+
+V4 = lambda name: [f"{name}[{i}]" for i in range(1, 5)]  # noqa: E731
+_CONTROLLER_INPUTS = V4("q") + V4("qd") + V4("q_ref") + V4("qd_ref") + V4("qdd_ref")
+_CONTROLLER_OUTPUTS = V4("tau") + V4("s") + ["c1", "c2"]
+_UNUSED_BY_CONTROLLER = set(V4("q0") + V4("qd0") + ["max_joint_speed"])
+
+#: INTERFACE.md: inputs, outputs, and the parameters (flat names of the parameter sets).
+INTERFACE = {
+    "DualArmRobot": (
+        V4("tau") + V4("tau_dist") + ["load_mass"],
+        V4("q") + V4("qd") + V4("qdd") + ["x_load", "y_load"] + V4("F") + ["slip_margin[1]",
+                                                                           "slip_margin[2]"],
+        [v.name for v in flat_variables(RobotParams()) if v.name != "load_mass"]
+        + ["n_substeps"]),
+    "TrajectoryGenerator": (
+        [], V4("q_ref") + V4("qd_ref") + V4("qdd_ref") + ["x_load_ref", "y_load_ref"],
+        [v.name for v in flat_variables(TrajectoryParams())]),
+    "BsmcController": (
+        _CONTROLLER_INPUTS, _CONTROLLER_OUTPUTS,
+        [v.name for v in flat_variables(BsmcParams()) if v.name not in _UNUSED_BY_CONTROLLER]),
+    "FnnBsmcController": (
+        _CONTROLLER_INPUTS, _CONTROLLER_OUTPUTS,
+        [v.name for v in flat_variables(FnnBsmcParams())
+         if v.name not in _UNUSED_BY_CONTROLLER]),
+    "DisturbanceSource": (
+        [], V4("tau_dist") + ["load_mass"], [v.name for v in flat_variables(DisturbanceParams())]),
+}
+
+H = 1e-3
+
+
+# --- helpers ------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="session")
+def unzipped(fmu_paths, tmp_path_factory) -> dict:
+    """{name: (extracted folder, model description)} of the built FMUs."""
+    root = tmp_path_factory.mktemp("unzipped")
+    return {name: (extract(str(path), str(root / name)), read_model_description(str(path)))
+            for name, path in fmu_paths.items()}
+
+
+def _need(fmu_paths, *names):
+    missing = [n for n in names if n not in fmu_paths]
+    if missing:
+        pytest.skip(f"not built yet (math module missing): {', '.join(missing)}")
+
+
+class Instance:
+    """One FMU instance through fmpy's FMU2Slave, logging on, messages collected."""
+
+    def __init__(self, unzipped: dict, name: str, instance_name: str = "x") -> None:
+        folder, md = unzipped[name]
+        self.messages: list[str] = []
+        self._callbacks = fmi2CallbackFunctions()   # kept alive as long as the instance
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(ctypes.byref(self._callbacks))
+        self.variables = {v.name: v for v in md.modelVariables}
+        self.slave = FMU2Slave(guid=md.guid, unzipDirectory=folder, instanceName=instance_name,
+                               modelIdentifier=md.coSimulation.modelIdentifier)
+        self.slave.instantiate(callbacks=self._callbacks, loggingOn=True)
+        self.outputs = [n for n, v in self.variables.items() if v.causality == "output"]
+        self._out_vrs = [self.variables[n].valueReference for n in self.outputs]
+
+    def _log(self, component, instance, status, category, message) -> None:
+        self.messages.append(message.decode("utf-8", "replace"))
+
+    @property
+    def log(self) -> str:
+        return "\n".join(self.messages)
+
+    def set(self, values: dict) -> None:
+        for name, value in values.items():
+            v = self.variables[name]
+            setter = {"Real": self.slave.setReal, "Integer": self.slave.setInteger,
+                      "Boolean": self.slave.setBoolean}[v.type]
+            setter([v.valueReference], [value])
+
+    def get(self, names) -> list:
+        return self.slave.getReal([self.variables[n].valueReference for n in names])
+
+    def get_outputs(self) -> list:
+        return self.slave.getReal(self._out_vrs)
+
+    def initialize(self, params: dict | None = None, t0: float = 0.0) -> None:
+        self.slave.setupExperiment(startTime=t0)
+        self.slave.enterInitializationMode()
+        self.set(params or {})
+        self.slave.exitInitializationMode()
+
+    def free(self) -> None:
+        self.slave.terminate()
+        self.slave.freeInstance()
+
+
+def _open_loop_plant_run(inst: Instance, n_steps: int) -> list:
+    """Drive the plant with a fixed torque pattern; return the outputs at every point."""
+    rows = [inst.get_outputs()]
+    for k in range(n_steps):
+        t = k * H
+        inst.set({f"tau[{j + 1}]": 0.4 * math.sin(3.0 * t + j) for j in range(4)})
+        inst.slave.doStep(t, H)
+        rows.append(inst.get_outputs())
+    return rows
+
+
+def _controller_inputs(t: float) -> dict:
+    """A smooth synthetic measurement and reference (the controller's inputs at t)."""
+    values = {}
+    for j in range(4):
+        values[f"q[{j + 1}]"] = 0.5 + 0.1 * math.sin(2.0 * t + j)
+        values[f"qd[{j + 1}]"] = 0.2 * math.cos(2.0 * t + j)
+        values[f"q_ref[{j + 1}]"] = 0.5 + 0.1 * math.sin(2.0 * t + j + 0.3)
+        values[f"qd_ref[{j + 1}]"] = 0.2 * math.cos(2.0 * t + j + 0.3)
+        values[f"qdd_ref[{j + 1}]"] = -0.4 * math.sin(2.0 * t + j + 0.3)
+    return values
+
+
+def _controller_run(inst: Instance, n_steps: int) -> list:
+    rows = []
+    for k in range(n_steps):
+        t = k * H
+        inst.set(_controller_inputs(t))
+        inst.slave.doStep(t, H)
+        rows.append(inst.get_outputs())
+    return rows
+
+
+# --- archive, validation, interface -------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", list(SCRIPTS))
+def test_zip_layout(fmu_paths, name):
+    _need(fmu_paths, name)
+    with zipfile.ZipFile(fmu_paths[name]) as zf:
+        files = set(zf.namelist())
+    for required in ("modelDescription.xml", f"binaries/linux64/{name}.so",
+                     f"resources/{SCRIPTS[name]}", "resources/dualarm/__init__.py",
+                     "resources/dualarm/params.py", "resources/dualarm_fmi/__init__.py",
+                     "resources/dualarm_fmi/slave.py", "resources/dualarm_fmi/state_codec.py"):
+        assert required in files, required
+    assert not [f for f in files if "__pycache__" in f or f.endswith(".pyc")]
+    # Only the packages, never the wrappers' folder: no other FMU's script inside.
+    others = {f"resources/{s}" for n, s in SCRIPTS.items() if n != name}
+    assert not files & others
+
+
+@pytest.mark.parametrize("name", list(SCRIPTS))
+def test_validate_fmu_clean(fmu_paths, name):
+    _need(fmu_paths, name)
+    assert validate_fmu(str(fmu_paths[name])) == []
+
+
+@pytest.mark.parametrize("name", list(SCRIPTS))
+def test_interface_variables(unzipped, fmu_paths, name):
+    _need(fmu_paths, name)
+    _, md = unzipped[name]
+    assert md.coSimulation.modelIdentifier == name
+    assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+    by_name = {v.name: v for v in md.modelVariables}
+    inputs, outputs, parameters = INTERFACE[name]
+    for names, causality in ((inputs, "input"), (outputs, "output"),
+                             (parameters, "parameter")):
+        for n in names:
+            assert n in by_name, f"{name}: {n} missing"
+            assert by_name[n].causality == causality, n
+    assert set(by_name) == set(inputs) | set(outputs) | set(parameters)
+    for v in md.modelVariables:
+        assert re.search(r"\[[^\]]+\]$", v.description or ""), \
+            f"{name}.{v.name}: no unit in {v.description!r}"
+        if v.causality == "parameter":
+            assert v.variability == "fixed", v.name
+    if name == "DualArmRobot":
+        assert float(by_name["load_mass"].start) == RobotParams().load_mass
+
+
+# --- the bundled code runs alone ----------------------------------------------------------
+
+_ISOLATED_RUN = textwrap.dedent("""
+    import json, math, sys
+    from pathlib import Path
+    try:
+        import dualarm  # must not be importable: the FMU has to bring its own
+        print(json.dumps({"error": "dualarm importable from " + dualarm.__file__}))
+        sys.exit(0)
+    except ImportError:
+        pass
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    fmu, folder = sys.argv[1], sys.argv[2]
+    md = read_model_description(fmu)
+    extract(fmu, folder)
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=folder, instanceName="alone",
+                      modelIdentifier=md.coSimulation.modelIdentifier)
+    slave.instantiate()
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    slave.exitInitializationMode()
+    vrs = [v.valueReference for v in md.modelVariables if v.causality == "output"]
+    for k in range(200):
+        slave.doStep(k * 1e-3, 1e-3)
+    values = slave.getReal(vrs)
+    slave.terminate()
+    slave.freeInstance()
+    print(json.dumps({"finite": all(math.isfinite(v) for v in values),
+                      "dualarm": sys.modules["dualarm"].__file__,
+                      "dualarm_fmi": sys.modules["dualarm_fmi"].__file__,
+                      "sys_path": [str(Path(p or ".").resolve()) for p in sys.path]}))
+""")
+
+
+@pytest.mark.parametrize("name", list(SCRIPTS))
+def test_runs_alone_from_its_own_resources(fmu_paths, name, tmp_path):
+    """The FMU runs in a fresh interpreter that cannot see the source tree.
+
+    The venv has the project installed in editable mode: a ``.pth`` file in site-packages
+    installs a finder that maps ``dualarm`` to fmu_sources/. A plain PYTHONPATH would not help
+    (site-packages is on sys.path anyway), and ``python -I`` ignores PYTHONPATH altogether. So
+    run ``python -S``: no site module, hence no .pth processing and no editable finder, with
+    PYTHONPATH = numpy's parent folder only, which brings numpy and fmpy (the host's part) and
+    nothing of the project. The script first proves that ``dualarm`` is not importable, then
+    that the modules the FMU loaded come from its extracted resources/.
+    """
+    _need(fmu_paths, name)
+    site_packages = str(Path(np.__file__).resolve().parents[1])
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
+    env["PYTHONPATH"] = site_packages
+    folder = tmp_path / "extracted"
+    proc = subprocess.run([sys.executable, "-S", "-c", _ISOLATED_RUN,
+                           str(fmu_paths[name]), str(folder)],
+                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert "error" not in result, result["error"]
+    assert result["finite"]
+    resources = (folder / "resources").resolve()
+    for module in ("dualarm", "dualarm_fmi"):
+        assert Path(result[module]).resolve().is_relative_to(resources), result[module]
+    for entry in result["sys_path"]:
+        assert Path(entry) not in (REPO, REPO / "fmu_sources"), entry
+
+
+# --- failures reach the host's log --------------------------------------------------------
+
+
+@pytest.mark.parametrize("name, variable, value, expected", [
+    ("DualArmRobot", "m[1]", -1.0, "m[1]=-1.0"),
+    ("DualArmRobot", "m[1]", float("nan"), "m[1]=nan"),
+    ("DualArmRobot", "n_substeps", 0, "n_substeps=0"),
+    ("FnnBsmcController", "n_neurons", 0, "n_neurons=0"),
+    ("TrajectoryGenerator", "r_m", -0.3, "r_m=-0.3"),
+    ("DisturbanceSource", "scenario", 3, "scenario=3"),
+])
+def test_bad_parameter_fails_exit_initialization(unzipped, fmu_paths, name, variable, value,
+                                                 expected):
+    _need(fmu_paths, name)
+    inst = Instance(unzipped, name)
+    inst.slave.setupExperiment(startTime=0.0)
+    inst.slave.enterInitializationMode()
+    inst.set({variable: value})
+    with pytest.raises(FMICallException, match="fmi2ExitInitializationMode"):
+        inst.slave.exitInitializationMode()
+    assert expected in inst.log, inst.log
+    inst.slave.freeInstance()
+
+
+@pytest.mark.parametrize("name, variable", [
+    ("DualArmRobot", "tau[2]"), ("DualArmRobot", "tau_dist[4]"), ("DualArmRobot", "load_mass"),
+    ("BsmcController", "q[3]"), ("FnnBsmcController", "qd_ref[1]"),
+])
+def test_non_finite_input_fails_do_step(unzipped, fmu_paths, name, variable):
+    _need(fmu_paths, name)
+    inst = Instance(unzipped, name)
+    inst.initialize()
+    inst.slave.doStep(0.0, H)
+    inst.set({variable: float("nan")})
+    with pytest.raises(FMICallException, match="fmi2DoStep"):
+        inst.slave.doStep(H, H)
+    assert f"{variable}=nan" in inst.log, inst.log
+    inst.slave.freeInstance()
+
+
+@pytest.mark.parametrize("name", ["DualArmRobot", "TrajectoryGenerator"])
+@pytest.mark.parametrize("t, h, expected", [
+    (0.5, H, ("0.001", "0.5")),          # not the point where the previous step ended
+    (H, 0.0, ("0.001", "h=0.0")),
+    (H, -H, ("0.001", "h=-0.001")),
+])
+def test_wrong_communication_point_fails(unzipped, fmu_paths, name, t, h, expected):
+    _need(fmu_paths, name)
+    inst = Instance(unzipped, name)
+    inst.initialize()
+    inst.slave.doStep(0.0, H)
+    with pytest.raises(FMICallException, match="fmi2DoStep"):
+        inst.slave.doStep(t, h)
+    for text in expected:
+        assert text in inst.log, inst.log
+    inst.slave.freeInstance()
+
+
+def test_fixed_parameter_rejected_after_initialization(unzipped, fmu_paths):
+    _need(fmu_paths, "DualArmRobot")
+    inst = Instance(unzipped, "DualArmRobot")
+    inst.initialize()
+    with pytest.raises(FMICallException):
+        inst.set({"m[1]": 2.0})
+    assert "m[1]" in inst.log
+    inst.slave.freeInstance()
+
+
+# --- semantics at the start time and per step ---------------------------------------------
+
+
+def test_start_outputs_and_source_sampling(unzipped, fmu_paths):
+    """Plant publishes q0 after initialization; the trajectory after doStep(t, h) publishes
+    the reference at the float t + h; the controller publishes tau = 0 until its first step."""
+    _need(fmu_paths, "DualArmRobot", "TrajectoryGenerator", "BsmcController")
+    from dualarm.trajectory import Reference
+
+    plant = Instance(unzipped, "DualArmRobot")
+    plant.initialize()
+    assert plant.get(V4("q")) == list(RobotParams().q0)
+    plant.free()
+
+    traj = Instance(unzipped, "TrajectoryGenerator")
+    traj.initialize({"phi": 0.6})
+    ref = Reference(TrajectoryParams(phi=0.6))
+    assert traj.get(V4("q_ref")) == ref.evaluate(0.0).q_ref.tolist()
+    t = 0.0
+    for k in range(3):
+        t = k * 0.7
+        traj.slave.doStep(t, 0.7)
+    assert traj.get(V4("qd_ref")) == ref.evaluate(t + 0.7).qd_ref.tolist()
+    traj.free()
+
+    ctrl = Instance(unzipped, "BsmcController")
+    ctrl.initialize()
+    assert ctrl.get(V4("tau") + V4("s") + ["c1", "c2"]) == [0.0] * 8 + [10.0, 3.0]
+    ctrl.set(_controller_inputs(0.0))
+    ctrl.slave.doStep(0.0, H)
+    assert any(v != 0.0 for v in ctrl.get(V4("tau")))
+    ctrl.free()
+
+
+# --- independence, reset, FMU state -------------------------------------------------------
+
+
+def test_two_plant_instances_are_independent(unzipped, fmu_paths):
+    _need(fmu_paths, "DualArmRobot")
+    runs = {}
+    for m1 in (1.0, 1.3):
+        inst = Instance(unzipped, "DualArmRobot", f"alone{m1}")
+        inst.initialize({"m[1]": m1, "t_grasp": 0.05})
+        runs[m1] = _open_loop_plant_run(inst, 200)
+        inst.free()
+    assert runs[1.0] != runs[1.3]
+    a = Instance(unzipped, "DualArmRobot", "a")
+    b = Instance(unzipped, "DualArmRobot", "b")
+    a.initialize({"m[1]": 1.0, "t_grasp": 0.05})
+    b.initialize({"m[1]": 1.3, "t_grasp": 0.05})
+    rows = {1.0: [a.get_outputs()], 1.3: [b.get_outputs()]}
+    for k in range(200):   # interleaved: any shared state would show
+        t = k * H
+        for inst, m1 in ((a, 1.0), (b, 1.3)):
+            inst.set({f"tau[{j + 1}]": 0.4 * math.sin(3.0 * t + j) for j in range(4)})
+            inst.slave.doStep(t, H)
+            rows[m1].append(inst.get_outputs())
+    assert rows == runs
+    a.free()
+    b.free()
+
+
+def test_two_fnn_controller_instances_are_independent(unzipped, fmu_paths):
+    _need(fmu_paths, "FnnBsmcController")
+    runs = {}
+    for gamma in (100.0, 300.0):
+        inst = Instance(unzipped, "FnnBsmcController")
+        inst.initialize({"gamma": gamma})
+        runs[gamma] = _controller_run(inst, 200)
+        inst.free()
+    assert runs[100.0] != runs[300.0]
+    a = Instance(unzipped, "FnnBsmcController", "a")
+    b = Instance(unzipped, "FnnBsmcController", "b")
+    a.initialize({"gamma": 100.0})
+    b.initialize({"gamma": 300.0})
+    rows = {100.0: [], 300.0: []}
+    for k in range(200):
+        t = k * H
+        for inst, gamma in ((a, 100.0), (b, 300.0)):
+            inst.set(_controller_inputs(t))
+            inst.slave.doStep(t, H)
+            rows[gamma].append(inst.get_outputs())
+    assert rows == runs
+    a.free()
+    b.free()
+
+
+@pytest.mark.parametrize("name", ["DualArmRobot", "FnnBsmcController"])
+def test_reset_and_reinitialize_reproduce(unzipped, fmu_paths, name):
+    _need(fmu_paths, name)
+    run = _open_loop_plant_run if name == "DualArmRobot" else _controller_run
+    params = {"m[2]": 1.1, "t_grasp": 0.05} if name == "DualArmRobot" else {"eta": 2.5}
+    inst = Instance(unzipped, name)
+    inst.initialize(params)
+    first = run(inst, 200)
+    inst.slave.reset()
+    inst.initialize(params)
+    assert run(inst, 200) == first
+    inst.free()
+
+
+class ClosedLoop:
+    """Plant + FNN-BSMC + trajectory + disturbance (case 2), Gauss-Seidel as in design.md:
+    controller, then plant, then the sources, at t_k = k h."""
+
+    CONNECTIONS = (("trajectory", "controller", ("q_ref", "qd_ref", "qdd_ref")),
+                   ("plant", "controller", ("q", "qd")),
+                   ("controller", "plant", ("tau",)),
+                   ("disturbance", "plant", ("tau_dist", "load_mass")))
+    ORDER = ("controller", "plant", "trajectory", "disturbance")
+
+    def __init__(self, unzipped):
+        self.fmus = {"plant": Instance(unzipped, "DualArmRobot", "plant"),
+                     "controller": Instance(unzipped, "FnnBsmcController", "controller"),
+                     "trajectory": Instance(unzipped, "TrajectoryGenerator", "trajectory"),
+                     "disturbance": Instance(unzipped, "DisturbanceSource", "disturbance")}
+        for inst in self.fmus.values():
+            inst.initialize()
+
+    def _inputs_of(self, target):
+        for source, dest, names in self.CONNECTIONS:
+            if dest == target:
+                src = self.fmus[source]
+                for n in names:
+                    variables = [n] if n == "load_mass" else V4(n)
+                    values = src.get(variables)
+                    self.fmus[dest].set(dict(zip(variables, values)))
+
+    def run(self, k_start, k_stop):
+        for k in range(k_start, k_stop):
+            for name in self.ORDER:
+                self._inputs_of(name)
+                self.fmus[name].slave.doStep(k * H, H)
+
+    def snapshot(self):
+        return {name: inst.get_outputs() for name, inst in self.fmus.items()}
+
+    def free(self):
+        for inst in self.fmus.values():
+            inst.free()
+
+
+def test_fmu_state_get_set_and_serialize_reproduce(unzipped, fmu_paths):
+    """Save at t = 3 s (after the grasp: load forces and adapted weights matter), run to 5 s,
+    restore, re-run to 5 s: identical to the last bit, via get/set and via (de)serialise."""
+    _need(fmu_paths, "DualArmRobot", "FnnBsmcController", "TrajectoryGenerator",
+          "DisturbanceSource")
+    k3, k5 = round(3.0 / H), round(5.0 / H)
+    loop = ClosedLoop(unzipped)
+    loop.run(0, k3)
+    states = {n: inst.slave.getFMUstate() for n, inst in loop.fmus.items()}
+    blobs = {n: inst.slave.serializeFMUstate(states[n]) for n, inst in loop.fmus.items()}
+    at_3 = loop.snapshot()
+    loop.run(k3, k5)
+    at_5 = loop.snapshot()
+    assert at_5 != at_3
+
+    for n, inst in loop.fmus.items():
+        inst.slave.setFMUstate(states[n])
+    assert loop.snapshot() == at_3
+    loop.run(k3, k5)
+    assert loop.snapshot() == at_5
+
+    # Deserialise into fresh, uninitialised instances: the bytes carry everything.
+    fresh = ClosedLoop.__new__(ClosedLoop)
+    fresh.fmus = {n: Instance(unzipped, i.slave.modelIdentifier, n)
+                  for n, i in loop.fmus.items()}
+    for n, inst in fresh.fmus.items():
+        inst.slave.setFMUstate(inst.slave.deSerializeFMUstate(blobs[n]))
+    assert fresh.snapshot() == at_3
+    fresh.run(k3, k5)
+    assert fresh.snapshot() == at_5
+    for n, inst in loop.fmus.items():
+        inst.slave.freeFMUstate(states[n])
+    loop.free()
+    fresh.free()
+
+
+def test_state_of_another_model_is_rejected(unzipped, fmu_paths):
+    _need(fmu_paths, "DualArmRobot", "TrajectoryGenerator")
+    plant = Instance(unzipped, "DualArmRobot")
+    plant.initialize()
+    blob = plant.slave.serializeFMUstate(plant.slave.getFMUstate())
+    traj = Instance(unzipped, "TrajectoryGenerator")
+    with pytest.raises(FMICallException):
+        traj.slave.setFMUstate(traj.slave.deSerializeFMUstate(blob))
+    assert "DualArmRobot" in traj.log
+    plant.free()
+    traj.slave.freeInstance()
+
+
+# --- pythonfmu 0.7 reference-count bugs (worked around in dualarm_fmi.slave) ---------------
+
+
+def test_many_instantiations_and_failures_in_one_process(unzipped, fmu_paths):
+    """Each fmi2Instantiate over-releases the wrapper module's namespace and each failed call
+    over-releases the instance: without the workarounds this segfaults within a few rounds."""
+    import gc
+
+    _need(fmu_paths, "BsmcController")
+    for k in range(25):
+        inst = Instance(unzipped, "BsmcController")
+        inst.initialize()
+        inst.slave.doStep(0.0, H)
+        if k % 2:
+            with pytest.raises(FMICallException):
+                inst.slave.doStep(0.5, H)
+            inst.slave.freeInstance()
+        else:
+            inst.free()
+        gc.collect()
