@@ -1,5 +1,5 @@
 """``python -m cosim``: see cosim.cli."""
 
-from .cli import entry
+from .cli import main
 
-entry()
+raise SystemExit(main())

@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import logging
 import math
-import os
 import sys
 from pathlib import Path
 
@@ -142,12 +141,3 @@ def _fail(code: int, line: str, debug: bool) -> int:
         traceback.print_exc()
     sys.stderr.write("python -m cosim: " + " ".join(line.split()) + "\n")
     return code
-
-
-def entry() -> None:
-    """Exit without the interpreter's final cleanup: a pythonfmu FMU that raised can leave the
-    shared interpreter in a state whose final garbage collection crashes now and then."""
-    code = main()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(code)

@@ -140,18 +140,9 @@ class _Slave:
         self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir,
                              modelIdentifier=md.coSimulation.modelIdentifier,
                              instanceName=self.name)
-        self._callbacks = fmi2CallbackFunctions()
-        self._logger = fmi2CallbackLoggerTYPE(self._on_log)
-        self._callbacks.logger = self._logger
-        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        _LIVE[self.name] = self
         try:
-            from fmpy.logging import addLoggerProxy
-            addLoggerProxy(ctypes.byref(self._callbacks))
-        except Exception as exc:  # pragma: no cover - platform without fmpy's proxy library
-            _log.debug("no fmpy logger proxy: %s", exc)
-        try:
-            self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+            self.fmu.instantiate(callbacks=_callbacks(), loggingOn=True)
         except Exception as exc:
             raise CosimError(self.name, "instantiate", start, self.reason(exc)) from None
         self.component = self.fmu.component
@@ -232,6 +223,41 @@ class _Slave:
         except Exception as exc:
             _log.debug("%s.freeInstance: %s", self.name, exc)
         self.component = None
+        if _LIVE.get(self.name) is self:
+            del _LIVE[self.name]
+
+
+# --- the FMU logger ---------------------------------------------------------------------------
+# fmpy's native logger proxy (which formats the variadic message) keeps ONE Python callback for
+# the whole process, the last one registered; so there is one callback struct, never freed, and
+# it dispatches on the instance name to the live slave of that name.
+_LIVE: dict = {}
+_CALLBACKS: list = []
+
+
+def _dispatch_log(env, instance_name, status, category, message) -> None:
+    name = instance_name.decode("utf-8", "replace") if instance_name else "?"
+    slave = _LIVE.get(name)
+    if slave is not None:
+        slave._on_log(env, instance_name, status, category, message)
+    else:
+        text = message.decode("utf-8", "replace") if message else ""
+        logging.getLogger(f"cosim.{name}").debug("%s", text)
+
+
+def _callbacks() -> fmi2CallbackFunctions:
+    if not _CALLBACKS:
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(_dispatch_log)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        try:
+            from fmpy.logging import addLoggerProxy
+            addLoggerProxy(ctypes.byref(cb))
+        except Exception as exc:  # pragma: no cover - platform without fmpy's proxy library
+            _log.debug("no fmpy logger proxy: %s", exc)
+        _CALLBACKS.append(cb)
+    return _CALLBACKS[0]
 
 
 def _last_line(text: str) -> str:

@@ -136,8 +136,10 @@ def run_metrics(result: Result, t_grasp: float | None = None,
         kwargs = {"band": SETTLING_BAND if band is None else band}
         if t_grasp is not None:
             kwargs["t_grasp"] = float(t_grasp)
-        metrics.update(tracking_metrics(result.time, result.vector(Q), result.vector(Q_REF),
-                                        result.vector(TAU), slip, **kwargs))
+        with np.errstate(all="ignore"):  # a diverged run's huge values: no stderr noise
+            metrics.update(tracking_metrics(result.time, result.vector(Q),
+                                            result.vector(Q_REF), result.vector(TAU), slip,
+                                            **kwargs))
     wall = result.wall_time_s
     simulated = float(result.time[-1] - result.time[0]) if len(result) else 0.0
     metrics["wall_time_s"] = wall

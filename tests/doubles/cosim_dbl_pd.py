@@ -11,6 +11,7 @@ class DblPdController(Fmi2Slave):
         super().__init__(**kwargs)
         self.kp = 100.0
         self.kd = 20.0
+        self.fail_time = 1e9
         for name in ("q", "qd", "q_ref", "qd_ref", "qdd_ref", "tau"):
             setattr(self, name, [0.0] * 4)
         for name in ("q", "qd", "q_ref", "qd_ref", "qdd_ref"):
@@ -23,12 +24,14 @@ class DblPdController(Fmi2Slave):
             self.register_variable(Real(
                 f"tau[{i + 1}]", causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
                 description="joint torque [N m]", getter=lambda i=i: self.tau[i]))
-        for name in ("kp", "kd"):
+        for name in ("kp", "kd", "fail_time"):
             self.register_variable(Real(name, causality=Fmi2Causality.parameter,
                                         variability=Fmi2Variability.tunable,
                                         description=f"{name} gain"))
 
     def do_step(self, current_time, step_size):
+        if current_time >= self.fail_time - 1e-12:
+            raise RuntimeError(f"deliberate failure of the PD double at t={current_time:.3f}")
         self.tau = [self.qdd_ref[i] + self.kp * (self.q_ref[i] - self.q[i])
                     + self.kd * (self.qd_ref[i] - self.qd[i]) for i in range(4)]
         return True
