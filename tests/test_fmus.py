@@ -32,7 +32,8 @@ from fmpy.logging import addLoggerProxy  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 
 from dualarm.params import (BsmcParams, DisturbanceParams, FnnBsmcParams,  # noqa: E402
-                            RobotParams, TrajectoryParams, flat_variables)
+                            RobotParams, TrajectoryParams, flat_variables,
+                            to_flat)
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -219,6 +220,24 @@ def test_interface_variables(unzipped, fmu_paths, name):
             assert v.variability == "fixed", v.name
     if name == "DualArmRobot":
         assert float(by_name["load_mass"].start) == RobotParams().load_mass
+
+
+_DEFAULTS = {"DualArmRobot": RobotParams(), "TrajectoryGenerator": TrajectoryParams(),
+             "BsmcController": BsmcParams(), "FnnBsmcController": FnnBsmcParams(),
+             "DisturbanceSource": DisturbanceParams()}
+
+
+@pytest.mark.parametrize("name", list(SCRIPTS))
+def test_parameter_start_values_are_the_exact_defaults(unzipped, fmu_paths, name):
+    """A host that copies XML start values into the FMU must run the defaults bit for bit."""
+    _need(fmu_paths, name)
+    _, md = unzipped[name]
+    defaults = to_flat(_DEFAULTS[name])
+    for v in md.modelVariables:
+        if v.causality == "parameter" and v.name in defaults:
+            start = {"Real": float, "Integer": int, "Boolean": lambda x: x in ("true", True)}[
+                v.type](v.start)
+            assert start == defaults[v.name], v.name
 
 
 # --- the bundled code runs alone ----------------------------------------------------------

@@ -37,8 +37,11 @@ import math
 from typing import Any, Iterable
 
 import numpy as np
+from xml.etree.ElementTree import Element, SubElement
+
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer
-from pythonfmu import Real
+from pythonfmu import Real as _PythonfmuReal
+from pythonfmu.variables import ScalarVariable
 
 from dualarm.params import flat_variables
 
@@ -49,6 +52,21 @@ __all__ = ["DualArmSlave", "FmiUsageError", "flat_parameter_names", "keep_namesp
 
 class FmiUsageError(ValueError):
     """The host called the FMU out of order or with an invalid communication point."""
+
+
+class Real(_PythonfmuReal):
+    """A Real whose start value in modelDescription.xml round-trips exactly.
+
+    pythonfmu writes ``f"{start:.16g}"``, which is not always the same double (pi/2 becomes
+    1.570796326794897); a host that sets parameters from the XML start values would then run
+    with other numbers than the defaults. ``repr`` is the shortest exact form.
+    """
+
+    def to_xml(self) -> Element:
+        parent = ScalarVariable.to_xml(self)
+        attrib = {} if self.start is None else {"start": repr(float(self.start))}
+        SubElement(parent, "Real", attrib)
+        return parent
 
 
 def keep_namespace(namespace: dict) -> None:
