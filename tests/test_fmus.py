@@ -585,3 +585,50 @@ def test_many_instantiations_and_failures_in_one_process(unzipped, fmu_paths):
         else:
             inst.free()
         gc.collect()
+
+
+def test_start_time_other_than_zero(unzipped, fmu_paths):
+    """t0 comes from setupExperiment: outputs at t0, first doStep expected at t0."""
+    _need(fmu_paths, "TrajectoryGenerator")
+    from dualarm.trajectory import Reference
+
+    inst = Instance(unzipped, "TrajectoryGenerator")
+    inst.initialize(t0=1.25)
+    assert inst.get(V4("q_ref")) == Reference(TrajectoryParams()).evaluate(1.25).q_ref.tolist()
+    with pytest.raises(FMICallException):
+        inst.slave.doStep(0.0, H)
+    assert "1.25" in inst.log
+    inst.slave.freeInstance()
+
+
+def test_closed_loop_runs_in_libcosim(fmu_paths):
+    """libcosim (an independent FMI engine, Jacobi on its integer-nanosecond clock) runs the
+    four FMUs of case 2 for 0.5 s; its communication points pass the FMUs' check."""
+    libcosim = pytest.importorskip("libcosimpy.CosimExecution")
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    _need(fmu_paths, "DualArmRobot", "FnnBsmcController", "TrajectoryGenerator",
+          "DisturbanceSource")
+    log_output_level(CosimLogLevel.WARNING)
+    execution = libcosim.CosimExecution.from_step_size(step_size=int(1e6))
+    observer = CosimObserver.create_last_value()
+    execution.add_observer(observer)
+    names = {"plant": "DualArmRobot", "controller": "FnnBsmcController",
+             "trajectory": "TrajectoryGenerator", "disturbance": "DisturbanceSource"}
+    index = {i: execution.add_local_slave(CosimLocalSlave(fmu_path=str(fmu_paths[n]),
+                                                          instance_name=i))
+             for i, n in names.items()}
+    refs = {i: {v.name.decode(): v.reference for v in execution.slave_variables(index[i])}
+            for i in names}
+    for source, dest, variables in ClosedLoop.CONNECTIONS:
+        for n in variables:
+            for v in ([n] if n == "load_mass" else V4(n)):
+                execution.connect_real_variables(index[source], refs[source][v], index[dest],
+                                                 refs[dest][v])
+    assert execution.simulate_until(target_time=int(0.5e9))
+    q = observer.last_real_values(index["plant"], [refs["plant"][v] for v in V4("q")])
+    q_ref = observer.last_real_values(index["trajectory"],
+                                      [refs["trajectory"][v] for v in V4("q_ref")])
+    assert max(abs(a - b) for a, b in zip(q, q_ref)) < 0.05   # converged from 0.1 rad offsets
