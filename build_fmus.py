@@ -1,6 +1,6 @@
 """Build the dual-arm robot's FMI 2.0 co-simulation FMUs with pythonfmu.
 
-    python build_fmus.py [--dest DIR] [--doc FILE.md]   (default build/fmus, relative to cwd)
+    python build_fmus.py [--dest DIR] [--doc FILE.md]   (default <repo>/build/fmus)
 
 Each FMU bundles its wrapper script (``fmu_sources/*_fmu.py``), the math package ``dualarm`` and
 the FMI glue ``dualarm_fmi`` in ``resources/``; the host needs only Python and numpy. The FMUs can
@@ -21,6 +21,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent
 SOURCES = REPO / "fmu_sources"
 PACKAGES = ("dualarm", "dualarm_fmi")
+DEFAULT_DEST = REPO / "build" / "fmus"   # fixed, whatever the cwd; a relative --dest is cwd's
 
 #: model identifier (= FMU file name) -> (wrapper script, math modules it needs)
 FMUS: dict[str, tuple[str, tuple[str, ...]]] = {
@@ -111,8 +112,8 @@ def variable_table(paths: dict[str, Path]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--dest", type=Path, default=Path("build/fmus"),
-                        help="folder for the FMUs (default: build/fmus)")
+    parser.add_argument("--dest", type=Path, default=DEFAULT_DEST,
+                        help="folder for the FMUs (default: build/fmus in the repository)")
     parser.add_argument("--doc", type=Path, default=None,
                         help="also write the Markdown table of the FMUs' variables here")
     args = parser.parse_args(argv)
