@@ -53,8 +53,14 @@ def joint_disturbance(t: float, params: DisturbanceParams) -> np.ndarray:
     if params.scenario == 1:
         return np.zeros(4)
     p = params
-    return np.array([p.amplitude[i] * math.sin(p.omega[i] * t + p.phase[i])
-                     + (p.step[i] if t >= p.step_time[i] else 0.0) for i in range(4)])
+    out = np.empty(4)
+    for i in range(4):
+        x = p.omega[i] * t + p.phase[i]
+        if not math.isfinite(x):        # math.sin(inf) would raise a bare "math domain error"
+            raise InputError(f"t={t!r} s is out of range: the phase omega[{i + 1}] t + "
+                             f"phase[{i + 1}] overflows")
+        out[i] = p.amplitude[i] * math.sin(x) + (p.step[i] if t >= p.step_time[i] else 0.0)
+    return out
 
 
 def load_mass_schedule(t: float, params: DisturbanceParams) -> float:
@@ -88,12 +94,15 @@ class DisturbanceSource:
         self.noise_phase = 2.0 * math.pi * rng.random((4, NOISE_TERMS))
         self.noise_amplitude = params.noise_std * math.sqrt(2.0 / NOISE_TERMS)
         self._omega_noise = 2.0 * math.pi * self.noise_frequency
+        self._omega_noise_max = float(self._omega_noise.max())
 
     def noise(self, t: float) -> np.ndarray:
         """The band-limited noise n(t), shape (4,) [N m] (zeros without noise)."""
         t = _check_time(t)
         if not self._noisy:
             return np.zeros(4)
+        if not math.isfinite(self._omega_noise_max * t):   # else np.sin(inf): a silent nan
+            raise InputError(f"t={t!r} s is out of range: the noise phase 2 pi f t overflows")
         return self.noise_amplitude * np.sin(self._omega_noise * t + self.noise_phase).sum(axis=1)
 
     def evaluate(self, t: float) -> tuple[np.ndarray, float]:
@@ -102,7 +111,7 @@ class DisturbanceSource:
         Raises
         ------
         InputError
-            t is not finite.
+            t is not finite, or so large (|t| > ~5e306 s) that a phase omega t overflows.
         """
         t = _check_time(t)
         tau = joint_disturbance(t, self.params)
