@@ -216,10 +216,7 @@ class _Slave:
         except Exception as exc:
             _log.debug("%s.terminate: %s", self.name, exc)
         try:
-            # fmi2FreeInstance without fmpy's freeLibrary: unloading a pythonfmu binary while
-            # the shared interpreter still holds objects it created crashes the process at exit
-            # now and then; the library stays loaded (dlopen reuses it on the next run).
-            self.fmu.fmi2FreeInstance(self.component)
+            self.fmu.freeInstance()  # fmi2FreeInstance, then unload the library
         except Exception as exc:
             _log.debug("%s.freeInstance: %s", self.name, exc)
         self.component = None
