@@ -57,8 +57,9 @@ def test_effort_and_chattering_of_a_square_wave():
     m = tracking_metrics(TIME, np.zeros((TIME.size, 4)), np.zeros((TIME.size, 4)), tau)
     # |tau| = 1 on 4000 intervals of 1 ms: effort 4 N^2 m^2 s (up to the float sum of h).
     assert m["control_effort"] == pytest.approx(4.0, rel=1e-9)
-    # 4000 jumps of 2 N m over 4 s.
-    assert m["chattering"] == pytest.approx(2000.0, rel=1e-12)
+    # Rows 1..4000 carry applied torques: 3999 jumps of 2 N m over 4 s (row 0 is the
+    # controller's output before its first step and is not counted).
+    assert m["chattering"] == pytest.approx(3999 * 2 / 4.0, rel=1e-12)
     assert m["peak_torque"] == [1.0, 0.0, 0.0, 0.0]
 
 

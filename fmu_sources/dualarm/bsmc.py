@@ -98,6 +98,9 @@ def bsmc_torque(q, qd, q_ref, qd_ref, qdd_ref, K_hat, c1: float, c2: float, lam,
         s, switching, boundary_layer) + lam * z1_dot + K_hat - M @ alpha_dot
     if mdot_term:
         u = u + Mdot @ z2
+    if not math.isfinite(float(u.sum())):
+        # Only reachable with absurd inputs (|qd| ~ 1e154 overflows qd^2): never publish NaN.
+        raise InputError(f"the control law overflows for these inputs (tau={(-u).tolist()})")
     return -u, s                                  # eq. (21)
 
 

@@ -17,7 +17,7 @@ With e = q - q_ref, per joint i:
 and for the whole robot:
 
     control_effort  = sum_k ||tau(t_k)||^2 h   (exact for the zero-order-hold torque) [N2 m2 s]
-    chattering      = sum_i sum_k |tau_i(t_k+1) - tau_i(t_k)| / T   (total variation per second,
+    chattering      = sum_i sum_(k>=1) |tau_i(t_k+1) - tau_i(t_k)| / T  (total variation per second,
                       summed over the joints)                                         [N m/s]
     min_slip_margin = min over t >= t_grasp of both hands' slip margins (None without data) [N]
 """
@@ -85,7 +85,9 @@ def tracking_metrics(time: np.ndarray, q: np.ndarray, q_ref: np.ndarray, tau: np
         iae = np.sum(0.5 * (abs_e[1:] + abs_e[:-1]) * np.diff(time)[:, None], axis=0)
     else:
         iae = np.zeros(n_joints)
-    tv = np.sum(np.abs(np.diff(tau, axis=0)), axis=0) if time.size > 1 else np.zeros(n_joints)
+    # Row 0 holds the controller's output before its first step (no torque was applied yet),
+    # so the total variation starts at row 1, like the control effort.
+    tv = np.sum(np.abs(np.diff(tau[1:], axis=0)), axis=0) if time.size > 2 else np.zeros(n_joints)
     chattering = tv / duration if duration > 0 else np.zeros(n_joints)
     min_slip = None
     if slip_margin is not None:
