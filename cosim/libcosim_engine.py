@@ -1,0 +1,167 @@
+"""The libcosim engine: run a ``System`` in libcosim (libcosimpy) through an SSP file.
+
+    result = simulate(system, stop_time=8.0, step_size=1e-3)      # a cosim.results.Result
+
+The system is written as an SSP archive (cosim.ssp.write_ssp: every parameter binding inline, the
+step in the OSP annotation) and loaded unchanged with ``CosimExecution.from_ssp_file``; libcosim
+then instantiates, initializes, connects and steps the FMUs itself. Its fixed-step algorithm is
+Jacobi on an integer-nanosecond clock: t_k = k h_ns / 1e9, doStep(t_k, t_(k+1) - t_k), every input
+taken from the outputs at t_k (the fmpy master reproduces it with algorithm="jacobi",
+clock="libcosim"; docs/design.md, FMI_NOTES).
+
+Recording uses libcosim's own time-series observer, one series per output, read back after the
+run into the fmpy master's table: column ``time`` (the observer's time points / 1e9) then
+``instance.variable`` for every output of every instance, in the same order as the fmpy engine,
+so that results, metrics and plots are shared. libcosimpy 0.0.6 drops one sample from every
+read that includes step 0 (it trims the arrays by counting step numbers equal to 0), so step 0
+is read alone (two slots, one survives) and steps 1..n in a second read.
+
+libcosimpy is imported lazily: without it, ``LibcosimUnavailable`` (a ConfigurationError) says
+``pip install .[libcosim]``.
+"""
+
+from __future__ import annotations
+
+import re
+import tempfile
+import time as _time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .master import CosimError, validate_run_options
+from .results import Result
+from .ssp import write_ssp
+from .system import ConfigurationError, System, check_system
+
+#: The one algorithm libcosim's fixed-step master has.
+ALGORITHM = "jacobi"
+_NS = 1_000_000_000
+
+
+class LibcosimUnavailable(ConfigurationError):
+    """libcosimpy is not installed."""
+
+
+def _libcosim():
+    try:
+        from libcosimpy import CosimEnums, CosimExecution, CosimLogging, CosimObserver
+        from libcosimpy._internal import get_last_error_message
+    except ImportError:
+        raise LibcosimUnavailable("the libcosim engine needs libcosimpy: "
+                                  "pip install .[libcosim]") from None
+    return CosimEnums, CosimExecution, CosimLogging, CosimObserver, get_last_error_message
+
+
+def check_algorithm(algorithm: str | None) -> str:
+    """libcosim steps Jacobi only: None or 'jacobi' pass, anything else is an error."""
+    if algorithm in (None, ALGORITHM):
+        return ALGORITHM
+    raise ConfigurationError(f"algorithm={algorithm!r} is not available with engine "
+                             f"'libcosim' (its fixed-step algorithm is jacobi)")
+
+
+def _instance_in(message: str, names: list) -> str:
+    """The instance a libcosim error message names, else 'libcosim'."""
+    for name in names:
+        if re.search(rf"\b{re.escape(name)}\b", message):
+            return name
+    return "libcosim"
+
+
+def simulate(system: System, stop_time: float, step_size: float, ssp_path: str | Path | None = None,
+             progress: Callable[[float, float, float], None] | None = None) -> Result:
+    """Run ``system`` for ``stop_time`` seconds in libcosim with the fixed step ``step_size``.
+
+    Parameters
+    ----------
+    system : instances, parameter bindings and connections (the step order is not used:
+        libcosim is Jacobi).
+    stop_time, step_size : [s]; a whole number of steps, the step a whole number of ns.
+    ssp_path : where to write the SSP file that libcosim loads (default: a temporary file).
+    progress : ``progress(fraction, t, wall_s)`` at every tenth of the run.
+
+    Returns a ``Result`` with rows 0..n as the fmpy master's. Raises ``ConfigurationError`` for
+    invalid options, ``LibcosimUnavailable`` without libcosimpy, ``CosimError`` (with
+    ``.result``, the rows up to the failure) when libcosim fails to load or to step.
+    """
+    n_steps = validate_run_options(stop_time, step_size, ALGORITHM, "libcosim")
+    enums, execution_mod, logging_mod, observer_mod, last_error = _libcosim()
+    infos = check_system(system)
+    h_ns = round(step_size * 1e9)
+    columns, series = ["time"], []
+    for inst in system.instances:
+        info = infos[inst.name]
+        for name in info.names("output"):
+            if info.variables[name].type not in ("Real", "Integer"):
+                raise ConfigurationError(f"{inst.name}.{name}: the libcosim engine records "
+                                         f"Real and Integer outputs only")
+            columns.append(f"{inst.name}.{name}")
+            series.append((inst.name, name, info.variables[name].type))
+
+    logging_mod.log_output_level(logging_mod.CosimLogLevel.WARNING)
+    with tempfile.TemporaryDirectory(prefix="cosim_libcosim_") as tmp:
+        ssp = Path(ssp_path) if ssp_path is not None else Path(tmp) / "system.ssp"
+        write_ssp(system, ssp, step_size, stop_time, name=ssp.stem)
+        wall0 = _time.perf_counter()
+        try:
+            execution = execution_mod.CosimExecution.from_ssp_file(str(ssp))
+        except AssertionError:
+            message = last_error() or "cannot load the SSP file"
+            raise CosimError(_instance_in(message, [i.name for i in system.instances]),
+                             "from_ssp_file", 0.0, message) from None
+        observer = observer_mod.CosimObserver.create_time_series()
+        execution.add_observer(observer)
+        refs = []
+        for inst_name, var_name, vtype in series:
+            index = execution.slave_index_from_instance_name(inst_name)
+            variables = {v.name.decode(): v.reference for v in execution.slave_variables(index)}
+            kind = enums.CosimVariableType.REAL if vtype == "Real" else \
+                enums.CosimVariableType.INTEGER
+            observer.start_time_series(index, variables[var_name], kind)
+            refs.append((index, variables[var_name], vtype))
+
+        error = None
+        chunks = [max(1, round(n_steps * j / 10)) for j in range(1, 11)]
+        for j, k in enumerate(dict.fromkeys(chunks)):
+            if not execution.simulate_until(k * h_ns):
+                message = last_error() or "simulate_until failed"
+                t_fail = execution.status().current_time / _NS
+                error = CosimError(_instance_in(message, [i.name for i in system.instances]),
+                                   "doStep", t_fail, message)
+                break
+            if progress is not None:
+                progress(k / n_steps, k * h_ns / _NS, _time.perf_counter() - wall0)
+        wall = _time.perf_counter() - wall0
+        n_done = execution.status().current_time // h_ns
+        data = _read_series(observer, refs, n_done, h_ns)
+        del observer, execution   # free the instances before the temporary folder goes
+    result = Result(columns, data, status="ok" if error is None else str(error),
+                    wall_time_s=wall)
+    if error is not None:
+        error.result = result
+        raise error
+    return result
+
+
+def _read_series(observer, refs: list, n_done: int, h_ns: int) -> np.ndarray:
+    """(n_done + 1, 1 + len(refs)): time, then every series, rows = steps 0..n_done."""
+    data = np.empty((n_done + 1, 1 + len(refs)))
+    data[:, 0] = [k * h_ns / _NS for k in range(n_done + 1)]
+    for col, (index, ref, vtype) in enumerate(refs, start=1):
+        read = (observer.time_series_real_samples if vtype == "Real"
+                else observer.time_series_integer_samples)
+        # Step 0 alone in two slots (libcosimpy trims one slot per step number 0), then 1..n.
+        t0, s0, v0 = read(index, ref, 0, 2)
+        times, steps, values = list(t0[:1]), list(s0[:1]), list(v0[:1])
+        if n_done:
+            t1, s1, v1 = read(index, ref, 1, n_done)
+            times += t1
+            steps += s1
+            values += v1
+        if steps != list(range(n_done + 1)) or times != [k * h_ns for k in range(n_done + 1)]:
+            raise RuntimeError(f"libcosim's time series of slave {index}, variable {ref} has "
+                               f"steps {steps[:3]}...{steps[-3:]}, expected 0..{n_done}")
+        data[:, col] = values
+    return data
