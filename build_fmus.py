@@ -1,6 +1,11 @@
 """Build the dual-arm robot's FMI 2.0 co-simulation FMUs with pythonfmu.
 
-    python build_fmus.py [--dest DIR] [--doc FILE.md]   (default <repo>/build/fmus)
+    python build_fmus.py [--dest DIR] [--ssp-dest DIR] [--no-ssp] [--doc FILE.md]
+
+FMUs go to ``--dest`` (default <repo>/build/fmus); the SSP 1.0 system files
+``case1.ssp``, ``case2.ssp`` (FNN-BSMC) and ``case1-bsmc.ssp``, ``case2-bsmc.ssp`` (the FMUs
+inside, parameters bound inline, the 1 ms step in the OSP annotation; cosim/ssp.py) go to
+``--ssp-dest`` (default: ``ssp`` next to the FMU folder, i.e. <dest>/../ssp).
 
 Each FMU bundles its wrapper script (``fmu_sources/*_fmu.py``), the math package ``dualarm`` and
 the FMI glue ``dualarm_fmi`` in ``resources/``; the host needs only Python and numpy. The FMUs can
@@ -33,6 +38,12 @@ FMUS: dict[str, tuple[str, tuple[str, ...]]] = {
 }
 
 BUILD_OPTIONS = {"canGetAndSetFMUstate": True, "canSerializeFMUstate": True}
+
+#: SSP file stem -> (case, controller); the system itself is cosim.system.default_system.
+SSP_FILES = {"case1": (1, "fnn-bsmc"), "case2": (2, "fnn-bsmc"),
+             "case1-bsmc": (1, "bsmc"), "case2-bsmc": (2, "bsmc")}
+SSP_STEP_SIZE = 1e-3   # [s], the master's default step
+SSP_STOP_TIME = 8.0    # [s], the master's default stop time
 
 
 def available() -> dict[str, Path]:
@@ -87,6 +98,24 @@ def build_all(dest: Path) -> dict[str, Path]:
     return built
 
 
+def build_ssp(fmu_dir: Path, ssp_dest: Path | None = None) -> dict[str, Path]:
+    """Write the SSP archives of SSP_FILES from the FMUs in ``fmu_dir``; return {stem: path}.
+
+    ``ssp_dest`` defaults to ``<fmu_dir>/../ssp``. Each archive is written from the one system
+    definition (cosim.system.default_system) by cosim.ssp.write_ssp.
+    """
+    if str(REPO) not in sys.path:
+        sys.path.insert(0, str(REPO))
+    from cosim.ssp import write_ssp
+    from cosim.system import default_system
+
+    fmu_dir = Path(fmu_dir).resolve()
+    ssp_dest = fmu_dir.parent / "ssp" if ssp_dest is None else Path(ssp_dest)
+    return {stem: write_ssp(default_system(case, controller, fmu_dir),
+                            ssp_dest / f"{stem}.ssp", SSP_STEP_SIZE, SSP_STOP_TIME)
+            for stem, (case, controller) in SSP_FILES.items()}
+
+
 def variable_table(paths: dict[str, Path]) -> str:
     """Markdown: per FMU, its inputs, outputs and parameters with start values and units,
     read from the built model descriptions (the descriptions carry the units)."""
@@ -114,6 +143,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dest", type=Path, default=DEFAULT_DEST,
                         help="folder for the FMUs (default: build/fmus in the repository)")
+    parser.add_argument("--ssp-dest", type=Path, default=None,
+                        help="folder for the SSP files (default: ssp next to the FMU folder)")
+    parser.add_argument("--no-ssp", action="store_true", help="build the FMUs only")
     parser.add_argument("--doc", type=Path, default=None,
                         help="also write the Markdown table of the FMUs' variables here")
     args = parser.parse_args(argv)
@@ -121,6 +153,9 @@ def main(argv: list[str] | None = None) -> int:
     built = build_all(args.dest)
     for name, path in built.items():
         print(f"built {name}: {path}")
+    if not args.no_ssp and not missing:
+        for name, path in build_ssp(args.dest, args.ssp_dest).items():
+            print(f"wrote {name}: {path}")
     if args.doc is not None:
         args.doc.write_text(variable_table(built) + "\n", encoding="utf-8")
         print(f"wrote {args.doc}")
