@@ -18,6 +18,7 @@ import time as _time
 from pathlib import Path
 from typing import Any, Mapping
 
+from .libcosim_engine import ENGINES, resolve_algorithm
 from .master import ALGORITHMS, CLOCKS, CosimError, simulate, validate_run_options
 from .results import Result, run_metrics
 from .system import (ConfigurationError, Connection, Instance, MissingFmuError, System,
@@ -25,7 +26,7 @@ from .system import (ConfigurationError, Connection, Instance, MissingFmuError, 
 
 __all__ = ["run", "compare", "run_system", "simulate", "default_system", "System", "Instance",
            "Connection", "Result", "CosimError", "ConfigurationError", "MissingFmuError",
-           "ALGORITHMS", "CONTROLLER_CHOICES"]
+           "ALGORITHMS", "CONTROLLER_CHOICES", "ENGINES"]
 
 logging.getLogger(__name__).addHandler(logging.NullHandler())
 _log = logging.getLogger(__name__)
@@ -52,14 +53,20 @@ def _progress_printer(label: str):
 
 
 def run_system(system: System, stop_time: float = 8.0, step_size: float = 1e-3,
-               algorithm: str = "gauss-seidel", out: str | Path | None = None,
+               algorithm: str | None = None, out: str | Path | None = None,
                quiet: bool = True, clock: str = "step-count", t_grasp: float | None = None,
-               label: str = "cosim", plots: bool = True) -> Result:
+               label: str = "cosim", plots: bool = True, engine: str = "fmpy") -> Result:
     """Simulate any ``System``, add metrics, and write the files to ``out`` (None: no files).
 
+    ``engine`` 'fmpy' (this package's master) or 'libcosim' (cosim.libcosim_engine: the system
+    as an SSP file, run by libcosim, Jacobi on its nanosecond clock; with ``out`` the SSP is kept
+    as ``out/system.ssp``). ``algorithm`` None is the engine's default (gauss-seidel for fmpy).
     On a failure during the run the partial result is written (with its status) and the
     ``CosimError`` is re-raised; ``error.result`` holds the rows so far.
     """
+    algorithm = resolve_algorithm(engine, algorithm)
+    if engine == "libcosim":
+        clock = "libcosim"
     if out is not None:
         out = prepare_out(out)
     if t_grasp is None:
@@ -70,8 +77,13 @@ def run_system(system: System, stop_time: float = 8.0, step_size: float = 1e-3,
     progress = None if quiet else _progress_printer(label)
     error = None
     try:
-        result = simulate(system, stop_time, step_size, algorithm, clock=clock,
-                          progress=progress)
+        if engine == "libcosim":
+            from .libcosim_engine import simulate as simulate_libcosim
+            result = simulate_libcosim(system, stop_time, step_size, progress=progress,
+                                       ssp_path=None if out is None else out / "system.ssp")
+        else:
+            result = simulate(system, stop_time, step_size, algorithm, clock=clock,
+                              progress=progress)
     except CosimError as err:
         error, result = err, err.result
     result.metrics = run_metrics(result, t_grasp)
@@ -79,7 +91,7 @@ def run_system(system: System, stop_time: float = 8.0, step_size: float = 1e-3,
     if result.wall_time_s and n > 0:
         result.metrics["wall_time_per_step_us"] = 1e6 * result.wall_time_s / n
     result.metrics.update(algorithm=algorithm, step_size=step_size, stop_time=stop_time,
-                          clock=clock)
+                          clock=clock, engine=engine)
     result.info = {"system": system.to_dict(), "t_grasp": t_grasp}
     result.error = error
     if out is not None:
@@ -112,31 +124,37 @@ def write_outputs(result: Result, system: System | None, out: Path, plots: bool 
     return files
 
 
-def _check_common(case: Any, stop_time: float, step_size: float, algorithm: str) -> None:
+def _check_common(case: Any, stop_time: float, step_size: float, algorithm: str | None,
+                  engine: str = "fmpy") -> str:
     if isinstance(case, bool) or case not in (1, 2):
         raise ConfigurationError(f"case={case!r} is invalid: expected 1 or 2")
+    algorithm = resolve_algorithm(engine, algorithm)
     validate_run_options(stop_time, step_size, algorithm)
+    return algorithm
 
 
 def run(case: int = 2, controller: str | Path = "fnn-bsmc", stop_time: float = 8.0,
-        step_size: float = 1e-3, algorithm: str = "gauss-seidel",
+        step_size: float = 1e-3, algorithm: str | None = None,
         overrides: Mapping[str, Any] | None = None, out: str | Path | None = None,
         fmu_dir: str | Path | None = None, quiet: bool = True,
-        clock: str = "step-count") -> Result:
+        clock: str = "step-count", engine: str = "fmpy") -> Result:
     """Run the interface's system (INTERFACE.md) and return its ``Result``.
 
     Parameters mirror ``python -m cosim run``: case 1 or 2; controller 'fnn-bsmc', 'bsmc' or a
     path to a controller FMU; stop_time and step_size [s] (a whole number of steps); algorithm
-    'gauss-seidel' or 'jacobi'; overrides {"plant.m[1]": 1.2}; out: folder for result.csv,
+    'gauss-seidel' or 'jacobi' (None: the engine's default, gauss-seidel for fmpy); engine
+    'fmpy' or 'libcosim' (Jacobi only, on its nanosecond clock; ``clock`` is then ignored);
+    overrides {"plant.m[1]": 1.2}; out: folder for result.csv,
     metrics.json and plots (None: no files); fmu_dir: the built FMUs (default build/fmus).
 
     Raises ConfigurationError (a ValueError) for invalid options, MissingFmuError when the FMUs
     are not built, CosimError (a RuntimeError, with ``.result``) on a failure during the run.
     """
-    _check_common(case, stop_time, step_size, algorithm)
+    algorithm = _check_common(case, stop_time, step_size, algorithm, engine)
     system = default_system(case, controller, fmu_dir, overrides)
     result = run_system(system, stop_time, step_size, algorithm, out=out, quiet=quiet,
-                        clock=clock, label=f"case {case} {Path(str(controller)).stem}")
+                        clock=clock, label=f"case {case} {Path(str(controller)).stem}",
+                        engine=engine)
     result.metrics.update(case=case, controller=str(controller))
     if out is not None:
         result.write_metrics(Path(out) / "metrics.json")
@@ -144,16 +162,17 @@ def run(case: int = 2, controller: str | Path = "fnn-bsmc", stop_time: float = 8
 
 
 def compare(case: int = 2, controllers: tuple = CONTROLLER_CHOICES, stop_time: float = 8.0,
-            step_size: float = 1e-3, algorithm: str = "gauss-seidel",
+            step_size: float = 1e-3, algorithm: str | None = None,
             overrides: Mapping[str, Any] | None = None, out: str | Path | None = None,
-            fmu_dir: str | Path | None = None, quiet: bool = True) -> dict:
+            fmu_dir: str | Path | None = None, quiet: bool = True,
+            engine: str = "fmpy") -> dict:
     """Run each controller on the same scenario; return {controller: Result}.
 
     Unlike ``run``, a failed run does not raise: its partial Result has ``status`` != "ok"
     and ``.error`` set, and the other runs still happen. With ``out``, each run's files go to
     ``out/<controller>/``, the overlay plots and ``compare.md`` to ``out``.
     """
-    _check_common(case, stop_time, step_size, algorithm)
+    algorithm = _check_common(case, stop_time, step_size, algorithm, engine)
     systems = {str(c): default_system(case, c, fmu_dir, overrides) for c in controllers}
     if out is not None:
         out = prepare_out(out)
@@ -163,7 +182,8 @@ def compare(case: int = 2, controllers: tuple = CONTROLLER_CHOICES, stop_time: f
         sub = None if out is None else out / name
         try:
             results[name] = run_system(system, stop_time, step_size, algorithm, out=sub,
-                                       quiet=quiet, label=f"case {case} {name}")
+                                       quiet=quiet, label=f"case {case} {name}",
+                                       engine=engine)
         except CosimError as err:
             results[name] = err.result
         results[name].metrics.update(case=case, controller=label)

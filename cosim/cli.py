@@ -13,6 +13,7 @@ import math
 import sys
 from pathlib import Path
 
+from .libcosim_engine import ENGINES
 from .master import ALGORITHMS
 from .system import DEFAULT_FMU_DIR, ConfigurationError, MissingFmuError
 
@@ -62,9 +63,15 @@ def build_parser() -> argparse.ArgumentParser:
                            help="fnn-bsmc, bsmc or PATH.fmu (default fnn-bsmc)")
         p.add_argument("--stop-time", type=_positive, default=8.0, help="[s] (default 8)")
         p.add_argument("--step-size", type=_positive, default=1e-3, help="[s] (default 1e-3)")
-        p.add_argument("--algorithm", choices=ALGORITHMS, default="gauss-seidel")
+        p.add_argument("--engine", choices=ENGINES, default="fmpy",
+                       help="fmpy (this master, default) or libcosim (the system as an SSP "
+                            "file in libcosim; Jacobi only)")
+        p.add_argument("--algorithm", choices=ALGORITHMS, default=None,
+                       help="default gauss-seidel with fmpy, jacobi (the only one) with "
+                            "libcosim")
         p.add_argument("--clock", choices=("step-count", "libcosim"), default="step-count",
-                       help="t_k = k h (default) or libcosim's integer-nanosecond clock")
+                       help="t_k = k h (default) or libcosim's integer-nanosecond clock "
+                            "(fmpy engine; libcosim always uses its own)")
         p.add_argument("--set", type=_assignment, action="append", default=[],
                        metavar="INSTANCE.VARIABLE=VALUE", help="parameter value (repeatable)")
         p.add_argument("--out", type=Path, default=Path("results"),
@@ -94,14 +101,15 @@ def _execute(args) -> int:
         result = cosim.run(case=args.case, controller=args.controller,
                            stop_time=args.stop_time, step_size=args.step_size,
                            algorithm=args.algorithm, overrides=overrides, out=args.out,
-                           fmu_dir=args.fmu_dir, quiet=args.quiet, clock=args.clock)
+                           fmu_dir=args.fmu_dir, quiet=args.quiet, clock=args.clock,
+                           engine=args.engine)
         if not args.quiet:
             print(_summary(result, args.out))
         return 0
     results = cosim.compare(case=args.case, stop_time=args.stop_time,
                             step_size=args.step_size, algorithm=args.algorithm,
                             overrides=overrides, out=args.out, fmu_dir=args.fmu_dir,
-                            quiet=args.quiet)
+                            quiet=args.quiet, engine=args.engine)
     failed = [r for r in results.values() if not r.ok]
     if not args.quiet:
         for name, r in results.items():

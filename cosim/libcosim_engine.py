@@ -35,6 +35,8 @@ from .results import Result
 from .ssp import write_ssp
 from .system import ConfigurationError, System, check_system
 
+#: The engines of ``cosim.run(engine=...)`` / ``python -m cosim run --engine``.
+ENGINES = ("fmpy", "libcosim")
 #: The one algorithm libcosim's fixed-step master has.
 ALGORITHM = "jacobi"
 _NS = 1_000_000_000
@@ -54,12 +56,22 @@ def _libcosim():
     return CosimEnums, CosimExecution, CosimLogging, CosimObserver, get_last_error_message
 
 
-def check_algorithm(algorithm: str | None) -> str:
-    """libcosim steps Jacobi only: None or 'jacobi' pass, anything else is an error."""
-    if algorithm in (None, ALGORITHM):
-        return ALGORITHM
-    raise ConfigurationError(f"algorithm={algorithm!r} is not available with engine "
-                             f"'libcosim' (its fixed-step algorithm is jacobi)")
+def resolve_algorithm(engine: str, algorithm: str | None) -> str:
+    """The algorithm an engine runs: fmpy's default is gauss-seidel, libcosim's only jacobi.
+
+    Raises ConfigurationError for an unknown engine, an explicit non-Jacobi algorithm with
+    libcosim, and (LibcosimUnavailable) for libcosim without libcosimpy.
+    """
+    if engine not in ENGINES:
+        raise ConfigurationError(f"engine={engine!r} is invalid: expected one of "
+                                 f"{', '.join(ENGINES)}")
+    if engine == "fmpy":
+        return "gauss-seidel" if algorithm is None else algorithm
+    if algorithm not in (None, ALGORITHM):
+        raise ConfigurationError(f"algorithm={algorithm!r} is not available with engine "
+                                 f"'libcosim' (its fixed-step algorithm is jacobi)")
+    _libcosim()
+    return ALGORITHM
 
 
 def _instance_in(message: str, names: list) -> str:
