@@ -2,7 +2,8 @@
 
 Exit status: 0 ok; 1 a failure during the run (one line naming instance, time and reason; the
 rows so far and metrics.json are still written); 2 a bad option, value, variable name, output
-folder or missing FMUs (one line naming it). No traceback unless --debug.
+folder or missing FMUs, or a parameter value an FMU rejects at initialization (one line naming
+it). No traceback unless --debug.
 """
 
 from __future__ import annotations
@@ -138,9 +139,23 @@ def main(argv: list | None = None) -> int:
     except ConfigurationError as exc:
         return _fail(2, f"error: {exc}", debug)
     except CosimError as exc:
+        if _before_first_step(exc):  # the FMUs rejected a parameter: a bad value, exit 2
+            return _fail(2, f"error: {exc}", debug)
         return _fail(1, f"failed: {exc}", debug)
     except KeyboardInterrupt:
         return _fail(130, "interrupted", debug)
+
+
+#: FMI calls made before the first doStep; ``set<Type>(name)`` are the parameter setters.
+_SETUP_CALLS = ("instantiate", "setupExperiment", "enterInitializationMode",
+                "exitInitializationMode", "from_ssp_file")
+
+
+def _before_first_step(exc) -> bool:
+    """A failure while instantiating or initialising: a parameter value (or an FMU) the FMUs
+    reject, which INTERFACE.md counts as a bad parameter (exit 2), not a failure of the run."""
+    call = str(getattr(exc, "call", ""))
+    return call in _SETUP_CALLS or (call.startswith("set") and call.endswith(")"))
 
 
 def _fail(code: int, line: str, debug: bool) -> int:
