@@ -22,6 +22,7 @@ libcosimpy is imported lazily: without it, ``LibcosimUnavailable`` (a Configurat
 
 from __future__ import annotations
 
+import logging
 import re
 import tempfile
 import time as _time
@@ -74,6 +75,13 @@ def resolve_algorithm(engine: str, algorithm: str | None) -> str:
     return ALGORITHM
 
 
+def _last_line(message: str) -> str:
+    """libcosim wraps the FMU's message ("Simulation error: plant: Model error: ...\n<exc>");
+    the last line is the FMU's own reason, as the fmpy master reports it."""
+    lines = [ln.strip() for ln in message.strip().splitlines() if ln.strip()]
+    return lines[-1] if lines else message
+
+
 def _instance_in(message: str, names: list) -> str:
     """The instance a libcosim error message names, else 'libcosim'."""
     for name in names:
@@ -112,7 +120,11 @@ def simulate(system: System, stop_time: float, step_size: float, ssp_path: str |
             columns.append(f"{inst.name}.{name}")
             series.append((inst.name, name, info.variables[name].type))
 
-    logging_mod.log_output_level(logging_mod.CosimLogLevel.WARNING)
+    # libcosim prints to stderr itself: only with debug logging on (python -m cosim --debug),
+    # else the failure reaches the user once, as the CosimError's one line.
+    debug = logging.getLogger("cosim").isEnabledFor(logging.DEBUG)
+    logging_mod.log_output_level(logging_mod.CosimLogLevel.WARNING if debug
+                                 else logging_mod.CosimLogLevel.FATAL)
     with tempfile.TemporaryDirectory(prefix="cosim_libcosim_") as tmp:
         ssp = Path(ssp_path) if ssp_path is not None else Path(tmp) / "system.ssp"
         write_ssp(system, ssp, step_size, stop_time, name=ssp.stem)
@@ -122,7 +134,7 @@ def simulate(system: System, stop_time: float, step_size: float, ssp_path: str |
         except AssertionError:
             message = last_error() or "cannot load the SSP file"
             raise CosimError(_instance_in(message, [i.name for i in system.instances]),
-                             "from_ssp_file", 0.0, message) from None
+                             "from_ssp_file", 0.0, _last_line(message)) from None
         observer = observer_mod.CosimObserver.create_time_series()
         execution.add_observer(observer)
         refs = []
@@ -141,7 +153,7 @@ def simulate(system: System, stop_time: float, step_size: float, ssp_path: str |
                 message = last_error() or "simulate_until failed"
                 t_fail = execution.status().current_time / _NS
                 error = CosimError(_instance_in(message, [i.name for i in system.instances]),
-                                   "doStep", t_fail, message)
+                                   "doStep", t_fail, _last_line(message))
                 break
             if progress is not None:
                 progress(k / n_steps, k * h_ns / _NS, _time.perf_counter() - wall0)
