@@ -191,3 +191,26 @@ def test_jacobi_and_gauss_seidel_differ(both_algorithms):
     q = {a: r.vector("plant.q[{}]") for a, r in both_algorithms.items()}
     diff = np.abs(q["jacobi"] - q["gauss-seidel"]).max()
     assert 0 < diff < 0.05
+
+
+# --- the documented libcosimpy example ----------------------------------------------------------
+
+def test_docs_libcosimpy_example_runs(fmu_dir, tmp_path, capsys):
+    """docs/other_tools.md's libcosimpy example, run as written on a freshly built case2.ssp."""
+    import re
+    from pathlib import Path
+
+    import build_fmus  # loaded by conftest's fmu_paths fixture (sys.modules)
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "other_tools.md").read_text()
+    (code,) = [b for b in re.findall(r"```python\n(.*?)```", doc, re.S)
+               if "from libcosimpy" in b]
+    ssp = build_fmus.build_ssp(fmu_dir, tmp_path)["case2"]
+    assert 'SSP = "build/ssp/case2.ssp"' in code
+    namespace: dict = {}
+    exec(compile(code.replace("build/ssp/case2.ssp", ssp.as_posix()), "other_tools.md", "exec"),
+         namespace)
+    assert "q(2 s) =" in capsys.readouterr().out
+    reference = cosim.run(case=2, stop_time=2.0, fmu_dir=fmu_dir, algorithm="jacobi",
+                          clock="libcosim")
+    assert namespace["q"] == reference.vector("plant.q[{}]")[-1].tolist()
