@@ -243,18 +243,26 @@ def _dispatch_log(env, instance_name, status, category, message) -> None:
 
 
 def _callbacks() -> fmi2CallbackFunctions:
+    """The process-wide callback struct, (re-)registered with fmpy's proxy on every call.
+
+    Registering again before each instantiation matters: any other code in the process that
+    registers its own callback (a test, another tool) replaces the proxy's target, and that
+    callback may be freed while our instances still log. ``addLoggerProxy`` swaps the struct's
+    logger for the native proxy, so the Python logger is put back first.
+    """
     if not _CALLBACKS:
         cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(_dispatch_log)
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:
-            from fmpy.logging import addLoggerProxy
-            addLoggerProxy(ctypes.byref(cb))
-        except Exception as exc:  # pragma: no cover - platform without fmpy's proxy library
-            _log.debug("no fmpy logger proxy: %s", exc)
-        _CALLBACKS.append(cb)
-    return _CALLBACKS[0]
+        _CALLBACKS.extend([cb, fmi2CallbackLoggerTYPE(_dispatch_log)])
+    cb, python_logger = _CALLBACKS
+    cb.logger = python_logger
+    try:
+        from fmpy.logging import addLoggerProxy
+        addLoggerProxy(ctypes.byref(cb))
+    except Exception as exc:  # pragma: no cover - platform without fmpy's proxy library
+        _log.debug("no fmpy logger proxy: %s", exc)
+    return cb
 
 
 def _last_line(text: str) -> str:
