@@ -6,9 +6,6 @@ qdd, F, slip_margin for the start inputs. The nominal load mass of RobotParams i
 parameter here: the ``load_mass`` input (start = nominal) is the load mass in force.
 """
 
-import math
-
-from dualarm.errors import DivergenceError, InputError
 from dualarm.params import RobotParams, from_flat
 from dualarm.plant import RobotPlant
 from dualarm_fmi import DualArmSlave, keep_namespace
@@ -57,25 +54,11 @@ class DualArmRobot(DualArmSlave):
         self._publish()
 
     def advance(self, t, h):
-        try:
-            self.plant.step(t, h, self.inputs["tau"].copy(), self.inputs["tau_dist"].copy(),
-                            float(self.inputs["load_mass"][0]))
-        except (ArithmeticError, ValueError) as exc:
-            if isinstance(exc, InputError):
-                raise
-            # A state that blows up inside the RK4 substeps can hit math.cos(inf) ("math
-            # domain error") before the plant's own end-of-step check: report it as what it is.
-            raise DivergenceError(f"plant step from t={t!r} s (h={h!r} s): the state left "
-                                  f"the floating-point range inside the step "
-                                  f"({type(exc).__name__}: {exc})") from exc
+        # The plant reports a state that overflows inside the step, or a non-finite qdd or F,
+        # as a DivergenceError itself: nothing non-finite is ever published.
+        self.plant.step(t, h, self.inputs["tau"].copy(), self.inputs["tau_dist"].copy(),
+                        float(self.inputs["load_mass"][0]))
         self._publish()
-        # The state can be finite while qdd or F overflow (inf - inf): never publish a NaN.
-        for name in ("qdd", "F", "slip_margin"):
-            for i, v in enumerate(self.outputs[name]):
-                if not math.isfinite(v):
-                    raise DivergenceError(f"plant step from t={t!r} s (h={h!r} s): output "
-                                          f"{name}[{i + 1}]={float(v)!r} is not finite at "
-                                          f"t={t + h!r} s")
 
     def object_state(self):
         return self.plant.get_state()

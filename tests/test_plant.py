@@ -249,3 +249,16 @@ def test_non_finite_state_raises_divergence_error():
     plant = RobotPlant(P)
     with pytest.raises(DivergenceError, match="is not finite at t=0.001"):
         plant.step(0.0, 1e-3, np.array([1e300, 0.0, 0.0, 0.0]), ZERO, 0.5)
+
+
+def test_overflow_inside_a_step_is_divergence_not_a_math_error():
+    """A state that overflows inside the RK4 stages (math.cos(inf)) is reported as divergence,
+    with the step's time, never as a bare ValueError or as NaN outputs."""
+    from dualarm.errors import DivergenceError
+    plant = RobotPlant(RobotParams(max_joint_speed=1e300))
+    plant.reset()
+    plant.initialize(0.0, np.zeros(4), np.zeros(4), 0.5)
+    with pytest.raises(DivergenceError, match=r"plant step from t="):
+        for k in range(100):
+            plant.step(float(k), 1.0, np.full(4, 1e200), np.zeros(4), 0.5)
+    assert np.isfinite(plant.q).all() and np.isfinite(plant.qdd).all()

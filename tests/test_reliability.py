@@ -129,9 +129,9 @@ def test_fault_stops_cleanly_and_frees_every_instance(fmu_dir, doubles, tmp_path
     # error'), or the state stays finite while qdd is inf - inf (was caught by the master only)
     (["--set", "plant.max_joint_speed=1e308", "--set", "controller.c1_nominal=1e6",
       "--set", "controller.fuzzy=false"], 0.003,
-     "the state left the floating-point range inside the step"),
+     "the state overflowed inside the step"),
     (["--set", "plant.max_joint_speed=1e308", "--set", "controller.gamma=1e9"], 0.001,
-     "output qdd[1]=nan is not finite at t=0.002 s"),
+     "acceleration or grasp force is not finite at t=0.002 s"),
 ], ids=["speed-limit", "huge-c1", "huge-lambda", "huge-step", "overflow", "nan-qdd"])
 def test_divergence_is_a_failure_of_the_plant_at_that_time(fmu_dir, tmp_path, args, t_fail,
                                                           reason):

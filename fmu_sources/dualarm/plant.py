@@ -186,11 +186,19 @@ class RobotPlant:
             self._outputs(t_end, q, qd, tau, tau_dist, m, guess)
         except DivergenceError as exc:
             raise DivergenceError(f"plant step from t={t!r} s (h={h!r} s): {exc}") from exc
+        except (ValueError, OverflowError) as exc:
+            # An RK4 stage that overflowed (math.cos(inf): "math domain error") is divergence
+            # of the state, not a bad input.
+            raise DivergenceError(f"plant step from t={t!r} s (h={h!r} s): the state "
+                                  f"overflowed inside the step ({exc})") from exc
         self._q, self._qd = q, qd
 
     def _outputs(self, t, q, qd, tau, tau_dist, m, guess) -> None:
         grasped = t >= self.params.t_grasp - GRASP_TIME_TOL
         qdd, F, _ = _solve(self._c, q, qd, tau, tau_dist, m, grasped, guess)
+        if not math.isfinite(math.fsum(qdd) + math.fsum(F)):
+            raise DivergenceError(f"acceleration or grasp force is not finite at t={t!r} s "
+                                  f"(qdd={list(qdd)}, F={list(F)})")
         if grasped:
             c = self._c
             w2 = (0.5 * m * c.g) ** 2
