@@ -279,18 +279,25 @@ _ISOLATED_RUN = textwrap.dedent("""
 def test_runs_alone_from_its_own_resources(fmu_paths, name, tmp_path):
     """The FMU runs in a fresh interpreter that cannot see the source tree.
 
-    The venv has the project installed in editable mode: a ``.pth`` file in site-packages
-    installs a finder that maps ``dualarm`` to fmu_sources/. A plain PYTHONPATH would not help
-    (site-packages is on sys.path anyway), and ``python -I`` ignores PYTHONPATH altogether. So
-    run ``python -S``: no site module, hence no .pth processing and no editable finder, with
-    PYTHONPATH = numpy's parent folder only, which brings numpy and fmpy (the host's part) and
-    nothing of the project. The script first proves that ``dualarm`` is not importable, then
-    that the modules the FMU loaded come from its extracted resources/.
+    The project may be installed in the venv (editable: a ``.pth`` finder maps ``dualarm`` to
+    fmu_sources/; non-editable, as in CI: a copy in site-packages), and ``python -I`` ignores
+    PYTHONPATH altogether. So run ``python -S`` (no site module, no .pth processing) with
+    PYTHONPATH = a folder of links to every package of the host's site-packages except the
+    project's own (``dualarm``, ``cosim`` and their install records). The script first proves
+    that ``dualarm`` is not importable, then that the modules the FMU loaded come from its
+    extracted resources/.
     """
     _need(fmu_paths, name)
-    site_packages = str(Path(np.__file__).resolve().parents[1])
+    site_packages = Path(np.__file__).resolve().parents[1]
+    host = tmp_path / "host-site-packages"
+    host.mkdir()
+    for entry in site_packages.iterdir():
+        if entry.name.startswith(("dualarm", "cosim", "__editable__")) or \
+                entry.suffix == ".pth":
+            continue
+        (host / entry.name).symlink_to(entry)
     env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
-    env["PYTHONPATH"] = site_packages
+    env["PYTHONPATH"] = str(host)
     folder = tmp_path / "extracted"
     proc = subprocess.run([sys.executable, "-S", "-c", _ISOLATED_RUN,
                            str(fmu_paths[name]), str(folder)],
