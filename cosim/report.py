@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-PER_JOINT = (("rmse", "RMSE [rad]"), ("max_abs_error", "max |e| [rad]"),
+PER_JOINT = (("rmse", "RMSE [rad]"), ("max_abs_error", r"max \|e\| [rad]"),
              ("settling_time", "settling time [s]"), ("iae", "IAE [rad s]"))
 SCALAR = (("control_effort", "control effort [N² m² s]"), ("chattering", "chattering [N m/s]"),
           ("min_slip_margin", "min slip margin [N]"), ("wall_time_s", "wall time [s]"),
