@@ -197,13 +197,18 @@ def check_system(system: System) -> dict:
     return infos
 
 
+def _article(word: str) -> str:
+    """'an input', 'an output', 'a parameter'."""
+    return ("an " if word[:1] in "aeiou" else "a ") + word
+
+
 def _variable(instance: str, info: ModelInfo, name: str, causality: str) -> Any:
     var = info.variables.get(name)
     if var is None:
         raise ConfigurationError(f"{instance} has no {causality} {name!r} ({info.path.name})")
     if var.causality != causality:
-        raise ConfigurationError(f"{instance}.{name} is an {var.causality}, not a {causality} "
-                                 f"({info.path.name})")
+        raise ConfigurationError(f"{instance}.{name} is {_article(var.causality)}, not "
+                                 f"{_article(causality)} ({info.path.name})")
     return var
 
 

@@ -356,7 +356,7 @@ CLI_CASES = [
     (["--controller", "{fmus}/TrajectoryGenerator.fmu"],
      "controller has no input 'q[1]' (TrajectoryGenerator.fmu)"),
     (["--controller", "{fmus}/DualArmRobot.fmu"],
-     "controller.q[1] is an output, not a input (DualArmRobot.fmu)"),
+     "controller.q[1] is an output, not an input (DualArmRobot.fmu)"),
     (["--frobnicate"], "unrecognized arguments: --frobnicate"),
     (["--out", "{bad}/afile/sub"], "cannot write to output folder"),
     (["--out", "{bad}/afile"], "cannot write to output folder"),

@@ -35,7 +35,7 @@ def chain(doubles, order=("src", "int"), **params):
 @pytest.mark.parametrize("conn, message", [
     (Connection("src", "y", "int", "v"), "int has no input 'v' (DblIntegrator.fmu)"),
     (Connection("src", "z", "int", "u"), "src has no output 'z' (DblClock.fmu)"),
-    (Connection("src", "y", "int", "x"), "int.x is an output, not a input"),
+    (Connection("src", "y", "int", "x"), "int.x is an output, not an input"),
     (Connection("nope", "y", "int", "u"), "no instance named 'nope'"),
 ])
 def test_bad_connection_is_named(doubles, conn, message):
