@@ -1,7 +1,6 @@
 """Reliability of the master with the real FMUs: faults during a run, divergence, determinism.
 
-Faults run in subprocesses: a Python exception inside a pythonfmu FMU goes through pythonfmu
-0.7's faulty error path (the failer double has no workaround), and a subprocess also proves
+Faults run in subprocesses: a subprocess proves
 the exit status, the one stderr line and the files. What is checked (INTERFACE.md, "Errors"):
 the master stops at the failing step, frees every instance (the same FMUs then run again in the
 same process), writes the rows computed so far and a status naming the instance and the time,
@@ -45,15 +44,9 @@ def cli(args, cwd, fmu_dir):
 
 @pytest.fixture(scope="module")
 def doubles(tmp_path_factory) -> dict:
-    """The failer (mode 1 NaN output, 2 discard) and the raiser (a Python exception, with the
-    pythonfmu 0.7 workarounds; the failer's mode 0 has none and segfaults the host at exit)."""
-    from pythonfmu import FmuBuilder
-
+    """The failer: mode 0 raises a Python exception, 1 outputs NaN, 2 discards."""
     dest = tmp_path_factory.mktemp("reliability_doubles")
-    out = {"failer": build_doubles(dest)["failer"]}
-    out["raiser"] = Path(FmuBuilder.build_FMU(Path(__file__).parent / "doubles"
-                                              / "cosim_dbl_raiser.py", dest=dest))
-    return out
+    return {"failer": build_doubles(dest)["failer"]}
 
 
 # --- a fault inside one instance of the real system ------------------------------------------
@@ -67,8 +60,7 @@ _FAULT_SCRIPT = textwrap.dedent("""
 
     fmu_dir, failer, mode, algorithm, out = sys.argv[1:6]
     base = default_system(2, "fnn-bsmc", Path(fmu_dir))
-    params = {"fail_time": 0.0123} if mode == "raise" else {"fail_time": 0.0123,
-                                                             "mode": int(mode)}
+    params = {"fail_time": 0.0123, "mode": 0 if mode == "raise" else int(mode)}
     system = System(base.instances + (Instance("failer", Path(failer), params),),
                     base.connections + (Connection("plant", "q[1]", "failer", "u"),),
                     base.step_order + ("failer",))
@@ -98,7 +90,7 @@ _FAULT_SCRIPT = textwrap.dedent("""
 def test_fault_stops_cleanly_and_frees_every_instance(fmu_dir, doubles, tmp_path, mode,
                                                       algorithm, reason):
     out = tmp_path / "res"
-    fmu = doubles["raiser" if mode == "raise" else "failer"]
+    fmu = doubles["failer"]
     p = run(["-c", _FAULT_SCRIPT, fmu_dir, fmu, mode, algorithm, out], tmp_path)
     assert p.returncode == 0, p.stderr
     doc = json.loads(p.stdout.strip().splitlines()[-1])

@@ -1,6 +1,20 @@
 """Test double that fails at a chosen time: mode 0 raises, 1 outputs NaN, 2 discards."""
 
+import ctypes
+
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
+
+
+# pythonfmu 0.7 over-releases the module namespace on every instantiation and, when a callback
+# raises, three more objects (class, instance, log list); the host then segfaults at exit or at
+# the next garbage collection. Same workaround as fmu_sources/dualarm_fmi/slave.py, inline
+# because a double bundles no package.
+ctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))
+
+
+def _before_raising(slave) -> None:
+    for obj in (type(slave), slave, slave.log_queue):
+        ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
 
 
 class DblFailer(Fmi2Slave):
@@ -26,6 +40,7 @@ class DblFailer(Fmi2Slave):
     def do_step(self, current_time, step_size):
         if current_time >= self.fail_time - 1e-12:
             if self.mode == 0:
+                _before_raising(self)
                 raise RuntimeError(f"deliberate failure at {current_time:.3f}")
             if self.mode == 1:
                 self.y = float("nan")

@@ -1,6 +1,20 @@
 """Test double: a PD controller with the controller interface (tau from the inputs at t_k)."""
 
+import ctypes
+
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
+
+
+# pythonfmu 0.7 over-releases the module namespace on every instantiation and, when a callback
+# raises, three more objects (class, instance, log list); the host then segfaults at exit or at
+# the next garbage collection. Same workaround as fmu_sources/dualarm_fmi/slave.py, inline
+# because a double bundles no package.
+ctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))
+
+
+def _before_raising(slave) -> None:
+    for obj in (type(slave), slave, slave.log_queue):
+        ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
 
 
 class DblPdController(Fmi2Slave):
@@ -31,6 +45,7 @@ class DblPdController(Fmi2Slave):
 
     def do_step(self, current_time, step_size):
         if current_time >= self.fail_time - 1e-12:
+            _before_raising(self)
             raise RuntimeError(f"deliberate failure of the PD double at t={current_time:.3f}")
         self.tau = [self.qdd_ref[i] + self.kp * (self.q_ref[i] - self.q[i])
                     + self.kd * (self.qd_ref[i] - self.qd[i]) for i in range(4)]
