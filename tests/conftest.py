@@ -32,3 +32,13 @@ def fmu_paths(tmp_path_factory) -> dict:
 def fmu_dir(fmu_paths) -> Path:
     """The folder holding the built FMUs."""
     return next(iter(fmu_paths.values())).parent
+
+
+@pytest.fixture(scope="session")
+def unzipped(fmu_paths, tmp_path_factory) -> dict:
+    """{name: (extracted folder, model description)} of the built FMUs."""
+    from fmpy import extract, read_model_description
+
+    root = tmp_path_factory.mktemp("unzipped")
+    return {name: (extract(str(path), str(root / name)), read_model_description(str(path)))
+            for name, path in fmu_paths.items()}

@@ -17,9 +17,7 @@ h = 0 and h < 0 for the plant and the trajectory) are not repeated here.
 
 from __future__ import annotations
 
-import ctypes
 import gc
-import itertools
 import math
 import os
 import subprocess
@@ -30,86 +28,11 @@ from pathlib import Path
 import pytest
 
 fmpy = pytest.importorskip("fmpy")
-from fmpy import extract, read_model_description  # noqa: E402
 from fmpy.fmi1 import FMICallException  # noqa: E402
-from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE,  # noqa: E402
-                       fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
-                       fmi2CallbackLoggerTYPE, free)
-from fmpy.logging import addLoggerProxy  # noqa: E402
+from fmu_instance import FmuInstance as Fmu  # noqa: E402
 
 H = 1e-3
 NAN, INF = float("nan"), float("inf")
-
-# --- one process-wide FMU logger ----------------------------------------------------------
-# fmpy's native proxy keeps ONE Python callback, the last registered. This module's callback
-# is never freed and re-registered before every instantiation; messages of instances it did
-# not create go on to the master's dispatcher, so the master's messages survive these tests.
-_MESSAGES: dict[str, list] = {}
-
-
-def _log(env, instance, status, category, message) -> None:
-    name = instance.decode("utf-8", "replace") if instance else ""
-    if name in _MESSAGES:
-        _MESSAGES[name].append(message.decode("utf-8", "replace") if message else "")
-    else:
-        from cosim.master import _dispatch_log
-        _dispatch_log(env, instance, status, category, message)
-
-
-_PY_LOGGER = fmi2CallbackLoggerTYPE(_log)
-_CALLBACKS = fmi2CallbackFunctions()
-_CALLBACKS.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-_CALLBACKS.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-_COUNT = itertools.count()
-
-
-class Fmu:
-    """One instance of a built FMU, logging on, its messages in ``self.messages``."""
-
-    def __init__(self, unzipped: dict, model: str, label: str = "x") -> None:
-        folder, md = unzipped[model]
-        self.name = f"{label}{next(_COUNT)}"
-        self.messages = _MESSAGES.setdefault(self.name, [])
-        self.variables = {v.name: v for v in md.modelVariables}
-        _CALLBACKS.logger = _PY_LOGGER
-        addLoggerProxy(ctypes.byref(_CALLBACKS))
-        self.slave = FMU2Slave(guid=md.guid, unzipDirectory=folder, instanceName=self.name,
-                               modelIdentifier=md.coSimulation.modelIdentifier)
-        self.slave.instantiate(callbacks=_CALLBACKS, loggingOn=True)
-        self._out = [v.valueReference for v in md.modelVariables if v.causality == "output"]
-
-    @property
-    def log(self) -> str:
-        return "\n".join(self.messages)
-
-    def set(self, values: dict) -> None:
-        for name, value in values.items():
-            v = self.variables[name]
-            {"Real": self.slave.setReal, "Integer": self.slave.setInteger,
-             "Boolean": self.slave.setBoolean}[v.type]([v.valueReference], [value])
-
-    def initialize(self, params: dict | None = None) -> None:
-        self.slave.setupExperiment(startTime=0.0)
-        self.slave.enterInitializationMode()
-        self.set(params or {})
-        self.slave.exitInitializationMode()
-
-    def outputs(self) -> list:
-        return self.slave.getReal(self._out)
-
-    def free(self, terminate: bool = True) -> None:
-        if terminate:
-            self.slave.terminate()
-        self.slave.freeInstance()
-        _MESSAGES.pop(self.name, None)
-
-
-@pytest.fixture(scope="module")
-def unzipped(fmu_paths, tmp_path_factory) -> dict:
-    root = tmp_path_factory.mktemp("bad_inputs_unzipped")
-    return {name: (extract(str(path), str(root / name)), read_model_description(str(path)))
-            for name, path in fmu_paths.items()}
-
 
 class Healthy:
     """A healthy instance of ``model`` stepped before and after the bad one's failure."""

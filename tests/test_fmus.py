@@ -8,7 +8,6 @@ a looser tolerance would hide a state that is not fully saved or an instance lea
 
 from __future__ import annotations
 
-import ctypes
 import json
 import math
 import os
@@ -23,13 +22,9 @@ import numpy as np
 import pytest
 
 fmpy = pytest.importorskip("fmpy")
-from fmpy import extract, read_model_description  # noqa: E402
 from fmpy.fmi1 import FMICallException  # noqa: E402
-from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE,  # noqa: E402
-                       fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
-                       fmi2CallbackLoggerTYPE, free)
-from fmpy.logging import addLoggerProxy  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
+from fmu_instance import FmuInstance as Instance  # noqa: E402
 
 from dualarm.params import (BsmcParams, DisturbanceParams, FnnBsmcParams,  # noqa: E402
                             RobotParams, TrajectoryParams, flat_variables,
@@ -78,77 +73,20 @@ H = 1e-3
 # --- helpers ------------------------------------------------------------------------------
 
 
-@pytest.fixture(scope="session")
-def unzipped(fmu_paths, tmp_path_factory) -> dict:
-    """{name: (extracted folder, model description)} of the built FMUs."""
-    root = tmp_path_factory.mktemp("unzipped")
-    return {name: (extract(str(path), str(root / name)), read_model_description(str(path)))
-            for name, path in fmu_paths.items()}
-
-
 def _need(fmu_paths, *names):
     missing = [n for n in names if n not in fmu_paths]
     if missing:
         pytest.skip(f"not built yet (math module missing): {', '.join(missing)}")
 
 
-class Instance:
-    """One FMU instance through fmpy's FMU2Slave, logging on, messages collected."""
-
-    def __init__(self, unzipped: dict, name: str, instance_name: str = "x") -> None:
-        folder, md = unzipped[name]
-        self.messages: list[str] = []
-        self._callbacks = fmi2CallbackFunctions()   # kept alive as long as the instance
-        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
-        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(ctypes.byref(self._callbacks))
-        self.variables = {v.name: v for v in md.modelVariables}
-        self.slave = FMU2Slave(guid=md.guid, unzipDirectory=folder, instanceName=instance_name,
-                               modelIdentifier=md.coSimulation.modelIdentifier)
-        self.slave.instantiate(callbacks=self._callbacks, loggingOn=True)
-        self.outputs = [n for n, v in self.variables.items() if v.causality == "output"]
-        self._out_vrs = [self.variables[n].valueReference for n in self.outputs]
-
-    def _log(self, component, instance, status, category, message) -> None:
-        self.messages.append(message.decode("utf-8", "replace"))
-
-    @property
-    def log(self) -> str:
-        return "\n".join(self.messages)
-
-    def set(self, values: dict) -> None:
-        for name, value in values.items():
-            v = self.variables[name]
-            setter = {"Real": self.slave.setReal, "Integer": self.slave.setInteger,
-                      "Boolean": self.slave.setBoolean}[v.type]
-            setter([v.valueReference], [value])
-
-    def get(self, names) -> list:
-        return self.slave.getReal([self.variables[n].valueReference for n in names])
-
-    def get_outputs(self) -> list:
-        return self.slave.getReal(self._out_vrs)
-
-    def initialize(self, params: dict | None = None, t0: float = 0.0) -> None:
-        self.slave.setupExperiment(startTime=t0)
-        self.slave.enterInitializationMode()
-        self.set(params or {})
-        self.slave.exitInitializationMode()
-
-    def free(self) -> None:
-        self.slave.terminate()
-        self.slave.freeInstance()
-
-
 def _open_loop_plant_run(inst: Instance, n_steps: int) -> list:
     """Drive the plant with a fixed torque pattern; return the outputs at every point."""
-    rows = [inst.get_outputs()]
+    rows = [inst.outputs()]
     for k in range(n_steps):
         t = k * H
         inst.set({f"tau[{j + 1}]": 0.4 * math.sin(3.0 * t + j) for j in range(4)})
         inst.slave.doStep(t, H)
-        rows.append(inst.get_outputs())
+        rows.append(inst.outputs())
     return rows
 
 
@@ -170,7 +108,7 @@ def _controller_run(inst: Instance, n_steps: int) -> list:
         t = k * H
         inst.set(_controller_inputs(t))
         inst.slave.doStep(t, H)
-        rows.append(inst.get_outputs())
+        rows.append(inst.outputs())
     return rows
 
 
@@ -431,13 +369,13 @@ def test_two_plant_instances_are_independent(unzipped, fmu_paths):
     b = Instance(unzipped, "DualArmRobot", "b")
     a.initialize({"m[1]": 1.0, "t_grasp": 0.05})
     b.initialize({"m[1]": 1.3, "t_grasp": 0.05})
-    rows = {1.0: [a.get_outputs()], 1.3: [b.get_outputs()]}
+    rows = {1.0: [a.outputs()], 1.3: [b.outputs()]}
     for k in range(200):   # interleaved: any shared state would show
         t = k * H
         for inst, m1 in ((a, 1.0), (b, 1.3)):
             inst.set({f"tau[{j + 1}]": 0.4 * math.sin(3.0 * t + j) for j in range(4)})
             inst.slave.doStep(t, H)
-            rows[m1].append(inst.get_outputs())
+            rows[m1].append(inst.outputs())
     assert rows == runs
     a.free()
     b.free()
@@ -462,7 +400,7 @@ def test_two_fnn_controller_instances_are_independent(unzipped, fmu_paths):
         for inst, gamma in ((a, 100.0), (b, 300.0)):
             inst.set(_controller_inputs(t))
             inst.slave.doStep(t, H)
-            rows[gamma].append(inst.get_outputs())
+            rows[gamma].append(inst.outputs())
     assert rows == runs
     a.free()
     b.free()
@@ -516,7 +454,7 @@ class ClosedLoop:
                 self.fmus[name].slave.doStep(k * H, H)
 
     def snapshot(self):
-        return {name: inst.get_outputs() for name, inst in self.fmus.items()}
+        return {name: inst.outputs() for name, inst in self.fmus.items()}
 
     def free(self):
         for inst in self.fmus.values():

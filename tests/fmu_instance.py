@@ -1,0 +1,87 @@
+"""One FMU instance driven through fmpy's FMU2Slave, with its log messages collected.
+
+Shared by the FMU tests. fmpy's native logger proxy keeps ONE Python callback for the whole
+process, the last one registered, so there is one callback here, never freed, re-registered
+before every instantiation. It keeps the messages of the instances it created (by instance name,
+unique per process) and hands everything else to the master's dispatcher, so the master's
+instances keep their logs when tests of both kinds run in one session.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import itertools
+
+from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE,
+                       fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
+                       fmi2CallbackLoggerTYPE, free)
+from fmpy.logging import addLoggerProxy
+
+_MESSAGES: dict[str, list] = {}
+_COUNT = itertools.count()
+
+
+def _log(env, instance, status, category, message) -> None:
+    name = instance.decode("utf-8", "replace") if instance else ""
+    if name in _MESSAGES:
+        _MESSAGES[name].append(message.decode("utf-8", "replace") if message else "")
+    else:
+        from cosim.master import _dispatch_log
+        _dispatch_log(env, instance, status, category, message)
+
+
+_PY_LOGGER = fmi2CallbackLoggerTYPE(_log)
+_CALLBACKS = fmi2CallbackFunctions()
+_CALLBACKS.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+_CALLBACKS.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+
+
+class FmuInstance:
+    """An instance of a built FMU, logging on, its messages in ``self.messages``.
+
+    ``unzipped`` maps a model name to (extracted folder, model description); ``label`` prefixes
+    the instance name, which a counter makes unique in the process.
+    """
+
+    def __init__(self, unzipped: dict, model: str, label: str = "x") -> None:
+        folder, md = unzipped[model]
+        self.name = f"{label}{next(_COUNT)}"
+        self.messages = _MESSAGES.setdefault(self.name, [])
+        self.variables = {v.name: v for v in md.modelVariables}
+        # addLoggerProxy swaps the struct's logger for the native proxy: put ours back first.
+        _CALLBACKS.logger = _PY_LOGGER
+        addLoggerProxy(ctypes.byref(_CALLBACKS))
+        self.slave = FMU2Slave(guid=md.guid, unzipDirectory=folder, instanceName=self.name,
+                               modelIdentifier=md.coSimulation.modelIdentifier)
+        self.slave.instantiate(callbacks=_CALLBACKS, loggingOn=True)
+        self.output_names = [n for n, v in self.variables.items() if v.causality == "output"]
+        self._out = [self.variables[n].valueReference for n in self.output_names]
+
+    @property
+    def log(self) -> str:
+        return "\n".join(self.messages)
+
+    def set(self, values: dict) -> None:
+        for name, value in values.items():
+            v = self.variables[name]
+            {"Real": self.slave.setReal, "Integer": self.slave.setInteger,
+             "Boolean": self.slave.setBoolean}[v.type]([v.valueReference], [value])
+
+    def get(self, names) -> list:
+        return self.slave.getReal([self.variables[n].valueReference for n in names])
+
+    def outputs(self) -> list:
+        """The values of every output, in model-description order."""
+        return self.slave.getReal(self._out)
+
+    def initialize(self, params: dict | None = None, t0: float = 0.0) -> None:
+        self.slave.setupExperiment(startTime=t0)
+        self.slave.enterInitializationMode()
+        self.set(params or {})
+        self.slave.exitInitializationMode()
+
+    def free(self, terminate: bool = True) -> None:
+        if terminate:
+            self.slave.terminate()
+        self.slave.freeInstance()
+        _MESSAGES.pop(self.name, None)
