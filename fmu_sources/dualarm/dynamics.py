@@ -209,9 +209,13 @@ def _dfmin_day(ay: float, m: float, mu: float, g: float) -> float:
 
 def slip_margins(F, load_mass: float, p) -> np.ndarray:
     """Slip margins mu F_i - sqrt(F_siy^2 + (m g / 2)^2), shape (2,) [N], eqs (5)-(6)."""
-    w = 0.5 * float(load_mass) * float(p.g)
-    return np.array([p.mu * F[0] - math.sqrt(F[1] * F[1] + w * w),
-                     p.mu * F[2] - math.sqrt(F[3] * F[3] + w * w)])
+    return np.array(_slip_margins([float(f) for f in F], float(load_mass), float(p.mu),
+                                  float(p.g)))
+
+
+def _slip_margins(F: Sequence[float], m: float, mu: float, g: float) -> list:
+    w2 = (0.5 * m * g) ** 2
+    return [mu * F[0] - math.sqrt(F[1] * F[1] + w2), mu * F[2] - math.sqrt(F[3] * F[3] + w2)]
 
 
 # --- forward dynamics ------------------------------------------------------------------------
@@ -335,15 +339,10 @@ def _solve(c: _Constants, q: Sequence[float], qd: Sequence[float], tau: Sequence
         ay = 0.5 * (a21 * e1 + a22 * e2 + va_y + b21 * e3 + b22 * e4 + vb_y)
 
     mu, grav = c.mu, c.g
-    hw2 = (0.5 * m * grav) ** 2
     half_m = 0.5 * m
     n = 0
     while True:
-        fs = half_m * ay
-        root = math.sqrt(fs * fs + hw2)
-        fmin = root / mu
-        f1 = fmin - m * ax if ax < 0.0 else fmin
-        f2 = fmin + m * ax if ax >= 0.0 else fmin
+        f1, fs, f2, _ = _grasp_forces(ax, ay, m, mu, grav)
         # load-induced acceleration 0.5 W_a (f1, -fs) + 0.5 W_b (-f2, -fs)
         px = 0.5 * (wa11 * f1 - wa12 * fs - wb11 * f2 - wb12 * fs)
         py = 0.5 * (wa12 * f1 - wa22 * fs - wb12 * f2 - wb22 * fs)
@@ -363,7 +362,7 @@ def _solve(c: _Constants, q: Sequence[float], qd: Sequence[float], tau: Sequence
                 f"have no solution here: the grip force grows with |ay| faster than the arms "
                 f"can follow (loop gain above 1)")
         # dF/da: F1 = (d1x, dmin), F2 = (d2x, dmin), F_sy = (0, m/2)
-        dmin = 0.25 * m * m * ay / (mu * root) if root > 0.0 else 0.0
+        dmin = _dfmin_day(ay, m, mu, grav)
         d1x = -m if ax < 0.0 else 0.0
         d2x = m if ax >= 0.0 else 0.0
         # Jacobian of g: I - 0.5 [W_a (dF1, -dFs) + W_b (-dF2, -dFs)]

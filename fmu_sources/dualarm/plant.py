@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 from . import kinematics
-from .dynamics import _solve, constants
+from .dynamics import _slip_margins, _solve, constants
 from .errors import DivergenceError, InputError, ParameterError
 
 #: A (sub)step counts as grasped when it starts at t >= t_g - GRASP_TIME_TOL [s]. Communication
@@ -200,10 +200,7 @@ class RobotPlant:
             raise DivergenceError(f"acceleration or grasp force is not finite at t={t!r} s "
                                   f"(qdd={list(qdd)}, F={list(F)})")
         if grasped:
-            c = self._c
-            w2 = (0.5 * m * c.g) ** 2
-            slip = [c.mu * F[0] - math.sqrt(F[1] * F[1] + w2),
-                    c.mu * F[2] - math.sqrt(F[3] * F[3] + w2)]
+            slip = _slip_margins(F, m, self._c.mu, self._c.g)
         else:
             slip = [0.0, 0.0]
         self._qdd, self._F, self._slip, self._t, self._grasped = qdd, F, slip, t, grasped
