@@ -31,7 +31,7 @@ from typing import Callable
 
 import numpy as np
 
-from .master import CosimError, validate_run_options
+from .master import CosimError, _last_line, validate_run_options
 from .results import Result
 from .ssp import write_ssp
 from .system import ConfigurationError, System, check_system
@@ -73,13 +73,6 @@ def resolve_algorithm(engine: str, algorithm: str | None) -> str:
                                  f"'libcosim' (its fixed-step algorithm is jacobi)")
     _libcosim()
     return ALGORITHM
-
-
-def _last_line(message: str) -> str:
-    """libcosim wraps the FMU's message ("Simulation error: plant: Model error: ...\n<exc>");
-    the last line is the FMU's own reason, as the fmpy master reports it."""
-    lines = [ln.strip() for ln in message.strip().splitlines() if ln.strip()]
-    return lines[-1] if lines else message
 
 
 def _instance_in(message: str, names: list) -> str:

@@ -266,6 +266,8 @@ def _callbacks() -> fmi2CallbackFunctions:
 
 
 def _last_line(text: str) -> str:
+    """The last non-empty line of a log message: the FMU's own reason when a host (pythonfmu's
+    traceback, libcosim's "Simulation error: ...") wraps it."""
     lines = [ln.strip() for ln in text.strip().splitlines() if ln.strip()]
     return lines[-1] if lines else text
 
