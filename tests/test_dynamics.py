@@ -1,5 +1,5 @@
 """Dynamics against an independent sympy Lagrangian derivation, structural properties, the
-paper's listed force matrix, the grasp-force formulas and the Newton solve of eq. (9)."""
+paper's listed force matrix, the grasp-force formulas and the closed-form solve of the implicit eq. (9)."""
 
 from __future__ import annotations
 
@@ -249,26 +249,26 @@ def _residual(q, qd, qdd, tau, tau_dist, mass, p):
 
 @pytest.mark.parametrize("seed", SEEDS)
 @pytest.mark.parametrize("mass", [0.1, 0.5, 1.0, 2.0])
-def test_newton_solves_eq9(seed, mass):
+def test_grasp_solve_satisfies_eq9(seed, mass):
     q, qd, tau, tau_dist = _carry_state(seed)
     sol = dyn.solve_forward_dynamics(q, qd, tau, tau_dist, mass, True, P)
     res, scale = _residual(q, qd, sol.qdd, tau, tau_dist, mass, P)
-    # Newton stops at |g| <= 1e-12 relative in the reduced variable a_m; mapped back through
-    # P dF/da and summed with terms of ~10 N m, the residual is a few 1e-14 relative. 1e-10
-    # leaves room for the conditioning of M - P dF/da while catching any wrong term (O(1)).
+    # The closed-form solve is exact up to rounding; mapped back through P dF/da and summed
+    # with terms of ~10 N m, the residual is a few 1e-14 relative. 1e-10 leaves room for the
+    # conditioning of M - P dF/da while catching any wrong term (O(1)).
     assert np.abs(res).max() <= 1e-10 * scale
-    assert sol.iterations <= 6       # cold start (load-free guess), quadratic convergence
+    assert sol.branches_tried in (1, 2)     # the kink's branches: at most both
     F_again = dyn.grasp_forces(kin.load_acceleration(q, qd, sol.qdd, P), mass, P)
     np.testing.assert_allclose(sol.F, F_again, rtol=0, atol=1e-10 * scale)
 
 
 @pytest.mark.parametrize("seed", SEEDS)
-def test_warm_start_from_the_solution_converges_at_once(seed):
+def test_warm_start_from_the_solution_picks_its_branch_first(seed):
     q, qd, tau, tau_dist = _carry_state(seed)
     first = dyn.solve_forward_dynamics(q, qd, tau, tau_dist, 1.0, True, P)
     again = dyn.solve_forward_dynamics(q, qd, tau, tau_dist, 1.0, True, P,
                                        qdd_guess=first.qdd)
-    assert again.iterations <= 1
+    assert again.branches_tried == 1
     np.testing.assert_allclose(again.qdd, first.qdd, rtol=0, atol=1e-10)
 
 
@@ -286,11 +286,11 @@ def test_load_free_forward_dynamics_is_a_linear_solve(p, seed, grasped, mass):
     assert not F.any()
 
 
-def test_fixed_point_iteration_diverges_where_newton_converges():
-    """Why Newton: qdd <- M^-1 (tau - C - beta qd - tau_dist + P F(a_m(qdd))) does not converge
+def test_fixed_point_iteration_diverges_where_the_solve_succeeds():
+    """Why not fixed-point iteration: qdd <- M^-1 (tau - C - beta qd - tau_dist + P F(a_m(qdd))) does not converge
     for a 1 kg load at this state (loop gain |B dF/da| = 1.76 > 1): started a hair off the
     solution it is repelled (x1.5 per sweep), started from the load-free qdd it ends in a
-    2-cycle tens of rad/s^2 away. Newton converges in a few steps from that same start."""
+    2-cycle tens of rad/s^2 away; the closed-form solve finds the solution."""
     q, qd, tau, tau_dist = _carry_state(0)
     mass = 1.0
     sol = dyn.solve_forward_dynamics(q, qd, tau, tau_dist, mass, True, P)
@@ -311,18 +311,17 @@ def test_fixed_point_iteration_diverges_where_newton_converges():
         qdd = sweep(qdd)
         errors.append(np.abs(qdd - sol.qdd).max())
     assert min(errors) > 1.0                          # never comes near the solution
-    assert sol.iterations <= 6
     res, scale = _residual(q, qd, sol.qdd, tau, tau_dist, mass, P)
     assert np.abs(res).max() <= 1e-10 * scale
 
 
 def test_no_solution_raises_divergence_error():
     # Near q(0), fast and with 2 kg, the grip force needed grows with |ay| faster than the arms
-    # can follow: eq. (9) has no solution (g_y(a) stays below zero), Newton must say so.
+    # can follow: eq. (9) has no solution (g_y(a) stays below zero), the solve must say so.
     rng = np.random.default_rng(0)
     q = np.array(P.q0) + rng.normal(size=4) * 0.1
     qd, tau = rng.normal(size=4), rng.normal(size=4) * 3.0
-    with pytest.raises(DivergenceError, match="did not converge"):
+    with pytest.raises(DivergenceError, match="no solution"):
         dyn.forward_dynamics(q, qd, tau, ZERO, 2.0, True, P)
 
 

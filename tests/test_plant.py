@@ -51,7 +51,7 @@ def test_initialize_after_grasp_time_reports_forces_and_slip():
     assert plant.t == 2.5 and plant.grasped
     np.testing.assert_array_equal(plant.q, P.q0)      # the state is not touched
     qdd, F = dyn.forward_dynamics(P.q0, P.qd0, TAU, tau_dist, 0.5, True, P)
-    # different Newton starts: both converged to 1e-12 relative
+    # the same closed-form solve with different warm starts: equal to rounding
     np.testing.assert_allclose(plant.qdd, qdd, rtol=0, atol=1e-10)
     np.testing.assert_allclose(plant.F, F, rtol=0, atol=1e-10)
     np.testing.assert_allclose(plant.slip_margin, dyn.slip_margins(F, 0.5, P), rtol=0,
@@ -66,7 +66,7 @@ def test_step_outputs_are_evaluated_at_the_end_with_the_held_inputs(t0, grasped)
     plant.step(t0, 1e-3, TAU, tau_dist, 0.7)
     assert plant.t == t0 + 1e-3 and plant.grasped == grasped
     qdd, F = dyn.forward_dynamics(plant.q, plant.qd, TAU, tau_dist, 0.7, grasped, P)
-    np.testing.assert_allclose(plant.qdd, qdd, rtol=0, atol=1e-10)   # Newton tolerance
+    np.testing.assert_allclose(plant.qdd, qdd, rtol=0, atol=1e-10)   # warm starts differ
     np.testing.assert_allclose(plant.F, F, rtol=0, atol=1e-10)
     expected_slip = dyn.slip_margins(F, 0.7, P) if grasped else np.zeros(2)
     np.testing.assert_allclose(plant.slip_margin, expected_slip, rtol=0, atol=1e-10)
@@ -90,7 +90,7 @@ def test_grasp_starts_at_a_clock_value_a_hair_below_t_grasp():
 
 def test_grasp_is_decided_per_substep():
     # [1.9995, 2.0005) with 4 substeps = two load-free then two grasped substeps, the same as
-    # two steps of 2 substeps split at t_g (hs identical). Only the Newton warm starts differ.
+    # two steps of 2 substeps split at t_g (hs identical). Only the warm starts differ.
     one = _run(RobotPlant(P, n_substeps=4), 1.9995, 1e-3, 1)
     two = RobotPlant(P, n_substeps=2)
     two.step(1.9995, 5e-4, TAU, ZERO, 0.5)

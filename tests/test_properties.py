@@ -84,11 +84,12 @@ def _eq9_residual(q, qd, qdd, tau, tau_dist, m, grasped):
 @given(q=_near_q0(), qd=_vec(-3.0, 3.0), tau=_vec(-20.0, 20.0), tau_dist=_vec(-5.0, 5.0),
        m=st.floats(0.0, 1.5), grasped=st.booleans())
 def test_forward_dynamics_eq9_or_divergence_error(q, qd, tau, tau_dist, m, grasped):
-    # Tolerance EQ9_RTOL = 1e-10 of the terms' size [N m]: Newton stops when the reduced
-    # residual |g(a)| <= 1e-12 (1 + |a0| + |p|) [m/s^2]. Carried to torques it is multiplied by
-    # |P dF/da| <= (l1 + l2)(m + m / (2 mu)) ~ 3.4 N m s^2/m at 1.5 kg, and the acceleration scale
-    # is at most ~16x the torque scale (|J M^-1| with the smallest eigenvalue of an arm's M,
-    # ~0.06 kg m^2): ~5e-11 in the worst case. Evaluation round-off is ~1e-15. Observed: < 1e-12.
+    # Tolerance EQ9_RTOL = 1e-10 of the terms' size [N m]. The closed-form grasp solve is exact
+    # up to rounding in the reduced variable a (a few 1e-16 relative, more where the quadratic
+    # is ill-conditioned); carried to torques it is multiplied by |P dF/da| <= (l1 + l2)(m +
+    # m / (2 mu)) ~ 3.4 N m s^2/m at 1.5 kg, and the acceleration scale is at most ~16x the
+    # torque scale (|J M^-1| with the smallest eigenvalue of an arm's M, ~0.06 kg m^2).
+    # Observed: < 1e-14. (The Newton solve used before stopped at 1e-12 relative, ~5e-11 here.)
     try:
         qdd, F = dyn.forward_dynamics(q, qd, tau, tau_dist, m, grasped, P)
     except DivergenceError as exc:
@@ -108,9 +109,10 @@ def test_divergence_error_census():
 
     Hypothesis biases its draws towards the domain's corners, so its failure count is no
     estimate of the rate; this census samples the same box uniformly, always grasped.
-    A DivergenceError must be a genuine absence of a solution: scipy's hybrid root finder from
-    30 random starts found none for 200 of the 429 failures in 20000 draws (done in review);
-    here the rate and the mass threshold are pinned.
+    A DivergenceError must be a genuine absence of a solution: the closed-form solve examines
+    both branches of the kink and every root of each, and it fails on exactly the 80 draws on
+    which the Newton solve used before failed (checked when it replaced Newton); here the rate
+    and the mass threshold are pinned.
     """
     rng = np.random.default_rng(0)
     n, failures, failed_masses = 4000, 0, []

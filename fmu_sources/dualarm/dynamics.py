@@ -42,18 +42,27 @@ side that does not accelerate the load).
 
 The implicit plant. The arms are not constrained to each other, so a_m is defined as the mean
 of the hands' accelerations, a_m = 0.5 [(J_a qdd_a + dJ_a qd_a) + (J_b qdd_b + dJ_b qd_b)].
-F depends on qdd through a_m, which makes eq. (9) implicit in qdd. It is solved by Newton's
-method on qdd with the Jacobian M - P (dF/da) (da_m/dqdd). The Newton step is computed in the
-reduced (Schur-complement) form: with qdd0 = M^-1 (tau - C - beta qd - tau_dist) the load-free
-solution and W_a = J_a M_a^-1 J_a^T, W_b = J_b M_b^-1 J_b^T (inverse operational-space
-inertias), eq. (9) is equivalent to the two equations
+F depends on qdd through a_m, which makes eq. (9) implicit in qdd. With qdd0 = M^-1 (tau - C -
+beta qd - tau_dist) the load-free solution and W_a = J_a M_a^-1 J_a^T, W_b = J_b M_b^-1 J_b^T
+(inverse operational-space inertias), eq. (9) is equivalent to the two equations in a = a_m
 
     g(a) = a - a0 - 0.5 W_a (F1, -F_sy) - 0.5 W_b (-F2, -F_sy) = 0,   a0 = a_m(qdd0),
 
-and Newton on g from a_m(qdd_guess) produces exactly the iterates of Newton on qdd (a_m is
-affine in qdd), at the cost of 2x2 instead of 4x4 solves. Plain fixed-point iteration on
+after which qdd = qdd0 + M^-1 P F. These two equations are solved in closed form
+(``_solve_grasp``): on each branch of the kink (ax >= 0: F1 = F_min, F2 = F_min + m ax; ax < 0:
+F1 = F_min - m ax, F2 = F_min) the x equation is linear in ax, and eliminating ax leaves
+
+    A ay - B = c sqrt(ay^2 + g^2)        (F_min = (m / 2 mu) sqrt(ay^2 + g^2))
+
+whose squared form is a quadratic in ay; the root with the sign of c is the solution. When
+A > |c| (the usual case) there is exactly one; otherwise there may be none (DivergenceError "no
+solution": the grip force grows with |ay| faster than the arms can follow) or two, of which the
+one nearest to the warm start is taken. The branch tried first is the warm start's (the sign of
+its ax); the other is tried when the first one's ax has the wrong sign. This gives the same
+solution as Newton's method on qdd with the Jacobian M - P (dF/da) (da_m/dqdd) (used before, at
+1e-12 relative tolerance and 1-6 iterations), without iterating. Plain fixed-point iteration on
 qdd diverges for load masses above about 0.65 kg with the nominal parameters (the load's
-inertia fed back through W has a loop gain above 1), so it is not used.
+inertia fed back through W has a loop gain above 1).
 
 Paper-literal variant (``RobotParams(paper_literal=True)``), for comparison only: the paper's
 M omits m12 = m21 (it does list m34 = m43 = A5 + A6 c4, which is kept), its Coriolis terms lack
@@ -61,26 +70,22 @@ the factor 2 (C1 = -A3 s2 (qd1 qd2 + qd2^2), C3 likewise), and it counts viscous
 (in C and in beta), so ``friction`` returns 2 b qd. The paper's typos "b2 q2" and "b2 qd4" in C
 are not reproduced: literal here means b_i qd_i in both places.
 
-Speed: the plant calls the forward dynamics about 16 times per 1 ms communication step, so the
-hot path (``solve_forward_dynamics`` and the internal ``_solve``) works on Python floats with
-scalar ``math`` on the 2x2 blocks; the matrix-valued functions are for controllers and tests.
+Speed: the plant calls the forward dynamics 17 times per 1 ms communication step (4 RK4
+substeps and the outputs), so the hot path (``_solve``) works on Python floats with scalar
+``math`` on the 2x2 blocks (numpy costs about 1 us per call on arrays this small); the
+matrix-valued functions are for controllers and tests.
 """
 
 from __future__ import annotations
 
 import math
+from math import cos, sin, sqrt
 from typing import NamedTuple, Sequence
 
 import numpy as np
 
 from . import kinematics
 from .errors import DivergenceError
-
-#: Newton stops when |g(a)| <= NEWTON_RTOL * (scale of the terms of g) [relative].
-NEWTON_RTOL = 1e-12
-#: Newton iterations before DivergenceError (2-4 are typical, 6 at most in the tests).
-NEWTON_MAX_ITER = 20
-
 
 def inertia_constants(p) -> tuple:
     """(A1, ..., A6) [kg m^2] of the two arms from the link parameters of ``p``."""
@@ -93,10 +98,14 @@ def inertia_constants(p) -> tuple:
 
 
 class _Constants:
-    """The parameter-derived numbers of the hot path, as plain floats."""
+    """The parameter-derived numbers of the hot path, as plain floats.
+
+    ``values`` holds them as one tuple in the order of ``_solve``'s unpacking (one attribute
+    load instead of eighteen per call).
+    """
 
     __slots__ = ("a1", "a2", "a3", "a4", "a5", "a6", "l1", "l2", "l3", "l4",
-                 "b1", "b2", "b3", "b4", "mu", "g", "coupling", "cor")
+                 "b1", "b2", "b3", "b4", "mu", "g", "coupling", "cor", "values")
 
     def __init__(self, p) -> None:
         self.a1, self.a2, self.a3, self.a4, self.a5, self.a6 = (
@@ -109,6 +118,9 @@ class _Constants:
         # paper-literal: no m12 (arm 1 only); Coriolis cross term without the factor 2
         self.coupling = 0.0 if p.paper_literal else 1.0
         self.cor = 1.0 if p.paper_literal else 2.0
+        self.values = (self.a1, self.a2, self.a3, self.a4, self.a5, self.a6,
+                       self.l1, self.l2, self.l3, self.l4, self.b1, self.b2, self.b3, self.b4,
+                       self.mu, self.g, self.coupling, self.cor)
 
 
 def constants(p) -> _Constants:
@@ -222,11 +234,12 @@ def _slip_margins(F: Sequence[float], m: float, mu: float, g: float) -> list:
 
 
 class ForwardSolution(NamedTuple):
-    """Result of ``solve_forward_dynamics``: qdd (4,) [rad/s^2], F (4,) [N], Newton iterations."""
+    """Result of ``solve_forward_dynamics``: qdd (4,) [rad/s^2], F (4,) [N], and the number of
+    grasp-force branches tried (0: load-free, direct solve; 1 or 2, see the module docstring)."""
 
     qdd: np.ndarray
     F: np.ndarray
-    iterations: int
+    branches_tried: int
 
 
 def forward_dynamics(q, qd, tau, tau_dist, load_mass: float, grasped: bool, p,
@@ -241,7 +254,8 @@ def forward_dynamics(q, qd, tau, tau_dist, load_mass: float, grasped: bool, p,
     grasped : whether the grasp forces act (t >= t_g). Not grasped, or m = 0: F = 0 and the
         solve is direct.
     p : RobotParams.
-    qdd_guess : (4,) Newton warm start [rad/s^2]; default the load-free solution.
+    qdd_guess : (4,) warm start [rad/s^2]: picks the branch tried first and, where eq. (9) has
+        two solutions, the one taken; default the load-free solution.
 
     Returns
     -------
@@ -250,7 +264,7 @@ def forward_dynamics(q, qd, tau, tau_dist, load_mass: float, grasped: bool, p,
     Raises
     ------
     DivergenceError
-        Newton did not converge within NEWTON_MAX_ITER iterations, or produced a non-finite value.
+        Eq. (9) has no solution at this state ("no solution"), or an input is not finite.
     """
     sol = solve_forward_dynamics(q, qd, tau, tau_dist, load_mass, grasped, p, qdd_guess)
     return sol.qdd, sol.F
@@ -258,126 +272,165 @@ def forward_dynamics(q, qd, tau, tau_dist, load_mass: float, grasped: bool, p,
 
 def solve_forward_dynamics(q, qd, tau, tau_dist, load_mass: float, grasped: bool, p,
                            qdd_guess=None, consts: _Constants | None = None) -> ForwardSolution:
-    """As ``forward_dynamics``, also reporting the Newton iteration count.
+    """As ``forward_dynamics``, also reporting the number of branches tried.
 
     ``consts`` (from ``constants(p)``) skips recomputing the parameter constants.
     """
     c = consts if consts is not None else _Constants(p)
     guess = None if qdd_guess is None else _floats(qdd_guess)
-    qdd, F, n = _solve(c, _floats(q), _floats(qd), _floats(tau), _floats(tau_dist),
-                       float(load_mass), bool(grasped), guess)
+    u = [a - b for a, b in zip(_floats(tau), _floats(tau_dist))]
+    qdd, F, n = _solve(c.values, _floats(q), _floats(qd), u, float(load_mass), bool(grasped),
+                       guess)
     return ForwardSolution(np.array(qdd), np.array(F), n)
 
 
-def _solve(c: _Constants, q: Sequence[float], qd: Sequence[float], tau: Sequence[float],
-           tau_dist: Sequence[float], m: float, grasped: bool,
-           guess: Sequence[float] | None) -> tuple[list, list, int]:
-    """Hot path of the forward dynamics on Python floats: (qdd, F, iterations)."""
+def _solve(k: tuple, q: Sequence[float], qd: Sequence[float], u: Sequence[float], m: float,
+           grasped: bool, guess: Sequence[float] | None) -> tuple[tuple, tuple, int]:
+    """Hot path of the forward dynamics on Python floats: (qdd, F, branches tried).
+
+    k : ``_Constants.values``;  u = tau - tau_dist [N m] (4 floats); m the load mass [kg].
+    """
+    a1, a2, a3, a4, a5, a6, l1, l2, l3, l4, b1, b2, b3, b4, mu, grav, coupling, cor = k
     q1, q2, q3, q4 = q
     qd1, qd2, qd3, qd4 = qd
-    l1, l2, l3, l4 = c.l1, c.l2, c.l3, c.l4
-    s1, c1 = math.sin(q1), math.cos(q1)
-    s2, c2 = math.sin(q2), math.cos(q2)
-    s3, c3 = math.sin(q3), math.cos(q3)
-    s4, c4 = math.sin(q4), math.cos(q4)
+    s2, c2 = sin(q2), cos(q2)
+    s4, c4 = sin(q4), cos(q4)
 
     # M blocks and their inverses (explicit 2x2)
-    h2, h4 = c.a3 * c2, c.a6 * c4
-    ma11, ma12, ma22 = c.a1 + c.a2 + 2.0 * h2, (c.a2 + h2) * c.coupling, c.a2
-    mb11, mb12, mb22 = c.a4 + c.a5 + 2.0 * h4, c.a5 + h4, c.a5
-    da = 1.0 / (ma11 * ma22 - ma12 * ma12)
-    db = 1.0 / (mb11 * mb22 - mb12 * mb12)
-    ia11, ia12, ia22 = ma22 * da, -ma12 * da, ma11 * da
-    ib11, ib12, ib22 = mb22 * db, -mb12 * db, mb11 * db
+    h2, h4 = a3 * c2, a6 * c4
+    ma11, ma12 = a1 + a2 + 2.0 * h2, (a2 + h2) * coupling
+    mb11, mb12 = a4 + a5 + 2.0 * h4, a5 + h4
+    da = 1.0 / (ma11 * a2 - ma12 * ma12)
+    db = 1.0 / (mb11 * a5 - mb12 * mb12)
+    ia11, ia12, ia22 = a2 * da, -ma12 * da, ma11 * da
+    ib11, ib12, ib22 = a5 * db, -mb12 * db, mb11 * db
 
-    # r0 = tau - C - beta qd - tau_dist
-    g2, g4 = c.a3 * s2, c.a6 * s4
-    r1 = tau[0] + g2 * (c.cor * qd1 * qd2 + qd2 * qd2) - c.b1 * qd1 - tau_dist[0]
-    r2 = tau[1] - g2 * qd1 * qd1 - c.b2 * qd2 - tau_dist[1]
-    r3 = tau[2] + g4 * (c.cor * qd3 * qd4 + qd4 * qd4) - c.b3 * qd3 - tau_dist[2]
-    r4 = tau[3] - g4 * qd3 * qd3 - c.b4 * qd4 - tau_dist[3]
+    # r0 = tau - tau_dist - C - beta qd, qdd0 = M^-1 r0
+    g2, g4 = a3 * s2, a6 * s4
+    r1 = u[0] + g2 * (cor * qd1 * qd2 + qd2 * qd2) - b1 * qd1
+    r2 = u[1] - g2 * qd1 * qd1 - b2 * qd2
+    r3 = u[2] + g4 * (cor * qd3 * qd4 + qd4 * qd4) - b3 * qd3
+    r4 = u[3] - g4 * qd3 * qd3 - b4 * qd4
     u1 = ia11 * r1 + ia12 * r2
     u2 = ia12 * r1 + ia22 * r2
     u3 = ib11 * r3 + ib12 * r4
     u4 = ib12 * r3 + ib22 * r4
 
     if not grasped or m == 0.0:
-        return [u1, u2, u3, u4], [0.0, 0.0, 0.0, 0.0], 0
+        return (u1, u2, u3, u4), (0.0, 0.0, 0.0, 0.0), 0
 
     # hand Jacobians J = [[j11, j12], [j21, j22]] and dJ/dt qd
-    s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
-    s34, c34 = math.sin(q3 + q4), math.cos(q3 + q4)
-    a11, a12, a21, a22 = -l1 * s1 - l2 * s12, -l2 * s12, l1 * c1 + l2 * c12, l2 * c12
-    b11, b12, b21, b22 = -l3 * s3 - l4 * s34, -l4 * s34, l3 * c3 + l4 * c34, l4 * c34
+    s1, c1 = sin(q1), cos(q1)
+    s3, c3 = sin(q3), cos(q3)
+    s12, c12 = sin(q1 + q2), cos(q1 + q2)
+    s34, c34 = sin(q3 + q4), cos(q3 + q4)
+    e12, e34 = l2 * s12, l4 * s34
+    f12, f34 = l2 * c12, l4 * c34
+    ja11, ja12, ja21, ja22 = -l1 * s1 - e12, -e12, l1 * c1 + f12, f12
+    jb11, jb12, jb21, jb22 = -l3 * s3 - e34, -e34, l3 * c3 + f34, f34
     w12, w34 = qd1 + qd2, qd3 + qd4
-    # dJ_a qd_a = -(l1 (c1, s1) qd1^2 + l2 (c12, s12) w12^2)
-    va_x = -l1 * c1 * qd1 * qd1 - l2 * c12 * w12 * w12
-    va_y = -l1 * s1 * qd1 * qd1 - l2 * s12 * w12 * w12
-    vb_x = -l3 * c3 * qd3 * qd3 - l4 * c34 * w34 * w34
-    vb_y = -l3 * s3 * qd3 * qd3 - l4 * s34 * w34 * w34
+    v1, v12, v3, v34 = qd1 * qd1, w12 * w12, qd3 * qd3, w34 * w34
+    # dJ qd of both hands, summed: -(l1 (c1, s1) qd1^2 + l2 (c12, s12) w12^2) + (arm 2 alike)
+    vx = -l1 * c1 * v1 - f12 * v12 - l3 * c3 * v3 - f34 * v34
+    vy = -l1 * s1 * v1 - e12 * v12 - l3 * s3 * v3 - e34 * v34
 
     # X = M^-1 J^T per arm (2x2), W = J X = J M^-1 J^T (symmetric)
-    xa11, xa12 = ia11 * a11 + ia12 * a12, ia11 * a21 + ia12 * a22
-    xa21, xa22 = ia12 * a11 + ia22 * a12, ia12 * a21 + ia22 * a22
-    xb11, xb12 = ib11 * b11 + ib12 * b12, ib11 * b21 + ib12 * b22
-    xb21, xb22 = ib12 * b11 + ib22 * b12, ib12 * b21 + ib22 * b22
-    wa11 = a11 * xa11 + a12 * xa21
-    wa12 = a11 * xa12 + a12 * xa22
-    wa22 = a21 * xa12 + a22 * xa22
-    wb11 = b11 * xb11 + b12 * xb21
-    wb12 = b11 * xb12 + b12 * xb22
-    wb22 = b21 * xb12 + b22 * xb22
+    xa11, xa12 = ia11 * ja11 + ia12 * ja12, ia11 * ja21 + ia12 * ja22
+    xa21, xa22 = ia12 * ja11 + ia22 * ja12, ia12 * ja21 + ia22 * ja22
+    xb11, xb12 = ib11 * jb11 + ib12 * jb12, ib11 * jb21 + ib12 * jb22
+    xb21, xb22 = ib12 * jb11 + ib22 * jb12, ib12 * jb21 + ib22 * jb22
+    wa11 = ja11 * xa11 + ja12 * xa21
+    wa12 = ja11 * xa12 + ja12 * xa22
+    wa22 = ja21 * xa12 + ja22 * xa22
+    wb11 = jb11 * xb11 + jb12 * xb21
+    wb12 = jb11 * xb12 + jb12 * xb22
+    wb22 = jb21 * xb12 + jb22 * xb22
 
-    # a0 = a_m(qdd0)
-    a0x = 0.5 * (a11 * u1 + a12 * u2 + va_x + b11 * u3 + b12 * u4 + vb_x)
-    a0y = 0.5 * (a21 * u1 + a22 * u2 + va_y + b21 * u3 + b22 * u4 + vb_y)
+    # a0 = a_m(qdd0), and the warm start's a_m
+    a0x = 0.5 * (ja11 * u1 + ja12 * u2 + jb11 * u3 + jb12 * u4 + vx)
+    a0y = 0.5 * (ja21 * u1 + ja22 * u2 + jb21 * u3 + jb22 * u4 + vy)
     if guess is None:
-        ax, ay = a0x, a0y
+        gx, gy = a0x, a0y
     else:
         e1, e2, e3, e4 = guess
-        ax = 0.5 * (a11 * e1 + a12 * e2 + va_x + b11 * e3 + b12 * e4 + vb_x)
-        ay = 0.5 * (a21 * e1 + a22 * e2 + va_y + b21 * e3 + b22 * e4 + vb_y)
+        gx = 0.5 * (ja11 * e1 + ja12 * e2 + jb11 * e3 + jb12 * e4 + vx)
+        gy = 0.5 * (ja21 * e1 + ja22 * e2 + jb21 * e3 + jb22 * e4 + vy)
 
-    mu, grav = c.mu, c.g
+    ax, ay, n = _solve_grasp(a0x, a0y, gx, gy, wa11, wa12, wa22, wb11, wb12, wb22, m, mu, grav)
+    f1, fs, f2, _ = _grasp_forces(ax, ay, m, mu, grav)
+    # qdd = qdd0 + M^-1 P F: force on hand 1 (F1, -F_s1y), on hand 2 (-F2, -F_s2y)
+    return ((u1 + xa11 * f1 - xa12 * fs, u2 + xa21 * f1 - xa22 * fs,
+             u3 - xb11 * f2 - xb12 * fs, u4 - xb21 * f2 - xb22 * fs), (f1, fs, f2, fs), n)
+
+
+def _solve_grasp(a0x: float, a0y: float, gx: float, gy: float, wa11: float, wa12: float,
+                 wa22: float, wb11: float, wb12: float, wb22: float, m: float, mu: float,
+                 grav: float) -> tuple[float, float, int]:
+    """Solve g(a) = 0 (module docstring) in closed form: (ax, ay, branches tried).
+
+    (gx, gy) is the warm start: its ax picks the branch tried first, and its ay the root where
+    a branch has two.
+    """
     half_m = 0.5 * m
-    n = 0
-    while True:
-        f1, fs, f2, _ = _grasp_forces(ax, ay, m, mu, grav)
-        # load-induced acceleration 0.5 W_a (f1, -fs) + 0.5 W_b (-f2, -fs)
-        px = 0.5 * (wa11 * f1 - wa12 * fs - wb11 * f2 - wb12 * fs)
-        py = 0.5 * (wa12 * f1 - wa22 * fs - wb12 * f2 - wb22 * fs)
-        gx = ax - a0x - px
-        gy = ay - a0y - py
-        scale = 1.0 + abs(a0x) + abs(a0y) + abs(px) + abs(py)
-        if abs(gx) + abs(gy) <= NEWTON_RTOL * scale:
-            break
-        if not (math.isfinite(gx) and math.isfinite(gy)):
-            raise DivergenceError(
-                f"forward dynamics: non-finite Newton residual ({gx!r}, {gy!r}) with load "
-                f"mass {m!r} kg")
-        if n >= NEWTON_MAX_ITER:
-            raise DivergenceError(
-                f"forward dynamics: Newton did not converge in {NEWTON_MAX_ITER} iterations "
-                f"(residual {abs(gx) + abs(gy):.3g} m/s^2, load mass {m!r} kg); eq. (9) may "
-                f"have no solution here: the grip force grows with |ay| faster than the arms "
-                f"can follow (loop gain above 1)")
-        # dF/da: F1 = (d1x, dmin), F2 = (d2x, dmin), F_sy = (0, m/2)
-        dmin = _dfmin_day(ay, m, mu, grav)
-        d1x = -m if ax < 0.0 else 0.0
-        d2x = m if ax >= 0.0 else 0.0
-        # Jacobian of g: I - 0.5 [W_a (dF1, -dFs) + W_b (-dF2, -dFs)]
-        k11 = 1.0 - 0.5 * (wa11 * d1x - wb11 * d2x)
-        k12 = -0.5 * (wa11 * dmin - wa12 * half_m - wb11 * dmin - wb12 * half_m)
-        k21 = -0.5 * (wa12 * d1x - wb12 * d2x)
-        k22 = 1.0 - 0.5 * (wa12 * dmin - wa22 * half_m - wb12 * dmin - wb22 * half_m)
-        det = k11 * k22 - k12 * k21
-        ax -= (k22 * gx - k12 * gy) / det
-        ay -= (k11 * gy - k21 * gx) / det
-        n += 1
+    # x equation: D ax = a0x + 0.5 dx F_min - 0.5 sx F_sy;  y: ay = a0y + 0.5 dy F_min
+    # - 0.5 sy F_sy - 0.5 m wy ax, with (D, wy) of the branch, F_sy = m ay / 2.
+    dx, sx = wa11 - wb11, wa12 + wb12
+    dy, sy = wa12 - wb12, wa22 + wb22
+    kf = half_m / mu                                   # F_min = kf sqrt(ay^2 + g^2)
+    g2 = grav * grav
+    positive = gx >= 0.0
+    for n in (1, 2):
+        wx, wy = (wb11, wb12) if positive else (wa11, wa12)
+        d = 1.0 + half_m * wx
+        e = half_m * wy / d
+        # A ay - B = c sqrt(ay^2 + g^2)
+        A = 1.0 + 0.5 * half_m * (sy - e * sx)
+        B = a0y - e * a0x
+        c = 0.5 * kf * (dy - e * dx)
+        ay = _grasp_root(A, B, c, g2, gy)
+        if ay is not None:
+            ax = (a0x + 0.5 * kf * dx * sqrt(ay * ay + g2) - 0.5 * sx * half_m * ay) / d
+            if (ax >= 0.0) == positive:
+                if not math.isfinite(ax + ay):
+                    break
+                return ax, ay, n
+        positive = not positive
+    if not all(map(math.isfinite, (a0x, a0y, gx, gy, wa11, wa12, wa22, wb11, wb12, wb22))):
+        raise DivergenceError(
+            f"forward dynamics: non-finite load acceleration terms (a0 = ({a0x!r}, {a0y!r}) "
+            f"m/s^2) with load mass {m!r} kg")
+    raise DivergenceError(
+        f"forward dynamics: eq. (9) has no solution here (load mass {m!r} kg): the grip force "
+        f"grows with |ay| faster than the arms can follow (loop gain above 1)")
 
-    # qdd = qdd0 + M^-1 P F at the converged forces
-    ta1, ta2 = f1, -fs          # force on hand 1: (F1, -F_s1y)
-    tb1, tb2 = -f2, -fs         # force on hand 2: (-F2, -F_s2y)
-    qdd = [u1 + xa11 * ta1 + xa12 * ta2, u2 + xa21 * ta1 + xa22 * ta2,
-           u3 + xb11 * tb1 + xb12 * tb2, u4 + xb21 * tb1 + xb22 * tb2]
-    return qdd, [f1, fs, f2, fs], n
+
+def _grasp_root(A: float, B: float, c: float, g2: float, near: float) -> float | None:
+    """The ay with A ay - B = c sqrt(ay^2 + g2) nearest to ``near``, or None if there is none.
+
+    Squared: (A^2 - c^2) ay^2 - 2 A B ay + B^2 - c^2 g2 = 0; a root is valid when A ay - B has
+    the sign of c. For A > |c| the left side minus the right is increasing in ay: one root,
+    ay = (A B + c S) / (A^2 - c^2) with S = sqrt(B^2 + g2 (A^2 - c^2)), computed in the form
+    without cancellation.
+    """
+    if c == 0.0:
+        return B / A if A != 0.0 else None
+    q2 = A * A - c * c
+    if A > 0.0 and q2 > 0.0:
+        S = sqrt(B * B + g2 * q2)
+        if (A * B >= 0.0) == (c > 0.0):
+            return (A * B + c * S) / q2
+        return (B * B - c * c * g2) / (A * B - c * S)
+    # The general case: zero, one or two valid roots (rare; not reached by the default runs).
+    roots = []
+    if q2 == 0.0:
+        if A * B != 0.0:
+            roots.append((B * B - c * c * g2) / (2.0 * A * B))
+    else:
+        disc = c * c * (B * B + g2 * q2)
+        if disc >= 0.0:
+            S = sqrt(disc)
+            roots += [(A * B + S) / q2, (A * B - S) / q2]
+    valid = [r for r in roots if (A * r - B) * c >= 0.0 and math.isfinite(r)]
+    if not valid:
+        return None
+    return min(valid, key=lambda r: abs(r - near))

@@ -1,7 +1,7 @@
 """The robot plant: eq. (9) integrated by classical RK4 with equal substeps, inputs held.
 
 State x = (q, qd), x' = (qd, qdd(q, qd, tau, tau_dist, m)) with qdd from
-``dynamics`` (the implicit eq. 9, solved by Newton when the grasp forces act). One
+``dynamics`` (the implicit eq. 9, solved in closed form when the grasp forces act). One
 communication step [t, t + h) is split into ``n_substeps`` equal RK4 substeps; tau, tau_dist
 and the load mass are held constant over the whole step (zero-order hold, as the master
 delivers them). Whether the grasp forces act is decided once per substep from its start time,
@@ -12,8 +12,12 @@ inputs (one more forward-dynamics solve), load_position from the kinematics. Bef
 (F = 0) slip_margin is reported as (0, 0): there is no grip to slip. (With F = 0 the formula
 would give -m g / 2, a meaningless alarm for a load that is still resting on its support.)
 
-The Newton warm start is the last solved qdd. It changes the converged qdd only at rounding
-level, but runs must repeat bit for bit, so it is part of the plant state (``get_state``).
+The warm start of the grasp solve is the last solved qdd: it picks which branch of the grasp-force
+kink is tried first (and, where eq. 9 has two solutions, the one taken), so runs repeat bit for bit
+only with it; it is part of the plant state (``get_state``).
+
+Speed: ``step`` is the hot loop of every run (17 forward-dynamics solves per step with 4
+substeps), so the RK4 stages are unrolled on Python floats.
 """
 
 from __future__ import annotations
@@ -122,7 +126,7 @@ class RobotPlant:
         p = self.params
         self._q = [float(v) for v in p.q0]
         self._qd = [float(v) for v in p.qd0]
-        self._qdd = None                # cold Newton start
+        self._qdd = None                # no warm start yet
         self.initialize(0.0, (0.0,) * 4, (0.0,) * 4, p.load_mass)
 
     def initialize(self, t0: float, tau, tau_dist, load_mass: float) -> None:
@@ -133,8 +137,9 @@ class RobotPlant:
         tau = _input_vector("tau", tau)
         tau_dist = _input_vector("tau_dist", tau_dist)
         m = _load_mass(load_mass)
+        u = [a - b for a, b in zip(tau, tau_dist)]
         try:
-            self._outputs(t0, self._q, self._qd, tau, tau_dist, m, self._qdd)
+            self._outputs(t0, self._q, self._qd, u, m, self._qdd)
         except DivergenceError as exc:
             raise DivergenceError(f"plant initialize at t={t0!r} s: {exc}") from exc
 
@@ -146,7 +151,8 @@ class RobotPlant:
         InputError
             Non-finite t, tau, tau_dist or load_mass; load_mass < 0; h not > 0.
         DivergenceError
-            Newton failed, or the new state is non-finite or has |qd_i| > max_joint_speed.
+            Eq. (9) has no solution, or the new state is non-finite or has |qd_i| >
+            max_joint_speed.
             The plant keeps its state of time t in that case.
         """
         t, h = float(t), float(h)
@@ -158,32 +164,50 @@ class RobotPlant:
         tau_dist = _input_vector("tau_dist", tau_dist)
         m = _load_mass(load_mass)
 
-        c = self._c
+        k = self._c.values
         t_switch = self.params.t_grasp - GRASP_TIME_TOL
         n = self.n_substeps
         hs = h / n
         half, sixth = 0.5 * hs, hs / 6.0
-        q, qd, guess = self._q, self._qd, self._qdd
+        u = (tau[0] - tau_dist[0], tau[1] - tau_dist[1], tau[2] - tau_dist[2],
+             tau[3] - tau_dist[3])
+        guess = self._qdd
+        q1, q2, q3, q4 = self._q
+        w1, w2, w3, w4 = self._qd
         try:
+            # Classical RK4 on x = (q, w = qd), unrolled on scalars (no per-stage lists):
+            # stage i has q_i = q + c_i hs w_(i-1), w_i = w + c_i hs a_(i-1), a_i = qdd(q_i, w_i).
             for i in range(n):
                 grasped = t + i * hs >= t_switch
-                k1 = guess = _solve(c, q, qd, tau, tau_dist, m, grasped, guess)[0]
-                q2 = [a + half * b for a, b in zip(q, qd)]
-                qd2 = [a + half * b for a, b in zip(qd, k1)]
-                k2 = guess = _solve(c, q2, qd2, tau, tau_dist, m, grasped, guess)[0]
-                q3 = [a + half * b for a, b in zip(q, qd2)]
-                qd3 = [a + half * b for a, b in zip(qd, k2)]
-                k3 = guess = _solve(c, q3, qd3, tau, tau_dist, m, grasped, guess)[0]
-                q4 = [a + hs * b for a, b in zip(q, qd3)]
-                qd4 = [a + hs * b for a, b in zip(qd, k3)]
-                k4 = guess = _solve(c, q4, qd4, tau, tau_dist, m, grasped, guess)[0]
-                q = [a + sixth * (v1 + 2.0 * (v2 + v3) + v4)
-                     for a, v1, v2, v3, v4 in zip(q, qd, qd2, qd3, qd4)]
-                qd = [a + sixth * (a1 + 2.0 * (a2 + a3) + a4)
-                      for a, a1, a2, a3, a4 in zip(qd, k1, k2, k3, k4)]
+                a1 = guess = _solve(k, (q1, q2, q3, q4), (w1, w2, w3, w4), u, m, grasped,
+                                    guess)[0]
+                x1, x2, x3, x4 = (w1 + half * a1[0], w2 + half * a1[1], w3 + half * a1[2],
+                                  w4 + half * a1[3])
+                a2 = guess = _solve(k, (q1 + half * w1, q2 + half * w2, q3 + half * w3,
+                                        q4 + half * w4), (x1, x2, x3, x4), u, m, grasped,
+                                    guess)[0]
+                y1, y2, y3, y4 = (w1 + half * a2[0], w2 + half * a2[1], w3 + half * a2[2],
+                                  w4 + half * a2[3])
+                a3 = guess = _solve(k, (q1 + half * x1, q2 + half * x2, q3 + half * x3,
+                                        q4 + half * x4), (y1, y2, y3, y4), u, m, grasped,
+                                    guess)[0]
+                z1, z2, z3, z4 = (w1 + hs * a3[0], w2 + hs * a3[1], w3 + hs * a3[2],
+                                  w4 + hs * a3[3])
+                a4 = guess = _solve(k, (q1 + hs * y1, q2 + hs * y2, q3 + hs * y3,
+                                        q4 + hs * y4), (z1, z2, z3, z4), u, m, grasped,
+                                    guess)[0]
+                q1 += sixth * (w1 + 2.0 * (x1 + y1) + z1)
+                q2 += sixth * (w2 + 2.0 * (x2 + y2) + z2)
+                q3 += sixth * (w3 + 2.0 * (x3 + y3) + z3)
+                q4 += sixth * (w4 + 2.0 * (x4 + y4) + z4)
+                w1 += sixth * (a1[0] + 2.0 * (a2[0] + a3[0]) + a4[0])
+                w2 += sixth * (a1[1] + 2.0 * (a2[1] + a3[1]) + a4[1])
+                w3 += sixth * (a1[2] + 2.0 * (a2[2] + a3[2]) + a4[2])
+                w4 += sixth * (a1[3] + 2.0 * (a2[3] + a3[3]) + a4[3])
+            q, qd = [q1, q2, q3, q4], [w1, w2, w3, w4]
             t_end = t + h
             self._check_state(t_end, q, qd)
-            self._outputs(t_end, q, qd, tau, tau_dist, m, guess)
+            self._outputs(t_end, q, qd, u, m, guess)
         except DivergenceError as exc:
             raise DivergenceError(f"plant step from t={t!r} s (h={h!r} s): {exc}") from exc
         except (ValueError, OverflowError) as exc:
@@ -193,9 +217,10 @@ class RobotPlant:
                                   f"overflowed inside the step ({exc})") from exc
         self._q, self._qd = q, qd
 
-    def _outputs(self, t, q, qd, tau, tau_dist, m, guess) -> None:
+    def _outputs(self, t, q, qd, u, m, guess) -> None:
+        """qdd, F and slip_margin at t for the state (q, qd) and u = tau - tau_dist."""
         grasped = t >= self.params.t_grasp - GRASP_TIME_TOL
-        qdd, F, _ = _solve(self._c, q, qd, tau, tau_dist, m, grasped, guess)
+        qdd, F, _ = _solve(self._c.values, q, qd, u, m, grasped, guess)
         if not math.isfinite(math.fsum(qdd) + math.fsum(F)):
             raise DivergenceError(f"acceleration or grasp force is not finite at t={t!r} s "
                                   f"(qdd={list(qdd)}, F={list(F)})")
@@ -225,7 +250,7 @@ class RobotPlant:
     def get_state(self) -> dict:
         """Everything that determines the future and the outputs, as copies.
 
-        Keys: q, qd, qdd (also the Newton warm start), F (4,); slip_margin (2,); t (float,
+        Keys: q, qd, qdd (also the warm start of the grasp solve), F (4,); slip_margin (2,); t (float,
         the time of the outputs; ``grasped`` follows from it).
         """
         return {"q": self.q, "qd": self.qd, "qdd": self.qdd, "F": self.F,

@@ -1,0 +1,244 @@
+"""Co-simulation speed against the FMI floor (benchmark, not a test: it prints, asserts nothing).
+
+    python benchmarks/bench_cosim.py [--repeats 5] [--stop-time 8] [--cpu 0] [--json FILE]
+
+All in one process, pinned to one core (``--cpu``), on FMUs built fresh from this checkout:
+
+1. the 8 s Case 2 co-simulation at h = 1 ms, FNN-BSMC, fmpy engine (Gauss-Seidel): wall time of
+   ``cosim.master.simulate`` (instantiation, initialization and all steps) and the real-time
+   factor RTF = simulated s / wall s;
+2. the FMI floor: the same master, system and connections stepping five trivial FMUs with the
+   same variables whose doStep does nothing (``floor_fmus.py``), in two flavours: on this
+   project's FMU glue (``glue``, the floor of our FMUs) and on bare pythonfmu (``plain``);
+3. the monolithic run of the same loop (``dualarm.closed_loop.simulate``, timed around the whole
+   call like the co-simulation);
+4. the per-doStep cost of each FMU, and of set inputs + doStep + get outputs, in the real run;
+5. the cost against the number of RBF neurons (25, 100, 400) and the plant's RK4 substeps
+   (1, 2, 4, 8), from shorter runs.
+
+Runs 1-3 are interleaved and repeated; the figures are medians (the machine is noisy). The
+targets of issue 6 are printed with the measured values; see benchmarks/README.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+for path in (REPO, REPO / "benchmarks"):
+    if str(path) not in sys.path:
+        sys.path.insert(0, str(path))
+
+import numpy as np  # noqa: E402
+
+import build_fmus  # noqa: E402
+import floor_fmus  # noqa: E402
+from cosim import master  # noqa: E402
+from cosim.system import default_system  # noqa: E402
+from dualarm.closed_loop import simulate as simulate_monolithic  # noqa: E402
+
+
+#: Grasp time of the default scenario [s]: the plant's Newton solve acts from here on.
+T_GRASP = 2.0
+
+
+def machine() -> dict:
+    cpu = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import fmpy
+    import pythonfmu
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
+            "numpy": np.__version__, "fmpy": fmpy.__version__,
+            "pythonfmu": getattr(pythonfmu, "__version__", "?"), "platform": platform.platform()}
+
+
+def timed(fn) -> tuple[float, object]:
+    t0 = time.perf_counter()
+    out = fn()
+    return time.perf_counter() - t0, out
+
+
+def cosim_wall(fmu_dir: Path, stop_time: float, overrides=None) -> tuple[float, object]:
+    system = default_system(2, "fnn-bsmc", fmu_dir, overrides)
+    wall, result = timed(lambda: master.simulate(system, stop_time, 1e-3))
+    if result.status != "ok":
+        raise SystemExit(f"co-simulation failed: {result.status}")
+    return wall, result
+
+
+class StepTimer:
+    """Patches the master's per-instance calls to record their durations [ns]."""
+
+    def __init__(self) -> None:
+        self.do_step: dict[str, list] = {}
+        self.exchange: dict[str, list] = {}
+        self._saved = None
+
+    def __enter__(self) -> "StepTimer":
+        slave = master._Slave
+        self._saved = (slave.set_inputs, slave.do_step, slave.get_outputs)
+        set_inputs, do_step, get_outputs = self._saved
+        clock = time.perf_counter_ns
+        timer = self
+
+        def timed_set(s, current, t):
+            s._bench_t0 = clock()
+            set_inputs(s, current, t)
+
+        def timed_step(s, t, h):
+            t0 = clock()
+            do_step(s, t, h)
+            timer.do_step.setdefault(s.name, []).append(clock() - t0)
+
+        def timed_get(s, t, call="doStep"):
+            get_outputs(s, t, call)
+            if call == "doStep":
+                timer.exchange.setdefault(s.name, []).append(clock() - s._bench_t0)
+
+        slave.set_inputs, slave.do_step, slave.get_outputs = timed_set, timed_step, timed_get
+        return self
+
+    def __exit__(self, *exc) -> None:
+        slave = master._Slave
+        slave.set_inputs, slave.do_step, slave.get_outputs = self._saved
+
+    @staticmethod
+    def medians_us(table: dict, last: int | None = None) -> dict:
+        """Median [us] per instance, of the ``last`` samples only if given."""
+        return {k: statistics.median(v[-last:] if last else v) / 1e3 for k, v in table.items()}
+
+
+def per_step(fmu_dir: Path, stop_time: float, overrides=None,
+             after: float = 0.0) -> tuple[dict, dict]:
+    """Median doStep and set + doStep + get [us] per instance, of the steps from ``after`` on."""
+    with StepTimer() as timer:
+        cosim_wall(fmu_dir, stop_time, overrides)
+    last = round((stop_time - after) / 1e-3) if after > 0.0 else None
+    return timer.medians_us(timer.do_step, last), timer.medians_us(timer.exchange, last)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5, help="repeats of runs 1-3 (median)")
+    parser.add_argument("--stop-time", type=float, default=8.0, help="simulated time [s]")
+    parser.add_argument("--scaling-time", type=float, default=3.0,
+                        help="simulated time of each scaling run [s]; its steps after the "
+                             "grasp at 2 s are timed")
+    parser.add_argument("--cpu", type=int, default=0, help="core to pin to (-1: no pinning)")
+    parser.add_argument("--json", type=Path, help="also write the figures to this file")
+    args = parser.parse_args()
+    if args.repeats < 1 or args.stop_time <= 0:
+        parser.error("--repeats must be >= 1 and --stop-time > 0")
+    if args.scaling_time <= T_GRASP:
+        parser.error(f"--scaling-time must be > {T_GRASP:g} s (the grasp time)")
+    if args.cpu >= 0:
+        try:
+            os.sched_setaffinity(0, {args.cpu})
+        except (AttributeError, OSError) as exc:
+            parser.error(f"--cpu {args.cpu}: cannot pin to that core ({exc})")
+
+    figures: dict = {"machine": machine(), "pinned_cpu": args.cpu, "repeats": args.repeats,
+                     "stop_time_s": args.stop_time, "step_size_s": 1e-3}
+    print("machine:", ", ".join(f"{k} {v}" for k, v in figures["machine"].items()))
+    with tempfile.TemporaryDirectory(prefix="bench_cosim_") as tmp:
+        tmp = Path(tmp)
+        real = tmp / "real"
+        t_build, _ = timed(lambda: build_fmus.build_all(real))
+        floors = {f: floor_fmus.build_floor(real, tmp / f"floor_{f}", f)
+                  for f in floor_fmus.FLAVOURS}
+        print(f"built the five FMUs in {t_build:.2f} s, and their trivial twins")
+
+        # warm-up: first imports of the FMUs' Python code, page cache
+        cosim_wall(real, 0.1)
+        for d in floors.values():
+            cosim_wall(d, 0.1)
+
+        walls: dict[str, list] = {"cosim": [], "monolithic": [],
+                                  **{f"floor_{f}": [] for f in floors}}
+        for r in range(args.repeats):
+            walls["cosim"].append(cosim_wall(real, args.stop_time)[0])
+            for f, d in floors.items():
+                walls[f"floor_{f}"].append(cosim_wall(d, args.stop_time)[0])
+            wall, res = timed(lambda: simulate_monolithic("fnn-bsmc", case=2,
+                                                          stop_time=args.stop_time))
+            if res.status != "ok":
+                raise SystemExit(f"monolithic run failed: {res.status}")
+            walls["monolithic"].append(wall)
+            print(f"  repeat {r + 1}/{args.repeats}: " + ", ".join(
+                f"{k} {v[-1]:.3f} s" for k, v in walls.items()), flush=True)
+        med = {k: statistics.median(v) for k, v in walls.items()}
+        n = round(args.stop_time / 1e-3)
+        figures["wall_s"] = med
+        figures["wall_s_all"] = walls
+        figures["per_macro_step_us"] = {k: 1e6 * v / n for k, v in med.items()}
+        rtf = args.stop_time / med["cosim"]
+        overhead = med["cosim"] - med["monolithic"]
+        figures.update(rtf=rtf, rtf_monolithic=args.stop_time / med["monolithic"],
+                       master_overhead_s=overhead)
+
+        print(f"\n{args.stop_time:g} s Case 2, h = 1 ms, FNN-BSMC (median of {args.repeats}):")
+        for k, v in med.items():
+            print(f"  {k:14s} {v:7.3f} s wall  {1e6 * v / n:7.1f} us/step  "
+                  f"RTF {args.stop_time / v:6.1f}")
+        print(f"  co-simulation overhead over monolithic: {overhead:.3f} s "
+              f"({1e6 * overhead / n:.1f} us/step)")
+
+        do_step, exchange = per_step(real, args.stop_time)
+        figures["do_step_us"], figures["set_step_get_us"] = do_step, exchange
+        print("\nper-step cost of each FMU in the real run (median, us): doStep | "
+              "set + doStep + get")
+        for k in do_step:
+            print(f"  {k:12s} {do_step[k]:7.1f} | {exchange[k]:7.1f}")
+
+        print(f"\nscaling (median doStep [us] over the steps after the grasp of "
+              f"{args.scaling_time:g} s runs):")
+        neurons = {}
+        for l in (25, 100, 400):
+            d, _ = per_step(real, args.scaling_time, {"controller.n_neurons": l},
+                            T_GRASP)
+            neurons[l] = d["controller"]
+            print(f"  controller, n_neurons = {l:3d}: {d['controller']:7.1f}")
+        substeps = {}
+        for k in (1, 2, 4, 8):
+            d, _ = per_step(real, args.scaling_time, {"plant.n_substeps": k}, T_GRASP)
+            substeps[k] = d["plant"]
+            print(f"  plant, n_substeps = {k}:       {d['plant']:7.1f}")
+        figures["controller_do_step_us_by_neurons"] = neurons
+        figures["plant_do_step_us_by_substeps"] = substeps
+
+    floor = med["floor_glue"]
+    targets = [
+        ("RTF >= 10 (stretch 20), full run", rtf >= 10.0, f"RTF {rtf:.1f}"),
+        ("co-simulation overhead <= 1.5 x glue floor", overhead <= 1.5 * floor,
+         f"{overhead:.3f} s vs 1.5 x {floor:.3f} s = {1.5 * floor:.3f} s"),
+        ("co-simulation <= 1.5 x monolithic", med["cosim"] <= 1.5 * med["monolithic"],
+         f"{med['cosim']:.3f} s vs 1.5 x {med['monolithic']:.3f} s = "
+         f"{1.5 * med['monolithic']:.3f} s (ratio {med['cosim'] / med['monolithic']:.2f})"),
+        ("controller doStep <= 100 us median", do_step["controller"] <= 100.0,
+         f"{do_step['controller']:.1f} us"),
+    ]
+    figures["targets"] = {name: {"met": met, "value": text} for name, met, text in targets}
+    print("\ntargets (issue 6):")
+    for name, met, text in targets:
+        print(f"  [{'met' if met else 'NOT met'}] {name}: {text}")
+    if args.json:
+        args.json.write_text(json.dumps(figures, indent=2) + "\n")
+        print(f"\nfigures written to {args.json}")
+
+
+if __name__ == "__main__":
+    main()
