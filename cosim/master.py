@@ -125,6 +125,12 @@ class _Slave:
         self.in_buf = np.zeros(0)
         self.in_src = np.zeros(0, dtype=np.intp)
         self._in_ptr = None
+        self._n_in = 0
+        self._n_real_out = len(self._real_vr)
+        # The raw ctypes functions of the stepping calls (set after instantiate): fmpy's
+        # wrappers add a Python call, argument logging hooks and a status check per call,
+        # about a third of the cost of a small FMU's step; the status is checked here instead.
+        self._set_real = self._do_step = self._get_real = None
 
     # --- wiring
     def set_inputs_from(self, names: list, src_index: list) -> None:
@@ -133,6 +139,7 @@ class _Slave:
         self.in_buf = np.zeros(len(vrs))
         self.in_src = np.asarray(src_index, dtype=np.intp)
         self._in_ptr = self.in_buf.ctypes.data_as(_c_double_p)
+        self._n_in = len(vrs)
 
     # --- lifecycle
     def instantiate(self, unzipdir: str, start: float, stop: float) -> None:
@@ -146,6 +153,10 @@ class _Slave:
         except Exception as exc:
             raise CosimError(self.name, "instantiate", start, self.reason(exc)) from None
         self.component = self.fmu.component
+        functions = self.fmu._functions
+        self._set_real = functions["fmi2SetReal"]
+        self._do_step = functions["fmi2DoStep"]
+        self._get_real = functions["fmi2GetReal"]
         self.call("setupExperiment", start, self.fmu.setupExperiment, None, start, stop)
         for name, value in self.parameters.items():
             var = self.info.variables[name]
@@ -172,26 +183,31 @@ class _Slave:
         logging.getLogger(f"cosim.{self.name}").log(
             _LEVEL[status], "[%s] %s", _STATUS[status], text)
 
+    def failed(self, call: str, function: str, status: int, t: float) -> CosimError:
+        """The CosimError of a raw FMI call that returned ``status`` (> fmi2Warning)."""
+        return CosimError(self.name, call, t,
+                          self.reason(FMICallException(function=function, status=status)))
+
     def set_inputs(self, current: np.ndarray, t: float) -> None:
         if self.in_vr is None:
             return
         np.take(current, self.in_src, out=self.in_buf)
-        try:
-            self.fmu.fmi2SetReal(self.component, self.in_vr, len(self.in_vr), self._in_ptr)
-        except FMICallException as exc:
-            raise CosimError(self.name, "setReal", t, self.reason(exc)) from None
+        status = self._set_real(self.component, self.in_vr, self._n_in, self._in_ptr)
+        if status > 1:
+            raise self.failed("setReal", "fmi2SetReal", status, t)
 
     def do_step(self, t: float, h: float) -> None:
-        try:
-            self.fmu.fmi2DoStep(self.component, t, h, fmi2True)
-        except FMICallException as exc:
-            raise CosimError(self.name, "doStep", t, self.reason(exc)) from None
+        status = self._do_step(self.component, t, h, fmi2True)
+        if status > 1:
+            raise self.failed("doStep", "fmi2DoStep", status, t)
 
     def get_outputs(self, t: float, call: str = "doStep") -> None:
         """Read every output into the current row; a non-finite value fails ``call`` at t."""
+        status = self._get_real(self.component, self._real_vr, self._n_real_out,
+                                self._real_ptr)
+        if status > 1:
+            raise self.failed("getReal", "fmi2GetReal", status, t)
         try:
-            self.fmu.fmi2GetReal(self.component, self._real_vr, len(self._real_vr),
-                                 self._real_ptr)
             if not self._contiguous:
                 self.outputs[self.real_out] = self._real_buf
                 for i in self.other_out:

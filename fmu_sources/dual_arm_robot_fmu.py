@@ -7,7 +7,7 @@ parameter here: the ``load_mass`` input (start = nominal) is the load mass in fo
 """
 
 from dualarm.params import RobotParams, from_flat
-from dualarm.plant import RobotPlant
+from dualarm.plant import OUTPUTS, RobotPlant
 from dualarm_fmi import DualArmSlave, keep_namespace
 from pythonfmu import Integer
 
@@ -17,7 +17,7 @@ _NOMINAL = RobotParams()
 
 
 class DualArmRobot(DualArmSlave):
-    """Two planar 2-link arms holding a load by friction; implicit grasp forces (Newton)."""
+    """Two planar 2-link arms holding a load by friction; implicit grasp forces (closed form)."""
 
     description = ("Planar dual-arm robot (two 2-link arms) carrying a load held by friction; "
                    "fixed-step RK4 with inputs held over each communication step")
@@ -39,6 +39,10 @@ class DualArmRobot(DualArmSlave):
         self.register_outputs("F", 4, "grasp forces (F1, F_s1y, F2, F_s2y) [N]")
         self.register_outputs("slip_margin", 2, "slip margin mu F_i - |friction demand| of "
                               "hand i (>= 0: no slip) [N]")
+        # The output buffer is filled from RobotPlant.output_values in one assignment: the
+        # outputs above are registered in its order (load_position as x_load, y_load).
+        sizes = [a.size for a in self.outputs.values()]
+        assert sizes == [4, 4, 4, 1, 1, 4, 2] and sum(sizes) == sum(n for _, n in OUTPUTS)
         self.plant = None
         self.finish_setup()
 
@@ -49,28 +53,20 @@ class DualArmRobot(DualArmSlave):
 
     def start(self, t0):
         self.plant.reset()
-        self.plant.initialize(t0, self.inputs["tau"].copy(), self.inputs["tau_dist"].copy(),
-                              float(self.inputs["load_mass"][0]))
-        self._publish()
+        i = self.inputs
+        self.plant.initialize(t0, i["tau"], i["tau_dist"], float(i["load_mass"][0]))
+        self.output_buffer[:] = self.plant.output_values()
 
     def advance(self, t, h):
         # The plant reports a state that overflows inside the step, or a non-finite qdd or F,
         # as a DivergenceError itself: nothing non-finite is ever published.
-        self.plant.step(t, h, self.inputs["tau"].copy(), self.inputs["tau_dist"].copy(),
-                        float(self.inputs["load_mass"][0]))
-        self._publish()
+        # (The plant copies its inputs into floats at once: passing the buffer views is safe.)
+        i = self.inputs
+        self.plant.step(t, h, i["tau"], i["tau_dist"], float(i["load_mass"][0]))
+        self.output_buffer[:] = self.plant.output_values()
 
     def object_state(self):
         return self.plant.get_state()
 
     def set_object_state(self, state):
         self.plant.set_state(state)
-
-    def _publish(self):
-        plant, out = self.plant, self.outputs
-        out["q"][:] = plant.q
-        out["qd"][:] = plant.qd
-        out["qdd"][:] = plant.qdd
-        out["x_load"][0], out["y_load"][0] = plant.load_position
-        out["F"][:] = plant.F
-        out["slip_margin"][:] = plant.slip_margin

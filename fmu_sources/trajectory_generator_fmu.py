@@ -25,6 +25,8 @@ class TrajectoryGenerator(DualArmSlave):
         self.register_outputs("qdd_ref", 4, "joint acceleration reference [rad/s2]")
         self.register_outputs("x_load_ref", None, "load centre x reference [m]")
         self.register_outputs("y_load_ref", None, "load centre y reference [m]")
+        # _publish fills the output buffer from Reference.values, in this order
+        assert [a.size for a in self.outputs.values()] == [4, 4, 4, 1, 1]
         self.reference = None
         self.finish_setup()
 
@@ -40,10 +42,5 @@ class TrajectoryGenerator(DualArmSlave):
         self._publish(t + h)
 
     def _publish(self, t):
-        point = self.reference.evaluate(t)
-        out = self.outputs
-        out["q_ref"][:] = point.q_ref
-        out["qd_ref"][:] = point.qd_ref
-        out["qdd_ref"][:] = point.qdd_ref
-        out["x_load_ref"][0] = point.x_load_ref
-        out["y_load_ref"][0] = point.y_load_ref
+        # Reference.values is in the order of the outputs registered above.
+        self.output_buffer[:] = self.reference.values(t)

@@ -24,26 +24,34 @@ from .errors import UnreachableError
 SINGULAR_SIN = 1e-3
 
 
-def hand_positions(q: np.ndarray, p) -> np.ndarray:
-    """Hand positions, shape (2, 2): rows hand 1, hand 2; columns x, y [m]."""
+def hand_xy(q, p) -> tuple[float, float, float, float]:
+    """Hand positions as floats (x1, y1, x2, y2) [m] (the scalar core of ``hand_positions``)."""
     l1, l2, l3, l4 = p.l
     q1, q2, q3, q4 = q
-    return np.array([
-        [0.5 * p.d2 + l1 * math.cos(q1) + l2 * math.cos(q1 + q2),
-         l1 * math.sin(q1) + l2 * math.sin(q1 + q2)],
-        [-0.5 * p.d2 + l3 * math.cos(q3) + l4 * math.cos(q3 + q4),
-         l3 * math.sin(q3) + l4 * math.sin(q3 + q4)],
-    ])
+    return (0.5 * p.d2 + l1 * math.cos(q1) + l2 * math.cos(q1 + q2),
+            l1 * math.sin(q1) + l2 * math.sin(q1 + q2),
+            -0.5 * p.d2 + l3 * math.cos(q3) + l4 * math.cos(q3 + q4),
+            l3 * math.sin(q3) + l4 * math.sin(q3 + q4))
 
 
-def load_centre(q: np.ndarray, p) -> np.ndarray:
-    """Load centre (x_m, y_m) [m], shape (2,): the mean of the two hands' estimates.
+def hand_positions(q: np.ndarray, p) -> np.ndarray:
+    """Hand positions, shape (2, 2): rows hand 1, hand 2; columns x, y [m]."""
+    return np.array(hand_xy(q, p)).reshape(2, 2)
+
+
+def load_centre_xy(q, p) -> tuple[float, float]:
+    """Load centre (x_m, y_m) [m] as floats: the mean of the two hands' estimates.
 
     When the grasp holds both estimates coincide; the mean keeps the output defined while the
     arms approach or drift apart.
     """
-    h = hand_positions(q, p)
-    return np.array([0.5 * (h[0, 0] + h[1, 0]), 0.5 * (h[0, 1] + h[1, 1])])
+    x1, y1, x2, y2 = hand_xy(q, p)
+    return 0.5 * (x1 + x2), 0.5 * (y1 + y2)
+
+
+def load_centre(q: np.ndarray, p) -> np.ndarray:
+    """Load centre (x_m, y_m) [m], shape (2,): ``load_centre_xy`` as an array."""
+    return np.array(load_centre_xy(q, p))
 
 
 def arm_jacobian(qa: float, qb: float, la: float, lb: float) -> np.ndarray:

@@ -38,6 +38,9 @@ GRASP_TIME_TOL = 1e-9
 
 _STATE_VECTORS = ("q", "qd", "qdd", "F", "slip_margin")
 
+#: (name, size) of the outputs in the order of ``RobotPlant.output_values``.
+OUTPUTS = (("q", 4), ("qd", 4), ("qdd", 4), ("load_position", 2), ("F", 4), ("slip_margin", 2))
+
 
 def _input_vector(name: str, x) -> list:
     """x as a list of 4 Python floats; InputError naming the entry (1-based) if not finite."""
@@ -110,6 +113,13 @@ class RobotPlant:
     @property
     def load_position(self) -> np.ndarray:
         return kinematics.load_centre(self._q, self.params)
+
+    def output_values(self) -> list:
+        """All outputs as one list of 20 floats, in the order of ``OUTPUTS``: q, qd, qdd (4
+        each), load_position (2), F (4), slip_margin (2). One call instead of six arrays, for
+        the FMU's output buffer."""
+        return [*self._q, *self._qd, *self._qdd,
+                *kinematics.load_centre_xy(self._q, self.params), *self._F, *self._slip]
 
     @property
     def t(self) -> float:

@@ -70,13 +70,18 @@ def _nearest_turn(angle: float, anchor: float) -> float:
     return angle + TWO_PI * math.floor((anchor - angle) / TWO_PI + 0.5)
 
 
+def _arm_angles(x: float, y: float, base_x: float, la: float, lb: float, elbow: float,
+                arm: int, anchor_a: float, anchor_b: float) -> tuple[float, float]:
+    """(q_a, q_b) [rad] of one arm for a hand position: IK, unwrapped near the anchors."""
+    qa, qb = arm_inverse_kinematics(x, y, base_x, la, lb, elbow, arm)
+    return _nearest_turn(qa, anchor_a), _nearest_turn(qb, anchor_b)
+
+
 def _arm_reference(x: float, y: float, vx: float, vy: float, ax: float, ay: float,
                    base_x: float, la: float, lb: float, elbow: float, arm: int,
                    anchor_a: float, anchor_b: float) -> tuple:
     """(q_a, q_b, qd_a, qd_b, qdd_a, qdd_b) of one arm for a hand position, velocity, accel."""
-    qa, qb = arm_inverse_kinematics(x, y, base_x, la, lb, elbow, arm)
-    qa = _nearest_turn(qa, anchor_a)
-    qb = _nearest_turn(qb, anchor_b)
+    qa, qb = _arm_angles(x, y, base_x, la, lb, elbow, arm, anchor_a, anchor_b)
     sa, ca = math.sin(qa), math.cos(qa)
     sab, cab = math.sin(qa + qb), math.cos(qa + qb)
     j11, j12 = -la * sa - lb * sab, -lb * sab
@@ -196,12 +201,19 @@ class Reference:
             The point is outside an arm's reach or singular ("reference unreachable at
             t=... s: arm N ...").
         """
+        v = self.values(t)
+        return ReferencePoint(np.array(v[0:4]), np.array(v[4:8]), np.array(v[8:12]), v[12],
+                              v[13])
+
+    def values(self, t: float) -> tuple:
+        """``evaluate(t)`` as 14 floats: q_ref (4), qd_ref (4), qdd_ref (4) [rad, rad/s,
+        rad/s2], x_load_ref, y_load_ref [m]: one tuple for an FMU's output buffer."""
         t = float(t)
         if not math.isfinite(t):
             raise InputError(f"t={t!r} is invalid: time must be finite")
-        return self._evaluate(max(t, 0.0))
+        return self._values(max(t, 0.0))
 
-    def _evaluate(self, t: float) -> ReferencePoint:
+    def _values(self, t: float) -> tuple:
         x1, y1, x2, y2, vx1, vy1, vx2, vy2, ax1, ay1, ax2, ay2 = self._hands(t)
         l1, l2, l3, l4 = self._l
         st = self._start
@@ -212,11 +224,20 @@ class Reference:
                                 self._elbow[1], 2, st[2], st[3])
         except UnreachableError as exc:
             raise UnreachableError(f"reference unreachable at t={t:.6g} s: {exc}") from exc
-        return ReferencePoint(
-            np.array((a1[0], a1[1], a2[0], a2[1])),
-            np.array((a1[2], a1[3], a2[2], a2[3])),
-            np.array((a1[4], a1[5], a2[4], a2[5])),
-            0.5 * (x1 + x2), 0.5 * (y1 + y2))
+        return (a1[0], a1[1], a2[0], a2[1], a1[2], a1[3], a2[2], a2[3], a1[4], a1[5], a2[4],
+                a2[5], 0.5 * (x1 + x2), 0.5 * (y1 + y2))
+
+    def _angles(self, t: float) -> tuple:
+        """q_ref at t as 4 floats: the position part of ``_values`` (for the path check)."""
+        x1, y1, x2, y2 = self._hands(t)[:4]
+        l1, l2, l3, l4 = self._l
+        st = self._start
+        try:
+            a1 = _arm_angles(x1, y1, self._half_d2, l1, l2, self._elbow[0], 1, st[0], st[1])
+            a2 = _arm_angles(x2, y2, -self._half_d2, l3, l4, self._elbow[1], 2, st[2], st[3])
+        except UnreachableError as exc:
+            raise UnreachableError(f"reference unreachable at t={t:.6g} s: {exc}") from exc
+        return a1 + a2
 
     def _check_path(self) -> tuple[np.ndarray, np.ndarray]:
         """Evaluate on a CHECK_STEP grid over [0, t_end] (plus t_g, t_end); return q_ref range.
@@ -228,7 +249,7 @@ class Reference:
         times = sorted({k * CHECK_STEP for k in range(n)} | {self.t_grasp, self.t_end})
         q = np.empty((len(times), 4))
         for i, t in enumerate(times):
-            q[i] = self._evaluate(t).q_ref
+            q[i] = self._angles(t)
         jumps = np.abs(np.diff(q, axis=0)) > math.pi
         if jumps.any():
             i, j = np.argwhere(jumps)[0]

@@ -11,7 +11,15 @@
 
 Every variable value lives in a numpy array of this instance (``self.inputs[name]``,
 ``self.outputs[name]``; a scalar variable is an array of shape (1,)), so the FMU state is one
-dict and two instances in one process share nothing. The communication-point check follows the
+dict and two instances in one process share nothing. ``finish_setup`` packs all inputs into one
+flat array ``self.input_buffer`` and all outputs into ``self.output_buffer`` (registration
+order) and makes the per-name arrays views into them.
+
+Speed: fmi2GetReal / fmi2SetReal on inputs or on outputs only (what a master does every step)
+take a fast path: the value references are resolved once per distinct request and then served
+by one numpy slice or ``take`` on the flat buffer, instead of pythonfmu's per-variable getter,
+setter and isinstance check (about 1 us per variable). Requests that mix kinds or touch
+parameters go through pythonfmu's path with its checks. The communication-point check follows the
 Reference-FMUs: ``doStep(t, h)`` must start where the previous step ended (or at the start time)
 and ``h`` must be positive, else the call fails with both values in the message.
 
@@ -112,11 +120,21 @@ def flat_parameter_names(params: Any, exclude: Iterable[str] = ()) -> list[str]:
 class DualArmSlave(Fmi2Slave):
     """Base class of the wrappers (see the module docstring for the hooks)."""
 
+    #: At most this many distinct value-reference requests are planned per instance (a master
+    #: repeats a handful; a host that reads variables one by one falls back beyond it).
+    MAX_IO_PLANS = 64
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.flat: dict[str, Any] = {}          # parameter values by flat FMI name
         self.inputs: dict[str, np.ndarray] = {}
         self.outputs: dict[str, np.ndarray] = {}
+        self.input_buffer = np.zeros(0)         # all inputs, flat (after finish_setup)
+        self.output_buffer = np.zeros(0)        # all outputs, flat (after finish_setup)
+        self._io_vrs: dict[str, list] = {"inputs": [], "outputs": []}
+        self._io_pos: dict[str, dict] = {"inputs": {}, "outputs": {}}
+        self._get_plans: dict[tuple, tuple] = {}
+        self._set_plans: dict[tuple, Any] = {}
         self.t0 = 0.0                           # start time from setup_experiment
         self.t_next: float | None = None        # expected next communication point
         self.h_last: float | None = None
@@ -167,31 +185,76 @@ class DualArmSlave(Fmi2Slave):
         values = np.array(np.broadcast_to(np.asarray(start, dtype=float), (n,)))
         self.inputs[name] = values
         for i in range(n):
-            self.register_variable(Real(
-                name if size is None else f"{name}[{i + 1}]",
-                causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
-                description=_with_unit(description),
-                getter=lambda a=values, i=i: a[i],
-                setter=lambda value, a=values, i=i: a.__setitem__(i, value)))
+            var = Real(name if size is None else f"{name}[{i + 1}]",
+                       causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
+                       description=_with_unit(description),
+                       getter=lambda n=name, i=i: self.inputs[n][i],
+                       setter=lambda value, n=name, i=i: self.inputs[n].__setitem__(i, value))
+            self.register_variable(var)
+            self._io_vrs["inputs"].append(var.value_reference)
 
     def register_outputs(self, name: str, size: int | None, description: str) -> None:
         """Register a Real output (``initial=exact``) read from ``self.outputs[name]``."""
         n = 1 if size is None else size
-        values = np.zeros(n)
-        self.outputs[name] = values
+        self.outputs[name] = np.zeros(n)
         for i in range(n):
-            self.register_variable(Real(
-                name if size is None else f"{name}[{i + 1}]",
-                causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
-                initial=Fmi2Initial.exact, description=_with_unit(description),
-                getter=lambda a=values, i=i: a[i]))
+            var = Real(name if size is None else f"{name}[{i + 1}]",
+                       causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
+                       initial=Fmi2Initial.exact, description=_with_unit(description),
+                       getter=lambda n=name, i=i: self.outputs[n][i])
+            self.register_variable(var)
+            self._io_vrs["outputs"].append(var.value_reference)
 
     def finish_setup(self) -> None:
-        """Compute the outputs at t = 0 for the default parameters, so that the start values
-        in modelDescription.xml (read by the builder from a fresh instance) are the values
-        that initialisation with the defaults publishes."""
+        """Pack the inputs and outputs into their flat buffers, then compute the outputs at
+        t = 0 for the default parameters, so that the start values in modelDescription.xml
+        (read by the builder from a fresh instance) are the values that initialisation with
+        the defaults publishes."""
+        for group in ("inputs", "outputs"):
+            arrays = getattr(self, group)
+            flat = np.concatenate([a for a in arrays.values()]) if arrays else np.zeros(0)
+            offset = 0
+            for name, a in arrays.items():
+                arrays[name] = flat[offset:offset + a.size]      # a view: one storage
+                offset += a.size
+            setattr(self, "input_buffer" if group == "inputs" else "output_buffer", flat)
+            self._io_pos[group] = {vr: i for i, vr in enumerate(self._io_vrs[group])}
         self.build(dict(self.flat))
         self.start(0.0)
+
+    # --- fast value access (module docstring, "Speed") --------------------------------------
+
+    def _io_plan(self, vrs: tuple) -> tuple | None:
+        """(buffer, index) serving ``vrs`` if all are inputs or all are outputs, else None.
+
+        ``index`` is a slice when the references are consecutive in the buffer, else an
+        integer array for ``take``.
+        """
+        for group, buffer in (("outputs", self.output_buffer), ("inputs", self.input_buffer)):
+            pos = self._io_pos[group]
+            if vrs and all(vr in pos for vr in vrs):
+                idx = [pos[vr] for vr in vrs]
+                if idx == list(range(idx[0], idx[0] + len(idx))):
+                    return group, buffer, slice(idx[0], idx[0] + len(idx))
+                return group, buffer, np.array(idx, dtype=np.intp)
+        return None
+
+    def _cached_plan(self, plans: dict, vrs) -> tuple | None:
+        key = tuple(vrs)
+        plan = plans.get(key)
+        if plan is None:
+            plan = self._io_plan(key)
+            if plan is not None and len(plans) < self.MAX_IO_PLANS:
+                plans[key] = plan
+        return plan
+
+    @_fmi_entry
+    def get_real(self, vrs):
+        plan = self._cached_plan(self._get_plans, vrs)
+        if plan is None:
+            return super().get_real(vrs)
+        _, buffer, index = plan
+        return (buffer[index] if type(index) is slice else buffer.take(index)).tolist()
 
     # --- hooks ----------------------------------------------------------------------------
 
@@ -261,7 +324,11 @@ class DualArmSlave(Fmi2Slave):
 
     @_fmi_entry
     def set_real(self, vrs, values):
-        super().set_real(vrs, values)
+        plan = self._cached_plan(self._set_plans, vrs)
+        if plan is None or plan[0] != "inputs":
+            super().set_real(vrs, values)       # parameters, mixed, or outputs (no setter)
+            return
+        self.input_buffer[plan[2]] = values
 
     @_fmi_entry
     def set_integer(self, vrs, values):
@@ -312,7 +379,7 @@ class DualArmSlave(Fmi2Slave):
         self.flat = dict(state["flat"])
         for group, saved in (("inputs", state["inputs"]), ("outputs", state["outputs"])):
             for key, values in saved.items():
-                getattr(self, group)[key][:] = values   # in place: getters bind the arrays
+                getattr(self, group)[key][:] = values   # in place: views into the buffers
         self.t0, self.t_next, self.h_last = state["t0"], state["t_next"], state["h_last"]
         self.initialized = state["initialized"]
         if self.initialized:
