@@ -356,8 +356,8 @@ def _solve(k: tuple, q: Sequence[float], qd: Sequence[float], u: Sequence[float]
         gx = 0.5 * (ja11 * e1 + ja12 * e2 + jb11 * e3 + jb12 * e4 + vx)
         gy = 0.5 * (ja21 * e1 + ja22 * e2 + jb21 * e3 + jb22 * e4 + vy)
 
-    ax, ay, n = _solve_grasp(a0x, a0y, gx, gy, wa11, wa12, wa22, wb11, wb12, wb22, m, mu, grav)
-    f1, fs, f2, _ = _grasp_forces(ax, ay, m, mu, grav)
+    f1, fs, f2, n = _solve_grasp(a0x, a0y, gx, gy, wa11, wa12, wa22, wb11, wb12, wb22, m, mu,
+                                 grav)
     # qdd = qdd0 + M^-1 P F: force on hand 1 (F1, -F_s1y), on hand 2 (-F2, -F_s2y)
     return ((u1 + xa11 * f1 - xa12 * fs, u2 + xa21 * f1 - xa22 * fs,
              u3 - xb11 * f2 - xb12 * fs, u4 - xb21 * f2 - xb22 * fs), (f1, fs, f2, fs), n)
@@ -365,11 +365,12 @@ def _solve(k: tuple, q: Sequence[float], qd: Sequence[float], u: Sequence[float]
 
 def _solve_grasp(a0x: float, a0y: float, gx: float, gy: float, wa11: float, wa12: float,
                  wa22: float, wb11: float, wb12: float, wb22: float, m: float, mu: float,
-                 grav: float) -> tuple[float, float, int]:
-    """Solve g(a) = 0 (module docstring) in closed form: (ax, ay, branches tried).
+                 grav: float) -> tuple[float, float, float, int]:
+    """Solve g(a) = 0 (module docstring) in closed form: (F1, F_sy, F2, branches tried).
 
     (gx, gy) is the warm start: its ax picks the branch tried first, and its ay the root where
-    a branch has two.
+    a branch has two. The forces are those of ``_grasp_forces`` at the solution, computed here
+    from its intermediate terms (the hot path).
     """
     half_m = 0.5 * m
     # x equation: D ax = a0x + 0.5 dx F_min - 0.5 sx F_sy;  y: ay = a0y + 0.5 dy F_min
@@ -387,13 +388,27 @@ def _solve_grasp(a0x: float, a0y: float, gx: float, gy: float, wa11: float, wa12
         A = 1.0 + 0.5 * half_m * (sy - e * sx)
         B = a0y - e * a0x
         c = 0.5 * kf * (dy - e * dx)
-        ay = _grasp_root(A, B, c, g2, gy)
+        q2 = A * A - c * c
+        if A > 0.0 and q2 > 0.0 and c != 0.0:
+            # the usual case, one root (see _grasp_root), inlined
+            S = sqrt(B * B + g2 * q2)
+            if (A * B >= 0.0) == (c > 0.0):
+                ay = (A * B + c * S) / q2
+            else:
+                ay = (B * B - c * c * g2) / (A * B - c * S)
+        else:
+            ay = _grasp_root(A, B, c, g2, gy)
         if ay is not None:
-            ax = (a0x + 0.5 * kf * dx * sqrt(ay * ay + g2) - 0.5 * sx * half_m * ay) / d
+            fmin = kf * sqrt(ay * ay + g2)
+            fs = half_m * ay
+            ax = (a0x + 0.5 * dx * fmin - 0.5 * sx * fs) / d
             if (ax >= 0.0) == positive:
                 if not math.isfinite(ax + ay):
                     break
-                return ax, ay, n
+                # _grasp_forces: F1 = F_min + m max(-ax, 0), F2 = F_min + m max(ax, 0)
+                if positive:
+                    return fmin, fs, fmin + m * ax, n
+                return fmin - m * ax, fs, fmin, n
         positive = not positive
     if not all(map(math.isfinite, (a0x, a0y, gx, gy, wa11, wa12, wa22, wb11, wb12, wb22))):
         raise DivergenceError(
