@@ -150,6 +150,10 @@ def build_floor(real_fmu_dir: Path, dest: Path, flavour: str) -> Path:
         raise ValueError(f"flavour={flavour!r} is invalid: expected one of {FLAVOURS}")
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
+    # The builder imports each script: the glue flavour needs dualarm_fmi importable (as
+    # build_fmus.build_all arranges for the real FMUs).
+    if str(build_fmus.SOURCES) not in sys.path:
+        sys.path.insert(0, str(build_fmus.SOURCES))
     with tempfile.TemporaryDirectory(prefix="floor_fmus_") as tmp:
         staging = Path(tmp)
         project_files = build_fmus._stage_packages(staging / "pkg") if flavour == "glue" else []

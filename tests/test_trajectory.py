@@ -254,3 +254,18 @@ def test_q_ref_range_and_the_rbf_centre(path, default_ref):
     # params.py holds the mid-range rounded to 6 decimals (0.5e-6), the grid misses the true
     # extremum by |qdd| dt^2 / 8 <= 2e-6 rad.
     np.testing.assert_allclose(FnnBsmcParams().z_centre, (lo + hi) / 2, rtol=0, atol=3e-6)
+
+
+def test_the_path_check_memo_neither_shares_arrays_nor_remembers_failures():
+    # A second Reference with equal parameters reuses the memoised check: equal ranges, and
+    # the caller's copies are its own.
+    a, b = Reference(P), Reference(dataclasses.replace(P))
+    lo_a, _ = a.q_ref_range()
+    lo_a[:] = 99.0
+    np.testing.assert_array_equal(b.q_ref_range()[0], a.q_ref_range()[0])
+    assert (b.q_ref_range()[0] != 99.0).all()
+    # An unreachable path raises on every construction, not only on the first.
+    bad = dataclasses.replace(P, r_m=3.0)
+    for _ in range(2):
+        with pytest.raises(UnreachableError):
+            Reference(bad)

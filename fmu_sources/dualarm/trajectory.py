@@ -54,6 +54,14 @@ TWO_PI = 2.0 * math.pi
 #: Spacing of the reachability / continuity grid of the constructor [s].
 CHECK_STEP = 1e-3
 
+#: Memo of the constructor's path check, TrajectoryParams -> (q_ref low, q_ref high), each
+#: (4,) [rad]. The check is a pure function of the (frozen, hashable) parameters and costs
+#: ~40 ms (8000 grid points), which every FMU instantiation would pay again; the arrays are
+#: only ever copied out. Failed checks are not stored (they raise again). At most
+#: _PATH_MEMO_SIZE entries.
+_PATH_MEMO: dict = {}
+_PATH_MEMO_SIZE = 32
+
 
 class ReferencePoint(NamedTuple):
     """One point of the reference: joint values (each shape (4,)) and the load centre."""
@@ -134,7 +142,12 @@ class Reference:
                             float(hands[1, 0]), float(hands[1, 1]))
         x_grasp = p.x0 - p.r_m
         self._hand_grasp = (x_grasp + self._half_d1, p.y0, x_grasp - self._half_d1, p.y0)
-        self._lo, self._hi = self._check_path()
+        checked = _PATH_MEMO.get(p)
+        if checked is None:
+            checked = self._check_path()
+            if len(_PATH_MEMO) < _PATH_MEMO_SIZE:
+                _PATH_MEMO[p] = checked
+        self._lo, self._hi = checked
 
     # --- Cartesian path ---------------------------------------------------------------------
 
