@@ -132,73 +132,100 @@ def _floats(x) -> list:
     return x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
 
 
-# --- matrices for controllers and tests ----------------------------------------------------
+# --- the model terms: block form on floats (the definitions), matrices for tests --------------
+# A block-diagonal symmetric 4x4 matrix travels as its 2x2 blocks (b11, b12, b22, b33, b34,
+# b44): rows/columns 1-2 are arm 1, 3-4 arm 2 (M and dM/dt have this form). The controllers'
+# nominal model calls these functions; the matrix functions below build numpy arrays from them;
+# ``_solve`` has the same expressions inline (the plant's hot path; tests check it against them).
+
+
+def mass_blocks(q, c: _Constants) -> tuple:
+    """M(q) [kg m^2] as its 2x2 blocks (m11, m12, m22, m33, m34, m44); q: four floats [rad]."""
+    h2, h4 = c.a3 * math.cos(q[1]), c.a6 * math.cos(q[3])
+    m12 = c.a2 + h2 if c.coupling else 0.0          # paper-literal: no m12 = m21
+    return (c.a1 + c.a2 + 2.0 * h2, m12, c.a2, c.a4 + c.a5 + 2.0 * h4, c.a5 + h4, c.a5)
+
+
+def mass_derivative_blocks(q, qd, c: _Constants) -> tuple:
+    """dM/dt along (q [rad], qd [rad/s]) [kg m^2/s] as 2x2 blocks, like ``mass_blocks``."""
+    d2 = -c.a3 * math.sin(q[1]) * qd[1]
+    d4 = -c.a6 * math.sin(q[3]) * qd[3]
+    return (2.0 * d2, d2 if c.coupling else 0.0, 0.0, 2.0 * d4, d4, 0.0)
+
+
+def coriolis_values(q, qd, c: _Constants) -> tuple:
+    """Coriolis/centrifugal torques C(q, qd) [N m] as four floats (no friction)."""
+    qd1, qd2, qd3, qd4 = qd
+    h2 = c.a3 * math.sin(q[1])
+    h4 = c.a6 * math.sin(q[3])
+    k = c.cor
+    return (-h2 * (k * qd1 * qd2 + qd2 * qd2), h2 * qd1 * qd1,
+            -h4 * (k * qd3 * qd4 + qd4 * qd4), h4 * qd3 * qd3)
+
+
+def friction_values(qd, c: _Constants) -> tuple:
+    """Viscous friction torques beta qd [N m] as four floats (2 beta qd when paper-literal)."""
+    return (c.b1 * qd[0], c.b2 * qd[1], c.b3 * qd[2], c.b4 * qd[3])
+
+
+def external_torques(ja: Sequence[float], jb: Sequence[float], F: Sequence[float]) -> tuple:
+    """tau_ext = P F [N m] as four floats, from the hand Jacobians' entries (j11, j12, j21,
+    j22) of ``kinematics.arm_jacobian_entries`` and F = [F1, F_s1y, F2, F_s2y] [N]:
+    [J_a^T (F1, -F_s1y); J_b^T (-F2, -F_s2y)]."""
+    f1, fs1, f2, fs2 = F
+    return (ja[0] * f1 - ja[2] * fs1, ja[1] * f1 - ja[3] * fs1,
+            -jb[0] * f2 - jb[2] * fs2, -jb[1] * f2 - jb[3] * fs2)
+
+
+def _block_matrix(b: tuple) -> np.ndarray:
+    b11, b12, b22, b33, b34, b44 = b
+    return np.array([[b11, b12, 0.0, 0.0], [b12, b22, 0.0, 0.0],
+                     [0.0, 0.0, b33, b34], [0.0, 0.0, b34, b44]])
 
 
 def mass_matrix(q, p) -> np.ndarray:
     """Mass matrix M(q), shape (4, 4) [kg m^2]; block diagonal, symmetric positive definite."""
-    a1, a2, a3, a4, a5, a6 = inertia_constants(p)
-    c2, c4 = math.cos(q[1]), math.cos(q[3])
-    m12 = 0.0 if p.paper_literal else a2 + a3 * c2
-    m34 = a5 + a6 * c4
-    return np.array([[a1 + a2 + 2.0 * a3 * c2, m12, 0.0, 0.0],
-                     [m12, a2, 0.0, 0.0],
-                     [0.0, 0.0, a4 + a5 + 2.0 * a6 * c4, m34],
-                     [0.0, 0.0, m34, a5]])
+    return _block_matrix(mass_blocks(q, _Constants(p)))
 
 
 def mass_matrix_derivative(q, qd, p) -> np.ndarray:
     """Time derivative dM/dt along the motion (q, qd), shape (4, 4) [kg m^2/s]."""
-    _, _, a3, _, _, a6 = inertia_constants(p)
-    d2 = -a3 * math.sin(q[1]) * qd[1]
-    d4 = -a6 * math.sin(q[3]) * qd[3]
-    d12 = 0.0 if p.paper_literal else d2
-    return np.array([[2.0 * d2, d12, 0.0, 0.0],
-                     [d12, 0.0, 0.0, 0.0],
-                     [0.0, 0.0, 2.0 * d4, d4],
-                     [0.0, 0.0, d4, 0.0]])
+    return _block_matrix(mass_derivative_blocks(q, qd, _Constants(p)))
 
 
 def coriolis(q, qd, p) -> np.ndarray:
     """Coriolis/centrifugal torques C(q, qd), shape (4,) [N m]; friction is not included."""
-    _, _, a3, _, _, a6 = inertia_constants(p)
-    k = 1.0 if p.paper_literal else 2.0
-    qd1, qd2, qd3, qd4 = qd
-    h2 = a3 * math.sin(q[1])
-    h4 = a6 * math.sin(q[3])
-    return np.array([-h2 * (k * qd1 * qd2 + qd2 * qd2), h2 * qd1 * qd1,
-                     -h4 * (k * qd3 * qd4 + qd4 * qd4), h4 * qd3 * qd3])
+    return np.array(coriolis_values(q, qd, _Constants(p)))
 
 
 def friction(qd, p) -> np.ndarray:
     """Viscous friction torques beta qd, shape (4,) [N m] (2 beta qd when paper-literal)."""
-    k = 2.0 if p.paper_literal else 1.0
-    return np.array([k * b * v for b, v in zip(p.b, qd)])
+    return np.array(friction_values(qd, _Constants(p)))
 
 
 def force_map(q, p) -> np.ndarray:
     """P(q), shape (4, 4) [m]: joint torques tau_ext = P F, F = [F1, F_s1y, F2, F_s2y].
 
     Equals the paper's listed 4x4 matrix "J": rows 1-2 are J_a^T diag(1, -1), rows 3-4 are
-    J_b^T diag(-1, -1).
+    J_b^T diag(-1, -1). Column k is ``external_torques`` of the k-th unit force.
     """
-    ja, jb = kinematics.hand_jacobians(q, p)
-    out = np.zeros((4, 4))
-    out[0:2, 0] = ja[0, :]
-    out[0:2, 1] = -ja[1, :]
-    out[2:4, 2] = -jb[0, :]
-    out[2:4, 3] = -jb[1, :]
-    return out
+    l1, l2, l3, l4 = p.l
+    ja = kinematics.arm_jacobian_entries(q[0], q[1], l1, l2)
+    jb = kinematics.arm_jacobian_entries(q[2], q[3], l3, l4)
+    return np.array([external_torques(ja, jb, e) for e in np.eye(4).tolist()]).T
 
 
 def grasp_forces(a_m, load_mass: float, p) -> np.ndarray:
     """Grasp forces F = [F1, F_s1y, F2, F_s2y], shape (4,) [N], from a_m = (ax, ay) [m/s^2]."""
-    return np.array(_grasp_forces(float(a_m[0]), float(a_m[1]), float(load_mass),
-                                  float(p.mu), float(p.g)))
+    return np.array(grasp_force_values(float(a_m[0]), float(a_m[1]), float(load_mass),
+                                       float(p.mu), float(p.g)))
 
 
-def _grasp_forces(ax: float, ay: float, m: float, mu: float, g: float) -> tuple:
-    fmin = math.sqrt((0.5 * m * ay) ** 2 + (0.5 * m * g) ** 2) / mu
+def grasp_force_values(ax: float, ay: float, m: float, mu: float, g: float) -> tuple:
+    """``grasp_forces`` on floats: (F1, F_s1y, F2, F_s2y) [N] for a_m = (ax, ay) [m/s^2], load
+    mass m [kg], friction coefficient mu [1] and gravity g [m/s^2]."""
+    # F_min = (1/mu) sqrt((m ay / 2)^2 + (m g / 2)^2), in the form _solve_grasp uses
+    fmin = (0.5 * m / mu) * math.sqrt(ay * ay + g * g)
     fs = 0.5 * m * ay
     return (fmin + m * max(-ax, 0.0), fs, fmin + m * max(ax, 0.0), fs)
 
@@ -215,8 +242,8 @@ def grasp_force_jacobian(a_m, load_mass: float, p) -> np.ndarray:
 
 
 def _dfmin_day(ay: float, m: float, mu: float, g: float) -> float:
-    root = math.sqrt((0.5 * m * ay) ** 2 + (0.5 * m * g) ** 2)
-    return 0.25 * m * m * ay / (mu * root) if root > 0.0 else 0.0
+    root = math.sqrt(ay * ay + g * g)
+    return (0.5 * m / mu) * ay / root if root > 0.0 else 0.0
 
 
 def slip_margins(F, load_mass: float, p) -> np.ndarray:
@@ -369,7 +396,7 @@ def _solve_grasp(a0x: float, a0y: float, gx: float, gy: float, wa11: float, wa12
     """Solve g(a) = 0 (module docstring) in closed form: (F1, F_sy, F2, branches tried).
 
     (gx, gy) is the warm start: its ax picks the branch tried first, and its ay the root where
-    a branch has two. The forces are those of ``_grasp_forces`` at the solution, computed here
+    a branch has two. The forces are those of ``grasp_force_values`` at the solution, computed here
     from its intermediate terms (the hot path).
     """
     half_m = 0.5 * m
@@ -405,7 +432,7 @@ def _solve_grasp(a0x: float, a0y: float, gx: float, gy: float, wa11: float, wa12
             if (ax >= 0.0) == positive:
                 if not math.isfinite(ax + ay):
                     break
-                # _grasp_forces: F1 = F_min + m max(-ax, 0), F2 = F_min + m max(ax, 0)
+                # grasp_force_values: F1 = F_min + m max(-ax, 0), F2 = F_min + m max(ax, 0)
                 if positive:
                     return fmin, fs, fmin + m * ax, n
                 return fmin - m * ax, fs, fmin, n

@@ -54,22 +54,41 @@ def load_centre(q: np.ndarray, p) -> np.ndarray:
     return np.array(load_centre_xy(q, p))
 
 
+def arm_jacobian_entries(qa: float, qb: float, la: float,
+                         lb: float) -> tuple[float, float, float, float]:
+    """(j11, j12, j21, j22) [m/rad] of one arm's hand Jacobian, row by row (floats)."""
+    sab, cab = math.sin(qa + qb), math.cos(qa + qb)
+    return (-la * math.sin(qa) - lb * sab, -lb * sab, la * math.cos(qa) + lb * cab, lb * cab)
+
+
 def arm_jacobian(qa: float, qb: float, la: float, lb: float) -> np.ndarray:
     """Jacobian of one arm's hand with respect to its two joints, shape (2, 2) [m/rad]."""
+    return np.array(arm_jacobian_entries(qa, qb, la, lb)).reshape(2, 2)
+
+
+def arm_jacobian_derivative_entries(qa: float, qb: float, qda: float, qdb: float, la: float,
+                                    lb: float) -> tuple[float, float, float, float]:
+    """Time derivative of ``arm_jacobian_entries``, row by row [m/(rad s)] (floats)."""
     sa, ca = math.sin(qa), math.cos(qa)
     sab, cab = math.sin(qa + qb), math.cos(qa + qb)
-    return np.array([[-la * sa - lb * sab, -lb * sab],
-                     [la * ca + lb * cab, lb * cab]])
+    wab = qda + qdb
+    return (-la * ca * qda - lb * cab * wab, -lb * cab * wab,
+            -la * sa * qda - lb * sab * wab, -lb * sab * wab)
 
 
 def arm_jacobian_derivative(qa: float, qb: float, qda: float, qdb: float,
                             la: float, lb: float) -> np.ndarray:
     """Time derivative of ``arm_jacobian``, shape (2, 2) [m/(rad s)]."""
-    sa, ca = math.sin(qa), math.cos(qa)
-    sab, cab = math.sin(qa + qb), math.cos(qa + qb)
-    wab = qda + qdb
-    return np.array([[-la * ca * qda - lb * cab * wab, -lb * cab * wab],
-                     [-la * sa * qda - lb * sab * wab, -lb * sab * wab]])
+    return np.array(arm_jacobian_derivative_entries(qa, qb, qda, qdb, la, lb)).reshape(2, 2)
+
+
+def arm_hand_acceleration(qa: float, qb: float, qda: float, qdb: float, qdda: float,
+                          qddb: float, la: float, lb: float) -> tuple[float, float]:
+    """One hand's acceleration J qdd + dJ/dt qd [m/s^2] as floats (x, y)."""
+    j11, j12, j21, j22 = arm_jacobian_entries(qa, qb, la, lb)
+    d11, d12, d21, d22 = arm_jacobian_derivative_entries(qa, qb, qda, qdb, la, lb)
+    return (j11 * qdda + j12 * qddb + (d11 * qda + d12 * qdb),
+            j21 * qdda + j22 * qddb + (d21 * qda + d22 * qdb))
 
 
 def hand_jacobians(q: np.ndarray, p) -> tuple[np.ndarray, np.ndarray]:
@@ -87,15 +106,22 @@ def hand_jacobian_derivatives(q: np.ndarray, qd: np.ndarray, p) -> tuple[np.ndar
 
 def hand_accelerations(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, p) -> np.ndarray:
     """Hand accelerations J qdd + dJ/dt qd, shape (2, 2): rows hand 1, hand 2 [m/s2]."""
-    ja, jb = hand_jacobians(q, p)
-    jda, jdb = hand_jacobian_derivatives(q, qd, p)
-    return np.array([ja @ qdd[:2] + jda @ qd[:2], jb @ qdd[2:] + jdb @ qd[2:]])
+    l1, l2, l3, l4 = p.l
+    return np.array([arm_hand_acceleration(q[0], q[1], qd[0], qd[1], qdd[0], qdd[1], l1, l2),
+                     arm_hand_acceleration(q[2], q[3], qd[2], qd[3], qdd[2], qdd[3], l3, l4)])
+
+
+def load_acceleration_xy(q, qd, qdd, p) -> tuple[float, float]:
+    """Load acceleration a_m = mean of the hands' accelerations [m/s2] as floats (x, y)."""
+    l1, l2, l3, l4 = p.l
+    x1, y1 = arm_hand_acceleration(q[0], q[1], qd[0], qd[1], qdd[0], qdd[1], l1, l2)
+    x2, y2 = arm_hand_acceleration(q[2], q[3], qd[2], qd[3], qdd[2], qdd[3], l3, l4)
+    return 0.5 * (x1 + x2), 0.5 * (y1 + y2)
 
 
 def load_acceleration(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, p) -> np.ndarray:
     """Load acceleration a_m = mean of the hands' accelerations [m/s2], shape (2,)."""
-    acc = hand_accelerations(q, qd, qdd, p)
-    return 0.5 * (acc[0] + acc[1])
+    return np.array(load_acceleration_xy(q, qd, qdd, p))
 
 
 def arm_inverse_kinematics(x: float, y: float, base_x: float, la: float, lb: float,
