@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from dualarm import dynamics, kinematics
-from dualarm.bsmc import (GRASP_TIME_TOLERANCE, BsmcController, ControllerOutput, bsmc_torque,
-                          nominal_model_term, validate_inputs)
+from dualarm.bsmc import (GRASP_TIME_TOLERANCE, BsmcController, ControllerOutput, NominalModel,
+                          bsmc_torque, nominal_model_term, validate_inputs)
 from dualarm.errors import InputError
 from dualarm.params import BsmcParams, RobotParams
 
@@ -242,3 +242,54 @@ def test_wrong_shape_raises():
     q, qd, q_ref, qd_ref, qdd_ref = _state(9)
     with pytest.raises(InputError, match=r"qd_ref must have shape \(4,\)"):
         BsmcController(P).step(3.0, 1e-3, q, qd, q_ref, qd_ref[:3], qdd_ref)
+
+
+# --- the scalar block form of the nominal model -----------------------------------------------
+
+@pytest.mark.parametrize("literal", [False, True])
+@pytest.mark.parametrize("seed", range(5))
+def test_nominal_model_blocks_equal_the_dynamics_matrices(seed, literal):
+    # NominalModel is the 2x2-block form of the dynamics/kinematics functions on floats: the same
+    # expressions, so equal to rounding (1e-13 for entries of size ~1-10).
+    robot = RobotParams(paper_literal=literal)
+    model = NominalModel(robot)
+    q, qd, q_ref, qd_ref, qdd_ref = _state(seed)
+    m11, m12, m22, m33, m34, m44 = model.mass_blocks(q.tolist())
+    M = np.zeros((4, 4))
+    M[:2, :2] = [[m11, m12], [m12, m22]]
+    M[2:, 2:] = [[m33, m34], [m34, m44]]
+    np.testing.assert_allclose(M, dynamics.mass_matrix(q, robot), rtol=0, atol=1e-13)
+    n11, n12, n22, n33, n34, n44 = model.mass_derivative_blocks(q.tolist(), qd.tolist())
+    Mdot = np.zeros((4, 4))
+    Mdot[:2, :2] = [[n11, n12], [n12, n22]]
+    Mdot[2:, 2:] = [[n33, n34], [n34, n44]]
+    np.testing.assert_allclose(Mdot, dynamics.mass_matrix_derivative(q, qd, robot), rtol=0,
+                               atol=1e-13)
+    args = [v.tolist() for v in (q, qd, q_ref, qd_ref, qdd_ref)]
+    # Before the grasp: -C - beta qd; after it P(q) F_hat is added, F_hat from the reference's
+    # load acceleration (kinematics) and dynamics.grasp_forces.
+    np.testing.assert_allclose(model.k_hat(1.0, *args), -dynamics.coriolis(q, qd, robot)
+                               - dynamics.friction(qd, robot), rtol=0, atol=1e-13)
+    a_ref = kinematics.load_acceleration(q_ref, qd_ref, qdd_ref, robot)
+    expected = (-dynamics.coriolis(q, qd, robot) - dynamics.friction(qd, robot)
+                + dynamics.force_map(q, robot) @ dynamics.grasp_forces(a_ref, robot.load_mass,
+                                                                        robot))
+    np.testing.assert_allclose(model.k_hat(3.0, *args), expected, rtol=0, atol=1e-13)
+
+
+def test_law_rejects_a_mass_matrix_that_is_not_block_diagonal():
+    q, qd, q_ref, qd_ref, qdd_ref = _state(0)
+    M = np.eye(4)
+    M[0, 2] = M[2, 0] = 0.1
+    with pytest.raises(ValueError, match="block-diagonal"):
+        bsmc_torque(q, qd, q_ref, qd_ref, qdd_ref, np.zeros(4), 10.0, 3.0, LAM, 1e-3, M,
+                    np.zeros((4, 4)))
+
+
+def test_list_inputs_give_the_array_result():
+    # The fast path (float64 arrays) and numpy's conversion of other inputs agree bit for bit.
+    args = _state(10)
+    a = BsmcController(P).step(3.0, 1e-3, *args)
+    b = BsmcController(P).step(3.0, 1e-3, *[v.tolist() for v in args])
+    np.testing.assert_array_equal(a.tau, b.tau)
+    np.testing.assert_array_equal(validate_inputs(3.0, 1e-3, *args), np.array(args))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -171,3 +172,32 @@ def test_other_universes_are_respected():
     assert c1 == pytest.approx(3.0, abs=1e-12)           # centre of M, symmetric grid
     # VS centroid; the (32/3) dy^2 / spacing bound of discretisation_bound with dy = 1/400.
     assert c2 == pytest.approx(0.25 / 3, abs=32.0 / 3.0 * (1.0 / 400) ** 2 / 0.25)
+
+
+# --- the per-index-range sums against the point-by-point trapezoidal rule ----------------------
+
+def _pointwise_centroids(fm, e, ed):
+    """The trapezoidal centroids summed point by point over the grid (math.fsum)."""
+    levels = fm.activations(e, ed)
+    out = []
+    for o, (lo, hi) in enumerate((fm.c1_range, fm.c2_range)):
+        y = fm.grids[o]
+        w = np.ones(y.size)
+        w[0] = w[-1] = 0.5
+        agg = np.minimum(output_memberships(y, lo, hi), levels[:, o][:, None]).max(axis=0)
+        out.append(math.fsum(w * y * agg) / math.fsum(w * agg))
+    return out
+
+
+@pytest.mark.parametrize("n_grid", [5, 6, 201, 1001])
+def test_gains_equal_the_pointwise_trapezoid_sums(n_grid):
+    # Same grid values grouped per index range: equal up to rounding (measured <= 1.1e-14 on
+    # universes of width 15 and 7). The exact integral would differ by O(dy^2), far above 1e-12.
+    fm = FuzzyGainModifier(P, n_grid=n_grid)
+    rng = np.random.default_rng(n_grid)
+    points = [(e, ed) for e in E_POINTS for ed in ED_POINTS]
+    points += [(rng.uniform(-0.12, 0.12), rng.uniform(-1.2, 1.2)) for _ in range(300)]
+    for e, ed in points:
+        c1, c2 = fm.gains(e, ed)
+        r1, r2 = _pointwise_centroids(fm, e, ed)
+        assert abs(c1 - r1) <= 1e-12 and abs(c2 - r2) <= 1e-12, (e, ed)

@@ -28,6 +28,9 @@ Sampling of ``step(t, h, ...)``, with the inputs of the communication point t_k:
    W_hat_(k+1) = W_hat_k + h Gamma (H_k s_k' - delta W_hat_k).
 
 The outputs are ControllerOutput(tau_k, s_k, c1, c2) with the gains used in tau_k.
+
+Implementation: the law, M and M-dot are those of ``bsmc`` on Python floats (``NominalModel``,
+the 2x2-block form of the nominal model); the network (25 x 12) and the weight update stay numpy.
 """
 
 from __future__ import annotations
@@ -36,8 +39,7 @@ import math
 
 import numpy as np
 
-from . import dynamics
-from .bsmc import ControllerOutput, bsmc_torque, validate_inputs
+from .bsmc import ControllerOutput, NominalModel, _checked_inputs, _law
 from .errors import InputError
 from .fuzzy import FuzzyGainModifier
 from .rbf import input_normalisation, rbf_activations, rbf_centres, weight_derivative
@@ -54,10 +56,11 @@ class FnnBsmcController:
 
     def __init__(self, params, n_grid: int = 1001) -> None:
         self.params = params
-        self._lam = np.array(params.lam, dtype=float)
+        self._lam = [float(v) for v in params.lam]
         self._centres = rbf_centres(int(params.n_neurons))
         self._z_c, self._z_s = input_normalisation(params.z_centre, params.z_scale)
         self._fuzzy = FuzzyGainModifier(params, n_grid) if params.fuzzy else None
+        self._model = NominalModel(params.robot)
         self.reset()
 
     def reset(self) -> None:
@@ -96,20 +99,24 @@ class FnnBsmcController:
 
     def step(self, t: float, h: float, q, qd, q_ref, qd_ref, qdd_ref) -> ControllerOutput:
         """Torque at t_k from W_hat_k and the filtered gains, then W_hat_k -> W_hat_(k+1)."""
-        x = validate_inputs(t, h, q, qd, q_ref, qd_ref, qdd_ref)
-        q, qd, q_ref, qd_ref, qdd_ref = x
+        q, qd, q_ref, qd_ref, qdd_ref = _checked_inputs(t, h, q, qd, q_ref, qd_ref, qdd_ref)
         p = self.params
         self._update_gains(h, q[0] - q_ref[0], qd[0] - qd_ref[0])
         self._first = False
         c1, c2 = self.c1, self.c2
-        Z = np.concatenate((q, qd, qdd_ref))
-        H = rbf_activations(Z, self._centres, self._z_c, self._z_s, p.eta)
-        K_hat = H @ self.W                                            # W_hat' H, eq. (22)
-        robot = p.robot
-        M = dynamics.mass_matrix(q, robot)
-        Mdot = dynamics.mass_matrix_derivative(q, qd, robot) if p.mdot_term else None
-        tau, s = bsmc_torque(q, qd, q_ref, qd_ref, qdd_ref, K_hat, c1, c2, self._lam, p.sigma,
-                             M, Mdot, p.switching, p.boundary_layer, p.mdot_term)
-        # Rebinding (not +=) keeps arrays handed out by get_state untouched.
-        self.W = self.W + h * weight_derivative(self.W, H, s, p.gamma, p.delta)
-        return ControllerOutput(tau, s, c1, c2)
+        H = rbf_activations(q + qd + qdd_ref, self._centres, self._z_c, self._z_s, p.eta)
+        W = self.W
+        K_hat = H.dot(W).tolist()                                    # W_hat' H, eq. (22)
+        model = self._model
+        tau, s = _law(q, qd, q_ref, qd_ref, qdd_ref, K_hat, c1, c2, self._lam, p.sigma,
+                      model.mass_blocks(q),
+                      model.mass_derivative_blocks(q, qd) if p.mdot_term else None,
+                      p.switching, p.boundary_layer)
+        s = np.array(s)
+        # Euler: W + h dW/dt, with the increment h dW/dt = h Gamma (H s' - delta W) formed as
+        # weight_derivative with the gain h gamma (Gamma is scalar) and W added in place to
+        # that fresh array; rebinding self.W (not W +=) keeps arrays from get_state untouched.
+        dW = weight_derivative(W, H, s, h * p.gamma, p.delta)
+        dW += W
+        self.W = dW
+        return ControllerOutput(np.array(tau), s, c1, c2)

@@ -22,6 +22,28 @@ The integrals use the trapezoidal rule on a fixed grid of ``n_grid`` points per 
 error of the centroid is O(dy^2): mu_out is piecewise linear, and only the kinks of the clipping
 between grid points and the curvature of y mu_out(y) are not integrated exactly.
 
+How the trapezoid sums are computed: not point by point, but per range of grid indices. In the
+index n of the grid y_n = y_min + n dy, set k is the triangle max(0, 1 - |n / m - k|) with
+m = (n_grid - 1) / 4 grid steps per set spacing. Between the peaks of sets k and k + 1 only
+those two are non-zero, and mu_out = max(min(a_k, mu_k), min(a_(k+1), mu_(k+1))) equals set
+k's clipped function up to the crossing t* (t = n / m - k; t* = min(a_k, 1/2) if a_k <= a_(k+1),
+else 1 - min(a_(k+1), 1/2)) and set k + 1's after it. So on its own index range [n_left,
+n_right) between the crossings with its neighbours, mu_out is set k's rising side mu_k, the
+level a_k, then its falling side mu_k again (each possibly empty), and the sums over the grid
+are sums over at most three index ranges per active set::
+
+    sum_n w_n mu_out(y_n) (1, y_n) = sum over active k of  [Q_k]_(n_left)^(n_rise)
+        + a_k [Q]_(n_rise)^(n_fall) + [Q_k]_(n_fall)^(n_right)
+
+with the prefix sums Q_k(n) = sum_(j<n) w_j mu_k(y_j) (1, y_j) and Q(n) = sum_(j<n) w_j (1, y_j)
+of the trapezoid weights w (1/2 at both ends), tabulated once per universe with compensated
+(Neumaier) summation, [Q]_a^b = Q(b) - Q(a), and the index boundaries n = ceil(m u) of the
+breakpoints u = n / m: the crossings, k - 1 + a_k (n_rise) and k + 1 - a_k (n_fall). A grid
+point on a breakpoint gets the same value from either side up to round-off (mu_out is
+continuous). These are the grid values of the point-by-point
+rule, grouped differently: equal up to round-off (a few ulps of the sums), at a cost independent
+of n_grid.
+
 Rule table (rows e, columns de, entries (c1, c2)):
 
     e \\ de   NB      NS      ZE      PS      PB
@@ -33,6 +55,8 @@ Rule table (rows e, columns de, entries (c1, c2)):
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -69,13 +93,93 @@ def input_memberships(x: float, x_range: float) -> np.ndarray:
 
 def _locate(x: float, x_range: float) -> tuple[int, float]:
     """(i, f): x lies between the peaks of sets i and i + 1, mu_i = 1 - f, mu_(i+1) = f."""
-    u = (min(max(x, -x_range), x_range) + x_range) * (2.0 / x_range)   # in [0, 4]
-    i = min(int(u), 3)
+    if x < -x_range:
+        x = -x_range
+    elif x > x_range:
+        x = x_range
+    u = (x + x_range) * (2.0 / x_range)                              # in [0, 4]
+    i = int(u)
+    if i > 3:
+        i = 3
     return i, u - i
 
 
+def _prefix_sums(values) -> list:
+    """[0, v0, v0 + v1, ...] (len(values) + 1 entries), each within about one ulp of the exact
+    partial sum (Neumaier's compensated summation)."""
+    out = [0.0]
+    total = compensation = 0.0
+    for v in values:
+        t = total + v
+        if abs(total) >= abs(v):
+            compensation += (total - t) + v
+        else:
+            compensation += (v - t) + total
+        total = t
+        out.append(total + compensation)
+    return out
+
+
+class _Universe:
+    """One output universe: its grid and the prefix sums of the centroid's trapezoid sums."""
+
+    def __init__(self, y_min: float, y_max: float, n: int) -> None:
+        y = np.linspace(y_min, y_max, n)
+        w = np.ones(n)                   # trapezoid weights (the common factor dy cancels)
+        w[0] = w[-1] = 0.5
+        self.grid = y
+        self.m = (n - 1) / 4.0           # grid steps per set spacing
+        self.n = n
+        # Q(n) = sum_(j<n) w_j (1, y_j) and Q_k(n) = sum_(j<n) w_j mu_k(y_j) (1, y_j), k = VS..VB
+        self.q0, self.q1 = _prefix_sums(w.tolist()), _prefix_sums((w * y).tolist())
+        mf = output_memberships(y, y_min, y_max)
+        self.qk0 = [_prefix_sums((w * mf[k]).tolist()) for k in range(5)]
+        self.qk1 = [_prefix_sums((w * y * mf[k]).tolist()) for k in range(5)]
+
+    def centroid(self, levels: list) -> float:
+        """Trapezoidal centroid of mu_out = max_k min(levels[k], mu_k), in y's unit.
+
+        levels : the five aggregated strengths a_VS .. a_VB, each in [0, 1], not all zero.
+        """
+        ceil = math.ceil
+        m, q0, q1 = self.m, self.q0, self.q1
+        s0 = s1 = 0.0
+        n_left = 0                       # first index of set k's range
+        for k in range(5):
+            a = levels[k]
+            if k < 4:
+                b = levels[k + 1]
+                if a == 0.0 and b == 0.0:
+                    continue             # neither set covers any of this stretch
+                # The crossing t* with set k + 1 ends set k's range (module docstring).
+                if a <= b:
+                    t = a if a < 0.5 else 0.5
+                else:
+                    t = 0.5 if b > 0.5 else 1.0 - b
+                n_right = ceil(m * (k + t))
+            else:
+                n_right = self.n
+            if a > 0.0:
+                # The rising side up to n / m = k - 1 + a, the level a, the falling side from
+                # n / m = k + 1 - a on.
+                n_rise = ceil(m * (k - 1 + a))
+                if n_rise < n_left:
+                    n_rise = n_left
+                n_fall = ceil(m * (k + 1 - a))
+                if n_fall > n_right:
+                    n_fall = n_right
+                p0, p1 = self.qk0[k], self.qk1[k]
+                s0 += (p0[n_rise] - p0[n_left]) + (p0[n_right] - p0[n_fall]) + a * (
+                    q0[n_fall] - q0[n_rise])
+                s1 += (p1[n_rise] - p1[n_left]) + (p1[n_right] - p1[n_fall]) + a * (
+                    q1[n_fall] - q1[n_rise])
+            n_left = n_right
+        return s1 / s0
+
+
 class FuzzyGainModifier:
-    """Mamdani modifier (e, de/dt) -> (c1, c2), vectorised over a fixed output grid.
+    """Mamdani modifier (e, de/dt) -> (c1, c2), centroids by the trapezoidal rule on a fixed
+    output grid (summed per index range from prefix sums, see the module docstring).
 
     Parameters
     ----------
@@ -92,22 +196,12 @@ class FuzzyGainModifier:
         self.c1_range = (float(params.c1_min), float(params.c1_max))
         self.c2_range = (float(params.c2_min), float(params.c2_max))
         n = int(n_grid)
-        y1 = np.linspace(*self.c1_range, n)
-        y2 = np.linspace(*self.c2_range, n)
-        self.grids = np.stack([y1, y2])                                   # (2, n)
-        # _mf[k, o] = membership of set k (VS..VB) of output o (c1, c2) on that output's grid.
-        self._mf = np.stack([output_memberships(y1, *self.c1_range),
-                             output_memberships(y2, *self.c2_range)], axis=1)  # (5, 2, n)
-        # Trapezoidal weights w (the common factor dy cancels in the centroid ratio); one
-        # matmul agg @ _quad gives [sum w mu1, sum w y1 mu1, sum w mu2, sum w y2 mu2].
-        w = np.ones(n)
-        w[0] = w[-1] = 0.5
-        self._quad = np.stack([w, w * y1, w, w * y2], axis=1)             # (n, 4)
+        self._universes = (_Universe(*self.c1_range, n), _Universe(*self.c2_range, n))
+        # The grids the trapezoidal rule is defined on, shape (2, n_grid).
+        self.grids = np.stack([u.grid for u in self._universes])
         # Consequent set indices (c1, c2) per rule (i, j).
         self._consequents = [[(OUTPUT_SETS.index(c1), OUTPUT_SETS.index(c2))
                               for c1, c2 in row] for row in RULES]
-        self._levels = np.zeros((5, 2, 1))
-        self._clipped = np.empty_like(self._mf)
 
     def activations(self, e: float, ed: float) -> np.ndarray:
         """Aggregated firing strength a_k of each output set, shape (5, 2): rows VS..VB,
@@ -115,27 +209,26 @@ class FuzzyGainModifier:
 
         Inputs are clipped to their universes. Only the (at most four) active rules are visited.
         """
-        return self._fire(e, ed)[:, :, 0].copy()
+        return np.array(self._fire(e, ed)).T.copy()
 
-    def _fire(self, e: float, ed: float) -> np.ndarray:
-        levels = self._levels
-        levels[:] = 0.0
+    def _fire(self, e: float, ed: float) -> tuple[list, list]:
+        """(a_VS..a_VB of c1, a_VS..a_VB of c2), two lists of five floats."""
+        levels1 = [0.0] * 5
+        levels2 = [0.0] * 5
         i, fi = _locate(e, self.e_range)
         j, fj = _locate(ed, self.ed_range)
-        for ii, mi in ((i, 1.0 - fi), (i + 1, fi)):
-            if mi <= 0.0:
-                continue
-            row = self._consequents[ii]
-            for jj, mj in ((j, 1.0 - fj), (j + 1, fj)):
-                w = mi if mi < mj else mj
-                if w <= 0.0:
-                    continue
-                k1, k2 = row[jj]
-                if w > levels[k1, 0, 0]:
-                    levels[k1, 0, 0] = w
-                if w > levels[k2, 1, 0]:
-                    levels[k2, 1, 0] = w
-        return levels
+        gi, gj = 1.0 - fi, 1.0 - fj
+        row, row_next = self._consequents[i], self._consequents[i + 1]
+        # The four rules (i or i + 1, j or j + 1), strength w = min(mu_e, mu_de); a rule with
+        # w = 0 changes nothing (the levels start at 0).
+        for (k1, k2), w in ((row[j], gi if gi < gj else gj), (row[j + 1], gi if gi < fj else fj),
+                            (row_next[j], fi if fi < gj else gj),
+                            (row_next[j + 1], fi if fi < fj else fj)):
+            if w > levels1[k1]:
+                levels1[k1] = w
+            if w > levels2[k2]:
+                levels2[k2] = w
+        return levels1, levels2
 
     def gains(self, e: float, ed: float) -> tuple[float, float]:
         """Defuzzified (c1 [1/s], c2 [N m]) for e [rad] and de/dt [rad/s].
@@ -144,7 +237,6 @@ class FuzzyGainModifier:
         At least one rule fires with strength >= 1/2 (each input has a set with membership
         >= 1/2), so the centroid's denominator is never zero.
         """
-        clipped = np.minimum(self._mf, self._fire(e, ed), out=self._clipped)
-        agg = clipped.max(axis=0)                                         # (2, n)
-        r = agg @ self._quad                                              # (2, 4)
-        return float(r[0, 1] / r[0, 0]), float(r[1, 3] / r[1, 2])
+        levels1, levels2 = self._fire(e, ed)
+        u1, u2 = self._universes
+        return u1.centroid(levels1), u2.centroid(levels2)

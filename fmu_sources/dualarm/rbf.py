@@ -26,6 +26,8 @@ import numpy as np
 #: Dimension of the network input Z = [q; qd; qdd_ref].
 N_INPUTS = 12
 
+_ONES = np.ones(N_INPUTS)
+
 
 def rbf_centres(n_neurons: int, n_inputs: int = N_INPUTS) -> np.ndarray:
     """Centres mu_j on the diagonal of [-1, 1]^n_inputs, shape (n_neurons, n_inputs)."""
@@ -44,24 +46,32 @@ def input_normalisation(z_centre, z_scale) -> tuple[np.ndarray, np.ndarray]:
     return z_c, z_s
 
 
-def rbf_activations(Z: np.ndarray, centres: np.ndarray, z_c: np.ndarray, z_s: np.ndarray,
+def rbf_activations(Z, centres: np.ndarray, z_c: np.ndarray, z_s: np.ndarray,
                     eta: float) -> np.ndarray:
     """Gaussian activations H(Z), shape (l,), each in (0, 1].
 
     Parameters
     ----------
-    Z : (12,) network input [q; qd; qdd_ref].
+    Z : (12,) network input [q; qd; qdd_ref] (array or sequence of floats).
     centres : (l, 12) centres mu_j in normalised units.
     z_c, z_s : (12,) centre and scale of the normalisation z_bar = (Z - z_c) / z_s.
     eta : Gaussian width (normalised units).
     """
-    d = (Z - z_c) / z_s - centres
-    return np.exp(-np.einsum("ij,ij->i", d, d) / (eta * eta))
+    z_bar = np.subtract(Z, z_c)
+    z_bar /= z_s
+    d = z_bar - centres                                              # (l, 12), a fresh array
+    d *= d
+    # Row sums ||z_bar - mu_j||^2 as one matrix-vector product with ones (ndarray.dot: the
+    # cheapest call at this size); x / -(eta^2) rounds exactly like -(x / eta^2).
+    ones = _ONES if d.shape[1] == N_INPUTS else np.ones(d.shape[1])
+    return np.exp(d.dot(ones) / -(eta * eta))
 
 
 def weight_derivative(W: np.ndarray, H: np.ndarray, s: np.ndarray, gamma: float,
                       delta: float) -> np.ndarray:
     """dW_hat/dt = Gamma (H s' - delta W_hat), eq. (30) with sigma-modification; shape (l, 4).
+
+    Returns a new array (the caller may scale it in place).
 
     Parameters
     ----------
@@ -71,4 +81,6 @@ def weight_derivative(W: np.ndarray, H: np.ndarray, s: np.ndarray, gamma: float,
     gamma : adaptation gain Gamma (scalar, Gamma = gamma I).
     delta : leakage delta [1/s].
     """
-    return gamma * (np.outer(H, s) - delta * W)
+    dW = np.multiply.outer(gamma * H, s)                            # Gamma H s'
+    dW -= (gamma * delta) * W
+    return dW

@@ -49,6 +49,7 @@ class ControllerSlave(DualArmSlave):
                               "doStep) [1/s]")
         self.register_outputs("c2", None, "gain c2 in force (c2_nominal until the first "
                               "doStep) [N m]")
+        assert [a.size for a in self.outputs.values()] == [4, 4, 1, 1]   # advance's layout
         self.controller = None
         self.finish_setup()
 
@@ -65,14 +66,16 @@ class ControllerSlave(DualArmSlave):
         out["c2"][0] = self.controller.params.c2_nominal
 
     def advance(self, t: float, h: float) -> None:
+        # The controllers validate and copy their inputs at once (bsmc.validate_inputs) and
+        # keep none of them: the buffer views can be passed as they are.
         i = self.inputs
-        result = self.controller.step(t, h, i["q"].copy(), i["qd"].copy(), i["q_ref"].copy(),
-                                      i["qd_ref"].copy(), i["qdd_ref"].copy())
-        out = self.outputs
-        out["tau"][:] = result.tau
-        out["s"][:] = result.s
-        out["c1"][0] = result.c1
-        out["c2"][0] = result.c2
+        result = self.controller.step(t, h, i["q"], i["qd"], i["q_ref"], i["qd_ref"],
+                                      i["qdd_ref"])
+        out = self.output_buffer            # tau (4), s (4), c1, c2: the registration order
+        out[0:4] = result.tau
+        out[4:8] = result.s
+        out[8] = result.c1
+        out[9] = result.c2
 
     def object_state(self) -> Any:
         return self.controller.get_state()
