@@ -329,3 +329,44 @@ def test_non_finite_input_raises_divergence_error():
     q, qd, tau, _ = _carry_state(1)
     with pytest.raises(DivergenceError, match="non-finite"):
         dyn.forward_dynamics(q, qd, tau, np.array([0.0, math.nan, 0.0, 0.0]), 0.5, True, P)
+
+
+# --- the closed-form root of the reduced grasp equation ----------------------------------------
+
+def _root_residual(A, B, c, g2, r):
+    return A * r - B - c * math.sqrt(r * r + g2)
+
+
+@pytest.mark.parametrize("A, c, ay", [(1.3, 0.4, 2.0), (1.3, -0.4, -7.5), (2.0, 1e-9, 0.3),
+                                      (1.0, 0.99, 40.0), (5.0, -4.9, -0.01)])
+def test_grasp_root_unique_case_is_exact(A, c, ay):
+    # A > |c|: one root. Build B from a chosen root and get it back to rounding.
+    g2 = 9.81 ** 2
+    B = A * ay - c * math.sqrt(ay * ay + g2)
+    r = dyn._grasp_root(A, B, c, g2, near=0.0)
+    assert r == pytest.approx(ay, rel=1e-12, abs=1e-12)
+
+
+def test_grasp_root_two_roots_takes_the_one_nearest_the_warm_start():
+    # |c| > A > 0: h(ay) = A ay - B - c sqrt(ay^2 + g^2) with c < 0 is convex with two zeros
+    # when B is large enough; both are valid (A r - B has the sign of c), the nearer is taken.
+    A, c, g2 = 0.5, -2.0, 1.0
+    B = 5.0
+    roots = []
+    for near in (-100.0, 100.0):
+        r = dyn._grasp_root(A, B, c, g2, near)
+        assert abs(_root_residual(A, B, c, g2, r)) <= 1e-12 * (abs(B) + abs(A * r) + 1.0)
+        roots.append(r)
+    assert roots[0] < roots[1]          # two distinct solutions, each picked by its warm start
+    # and no solution at all when B is too small for h to reach zero
+    assert dyn._grasp_root(A, -5.0, c, g2, 0.0) is None
+
+
+def test_grasp_root_degenerate_cases():
+    g2 = 4.0
+    assert dyn._grasp_root(2.0, 3.0, 0.0, g2, 0.0) == 1.5                 # c = 0: linear
+    assert dyn._grasp_root(0.0, 3.0, 0.0, g2, 0.0) is None                # 0 ay = 3
+    # A = |c|: the squared equation is linear; its root checked against the unsquared one
+    A, c, B = 1.0, -1.0, 3.0
+    r = dyn._grasp_root(A, B, c, g2, 0.0)
+    assert r is not None and abs(_root_residual(A, B, c, g2, r)) <= 1e-12

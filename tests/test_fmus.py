@@ -319,6 +319,34 @@ def test_fixed_parameter_rejected_after_initialization(unzipped, fmu_paths):
     inst.slave.freeInstance()
 
 
+def test_get_and_set_real_in_any_order_and_mix(unzipped, fmu_paths):
+    """The glue's planned fast path (inputs only, outputs only) and pythonfmu's path (mixed
+    requests, parameters) give the same values; a wrong type still fails."""
+    _need(fmu_paths, "DualArmRobot")
+    inst = Instance(unzipped, "DualArmRobot")
+    vr = {n: v.valueReference for n, v in inst.variables.items()}
+    inputs = ["load_mass", "tau_dist[2]", "tau[4]", "tau[1]"]          # not in vr order
+    values = [0.75, -0.3, 1.25, -2.5]
+    inst.slave.setupExperiment(startTime=0.0)
+    inst.slave.enterInitializationMode()
+    inst.slave.setReal([vr[n] for n in inputs], values)               # inputs only: fast path
+    inst.slave.setReal([vr["tau[2]"], vr["m[1]"]], [0.5, 1.5])        # mixed: pythonfmu's path
+    assert inst.slave.getReal([vr[n] for n in inputs]) == values
+    inst.slave.exitInitializationMode()
+    outs = ["slip_margin[2]", "q[3]", "x_load", "qdd[1]"]
+    mixed = inst.slave.getReal([vr["q[3]"], vr["m[1]"], vr["tau[2]"], vr["x_load"]])
+    alone = [inst.get([n])[0] for n in ("q[3]", "m[1]", "tau[2]", "x_load")]
+    assert mixed == alone and mixed[1:3] == [1.5, 0.5]
+    first = inst.get(outs)
+    assert first == [inst.get([n])[0] for n in outs]
+    inst.slave.doStep(0.0, 1e-3)
+    assert inst.get(outs) != first                                    # the buffer is live
+    with pytest.raises(FMICallException):
+        inst.slave.getReal([vr["n_substeps"]])                        # an Integer
+    assert "not of type Real" in inst.log
+    inst.slave.freeInstance()
+
+
 # --- semantics at the start time and per step ---------------------------------------------
 
 
