@@ -14,7 +14,7 @@ All in one process, pinned to one core (``--cpu``), on FMUs built fresh from thi
    call like the co-simulation);
 4. the per-doStep cost of each FMU, and of set inputs + doStep + get outputs, in the real run;
 5. the cost against the number of RBF neurons (25, 100, 400) and the plant's RK4 substeps
-   (1, 2, 4, 8), from shorter runs.
+   (1, 2, 4, 8), from shorter runs, and the full run's RTF with 1, 2 and 4 substeps.
 
 Runs 1-3 are interleaved and repeated; the figures are medians (the machine is noisy). The
 targets of issue 6 are printed with the measured values; see benchmarks/README.md.
@@ -46,7 +46,7 @@ from cosim.system import default_system  # noqa: E402
 from dualarm.closed_loop import simulate as simulate_monolithic  # noqa: E402
 
 
-#: Grasp time of the default scenario [s]: the plant's Newton solve acts from here on.
+#: Grasp time of the default scenario [s]: the plant's grasp forces act from here on.
 T_GRASP = 2.0
 
 
@@ -205,20 +205,34 @@ def main() -> None:
             print(f"  {k:12s} {do_step[k]:7.1f} | {exchange[k]:7.1f}")
 
         print(f"\nscaling (median doStep [us] over the steps after the grasp of "
-              f"{args.scaling_time:g} s runs):")
+              f"{args.scaling_time:g} s runs; median of {args.repeats} runs):")
+        def scaled(instance: str, overrides: dict) -> float:
+            """Median over the repeats of the median doStep of ``instance`` [us]."""
+            return statistics.median(
+                per_step(real, args.scaling_time, overrides, T_GRASP)[0][instance]
+                for _ in range(args.repeats))
+
         neurons = {}
         for l in (25, 100, 400):
-            d, _ = per_step(real, args.scaling_time, {"controller.n_neurons": l},
-                            T_GRASP)
-            neurons[l] = d["controller"]
-            print(f"  controller, n_neurons = {l:3d}: {d['controller']:7.1f}")
+            neurons[l] = scaled("controller", {"controller.n_neurons": l})
+            print(f"  controller, n_neurons = {l:3d}: {neurons[l]:7.1f}")
         substeps = {}
         for k in (1, 2, 4, 8):
-            d, _ = per_step(real, args.scaling_time, {"plant.n_substeps": k}, T_GRASP)
-            substeps[k] = d["plant"]
-            print(f"  plant, n_substeps = {k}:       {d['plant']:7.1f}")
+            substeps[k] = scaled("plant", {"plant.n_substeps": k})
+            print(f"  plant, n_substeps = {k}:       {substeps[k]:7.1f}")
         figures["controller_do_step_us_by_neurons"] = neurons
         figures["plant_do_step_us_by_substeps"] = substeps
+
+        print(f"\nfull {args.stop_time:g} s runs by plant.n_substeps (median of "
+              f"{args.repeats}; the default is 4):")
+        rtf_by_substeps = {}
+        for k in (1, 2, 4):
+            w = statistics.median(
+                cosim_wall(real, args.stop_time, {"plant.n_substeps": k})[0]
+                for _ in range(args.repeats))
+            rtf_by_substeps[k] = args.stop_time / w
+            print(f"  n_substeps = {k}: {w:6.3f} s wall, RTF {args.stop_time / w:5.1f}")
+        figures["rtf_by_substeps"] = rtf_by_substeps
 
     floor = med["floor_glue"]
     targets = [
