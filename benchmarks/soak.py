@@ -32,6 +32,11 @@ Measured here (2 cores, both modes at once, 600 s, 443 us/step, 266 s wall each)
 state, loaded once). max |e| over 8-68 s 0.0038 0.0052 0.0021 0.0053 rad, over the last 60 s
 0.0027 0.0032 0.0020 0.0024 rad (no drift of the adaptation). stretch: beyond the table 41.2 MiB
 at 60 s, 40.1 MiB at 600 s (-1.1 MiB); max |e| last 60 s 0.0024 0.0031 0.0020 0.0023 rad.
+
+Again after the speed work of issue 6 (hold mode alone, 600 s): 116 s wall (193 us/step), status
+ok, all values finite; RSS 50.3 MiB at the start, beyond the table 33.1 MiB at 60 s and 31.2 MiB
+at 600 s (-1.8 MiB: the glue's per-request plans and the memoised path check do not grow);
+max |e| over 8-68 s 0.0042 0.0050 0.0022 0.0057 rad, last 60 s 0.0027 0.0032 0.0022 0.0024 rad.
 """
 
 from __future__ import annotations
