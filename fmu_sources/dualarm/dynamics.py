@@ -415,16 +415,7 @@ def _solve_grasp(a0x: float, a0y: float, gx: float, gy: float, wa11: float, wa12
         A = 1.0 + 0.5 * half_m * (sy - e * sx)
         B = a0y - e * a0x
         c = 0.5 * kf * (dy - e * dx)
-        q2 = A * A - c * c
-        if A > 0.0 and q2 > 0.0 and c != 0.0:
-            # the usual case, one root (see _grasp_root), inlined
-            S = sqrt(B * B + g2 * q2)
-            if (A * B >= 0.0) == (c > 0.0):
-                ay = (A * B + c * S) / q2
-            else:
-                ay = (B * B - c * c * g2) / (A * B - c * S)
-        else:
-            ay = _grasp_root(A, B, c, g2, gy)
+        ay = _grasp_root(A, B, c, g2, gy)
         if ay is not None:
             fmin = kf * sqrt(ay * ay + g2)
             fs = half_m * ay
