@@ -177,7 +177,7 @@ class NominalModel:
 
     Thin: the terms are ``dynamics.mass_blocks``, ``mass_derivative_blocks``,
     ``coriolis_values``, ``friction_values``, ``external_torques`` and ``grasp_force_values``
-    and ``kinematics.arm_hand_acceleration`` / ``arm_jacobian_entries`` (the block forms behind
+    and ``kinematics.load_acceleration_xy`` / ``arm_jacobian_entries`` (the block forms behind
     the matrix functions), with the constants of ``robot`` computed once here.
 
     Parameters
@@ -212,11 +212,8 @@ class NominalModel:
             return K
         l1, l2, l3, l4 = self._l
         # a_m of the reference motion: the mean of the hands' J qdd + dJ/dt qd
-        x1, y1 = kinematics.arm_hand_acceleration(q_ref[0], q_ref[1], qd_ref[0], qd_ref[1],
-                                                  qdd_ref[0], qdd_ref[1], l1, l2)
-        x2, y2 = kinematics.arm_hand_acceleration(q_ref[2], q_ref[3], qd_ref[2], qd_ref[3],
-                                                  qdd_ref[2], qdd_ref[3], l3, l4)
-        F = dynamics.grasp_force_values(0.5 * (x1 + x2), 0.5 * (y1 + y2), *self._grasp)
+        ax, ay = kinematics.load_acceleration_xy(q_ref, qd_ref, qdd_ref, self.robot)
+        F = dynamics.grasp_force_values(ax, ay, *self._grasp)
         # P F through the hand Jacobians at the measured q
         P_F = dynamics.external_torques(kinematics.arm_jacobian_entries(q[0], q[1], l1, l2),
                                         kinematics.arm_jacobian_entries(q[2], q[3], l3, l4), F)
