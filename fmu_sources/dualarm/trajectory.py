@@ -46,7 +46,8 @@ from typing import NamedTuple
 import numpy as np
 
 from .errors import InputError, UnreachableError
-from .kinematics import arm_inverse_kinematics, hand_positions
+from .kinematics import (arm_inverse_kinematics, arm_jacobian_derivative_entries,
+                         arm_jacobian_entries, hand_positions)
 from .params import TrajectoryParams
 
 TWO_PI = 2.0 * math.pi
@@ -90,17 +91,14 @@ def _arm_reference(x: float, y: float, vx: float, vy: float, ax: float, ay: floa
                    anchor_a: float, anchor_b: float) -> tuple:
     """(q_a, q_b, qd_a, qd_b, qdd_a, qdd_b) of one arm for a hand position, velocity, accel."""
     qa, qb = _arm_angles(x, y, base_x, la, lb, elbow, arm, anchor_a, anchor_b)
-    sa, ca = math.sin(qa), math.cos(qa)
-    sab, cab = math.sin(qa + qb), math.cos(qa + qb)
-    j11, j12 = -la * sa - lb * sab, -lb * sab
-    j21, j22 = la * ca + lb * cab, lb * cab
+    j11, j12, j21, j22 = arm_jacobian_entries(qa, qb, la, lb)
     inv_det = 1.0 / (j11 * j22 - j12 * j21)        # = 1 / (la lb sin qb), IK keeps it finite
     qda = (j22 * vx - j12 * vy) * inv_det
     qdb = (j11 * vy - j21 * vx) * inv_det
-    wab = qda + qdb
-    # a - dJ/dt qd, with dJ/dt as in kinematics.arm_jacobian_derivative
-    rx = ax + (la * ca * qda + lb * cab * wab) * qda + lb * cab * wab * qdb
-    ry = ay + (la * sa * qda + lb * sab * wab) * qda + lb * sab * wab * qdb
+    # qdd = J^-1 (a - dJ/dt qd)
+    d11, d12, d21, d22 = arm_jacobian_derivative_entries(qa, qb, qda, qdb, la, lb)
+    rx = ax - (d11 * qda + d12 * qdb)
+    ry = ay - (d21 * qda + d22 * qdb)
     qdda = (j22 * rx - j12 * ry) * inv_det
     qddb = (j11 * ry - j21 * rx) * inv_det
     return qa, qb, qda, qdb, qdda, qddb
