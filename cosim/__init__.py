@@ -55,8 +55,12 @@ def _progress_printer(label: str):
 def run_system(system: System, stop_time: float = 8.0, step_size: float = 1e-3,
                algorithm: str | None = None, out: str | Path | None = None,
                quiet: bool = True, clock: str = "step-count", t_grasp: float | None = None,
-               label: str = "cosim", plots: bool = True, engine: str = "fmpy") -> Result:
+               label: str = "cosim", plots: bool = True, engine: str = "fmpy",
+               metadata: Mapping[str, Any] | None = None) -> Result:
     """Simulate any ``System``, add metrics, and write the files to ``out`` (None: no files).
+
+    ``metadata`` (e.g. the case and the controller) is added to the metrics before they are
+    written, also for a failed run.
 
     ``engine`` 'fmpy' (this package's master) or 'libcosim' (cosim.libcosim_engine: the system
     as an SSP file, run by libcosim, Jacobi on its nanosecond clock; with ``out`` the SSP is kept
@@ -91,7 +95,7 @@ def run_system(system: System, stop_time: float = 8.0, step_size: float = 1e-3,
     if result.wall_time_s and n > 0:
         result.metrics["wall_time_per_step_us"] = 1e6 * result.wall_time_s / n
     result.metrics.update(algorithm=algorithm, step_size=step_size, stop_time=stop_time,
-                          clock=clock, engine=engine)
+                          clock=clock, engine=engine, **(metadata or {}))
     result.info = {"system": system.to_dict(), "t_grasp": t_grasp}
     result.error = error
     if out is not None:
@@ -154,10 +158,7 @@ def run(case: int = 2, controller: str | Path = "fnn-bsmc", stop_time: float = 8
     system = default_system(case, controller, fmu_dir, overrides)
     result = run_system(system, stop_time, step_size, algorithm, out=out, quiet=quiet,
                         clock=clock, label=f"case {case} {Path(str(controller)).stem}",
-                        engine=engine)
-    result.metrics.update(case=case, controller=str(controller))
-    if out is not None:
-        result.write_metrics(Path(out) / "metrics.json")
+                        engine=engine, metadata={"case": case, "controller": str(controller)})
     return result
 
 
@@ -183,12 +184,10 @@ def compare(case: int = 2, controllers: tuple = CONTROLLER_CHOICES, stop_time: f
         try:
             results[name] = run_system(system, stop_time, step_size, algorithm, out=sub,
                                        quiet=quiet, label=f"case {case} {name}",
-                                       engine=engine)
+                                       engine=engine,
+                                       metadata={"case": case, "controller": label})
         except CosimError as err:
             results[name] = err.result
-        results[name].metrics.update(case=case, controller=label)
-        if sub is not None:
-            results[name].write_metrics(sub / "metrics.json")
     if out is not None:
         from .plots import obstacle_point, write_compare_plots
         from .report import compare_table
