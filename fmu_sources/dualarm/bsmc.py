@@ -47,6 +47,7 @@ import numpy as np
 
 from . import dynamics, kinematics
 from .errors import InputError
+from .timing import check_step_size
 
 #: Grasp-time tolerance [s]: communication times computed as k h may land a hair below t_g.
 GRASP_TIME_TOLERANCE = 1e-9
@@ -235,7 +236,7 @@ def _checked_inputs(t: float, h: float, q, qd, q_ref, qd_ref, qdd_ref) -> tuple:
     if not (math.isfinite(t) and math.isfinite(h) and h > 0.0):
         if not math.isfinite(t):
             raise InputError(f"t={float(t)!r} is not finite")
-        raise InputError(f"step size h={float(h)!r} is invalid: must be finite and > 0")
+        check_step_size(h, "step size h")           # raises TimingError (an InputError)
     vectors = (q, qd, q_ref, qd_ref, qdd_ref)
     # The common case, (4,) float64 arrays, without numpy calls; anything else is converted
     # by numpy's rules (lists, int arrays, ...) with the shape checks and messages below.

@@ -17,7 +17,6 @@ the same order, and agrees with this run to the last bit.
 from __future__ import annotations
 
 import dataclasses
-import math
 import time as _time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -32,6 +31,7 @@ from .metrics import tracking_metrics
 from .params import (BsmcParams, DisturbanceParams, FnnBsmcParams, RobotParams,
                      TrajectoryParams)
 from .plant import RobotPlant
+from .timing import step_count
 from .trajectory import Reference
 
 CONTROLLERS = ("fnn-bsmc", "bsmc")
@@ -87,8 +87,8 @@ def simulate(controller: str = "fnn-bsmc", case: int = 2, stop_time: float = 8.0
     ----------
     controller : "fnn-bsmc" or "bsmc".
     case : 1 or 2, the scenario (sets ``DisturbanceParams.scenario``).
-    stop_time, step_size : [s]; stop_time / step_size is rounded to the nearest integer number
-        of steps, and must be within 1e-9 of it.
+    stop_time, step_size : [s]; a whole number of steps (``timing.step_count``, which raises
+        TimingError otherwise).
     robot, trajectory, disturbance, controller_params : parameter sets (defaults: nominal).
     n_substeps : RK4 substeps of the plant per communication step.
     progress : called with the fraction done, about every 5 %.
@@ -98,14 +98,7 @@ def simulate(controller: str = "fnn-bsmc", case: int = 2, stop_time: float = 8.0
     ClosedLoopResult. A failure during the run (divergence, an input error) does not raise: the
     rows computed so far are kept and ``status`` names the component, the time and the reason.
     """
-    if not (math.isfinite(step_size) and step_size > 0):
-        raise ParameterError(f"step_size={step_size!r} is invalid: must be finite and > 0")
-    if not (math.isfinite(stop_time) and stop_time > 0):
-        raise ParameterError(f"stop_time={stop_time!r} is invalid: must be finite and > 0")
-    n_steps = round(stop_time / step_size)
-    if n_steps < 1 or abs(n_steps * step_size - stop_time) > 1e-9 * max(1.0, stop_time):
-        raise ParameterError(f"stop_time={stop_time!r} is not a whole number of steps of "
-                             f"{step_size!r} s")
+    n_steps = step_count(stop_time, step_size)
     if case not in (1, 2):
         raise ParameterError(f"case={case!r} is invalid: expected 1 or 2")
     robot = robot if robot is not None else RobotParams()

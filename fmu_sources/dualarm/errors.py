@@ -13,6 +13,12 @@ class InputError(ValueError):
     """A run-time input (torque, state, disturbance) is NaN, infinite or out of range."""
 
 
+class TimingError(InputError):
+    """A time grid is invalid: a step size or stop time that is not a finite number > 0, or a
+    run that is not a whole number of steps (``timing``). An InputError, because a step size
+    is a run-time input of every ``step``; a ValueError like the others."""
+
+
 class UnreachableError(ValueError):
     """A reference point lies outside an arm's workspace or at a singularity."""
 

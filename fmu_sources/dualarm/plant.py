@@ -29,6 +29,7 @@ import numpy as np
 from . import kinematics
 from .dynamics import _slip_margins, _solve, constants
 from .errors import DivergenceError, InputError, ParameterError
+from .timing import check_step_size
 
 #: A (sub)step counts as grasped when it starts at t >= t_g - GRASP_TIME_TOL [s]. Communication
 #: points computed in floating point can land a hair below t_g (a clock accumulated by t += h
@@ -169,7 +170,7 @@ class RobotPlant:
         if not math.isfinite(t):
             raise InputError(f"t={t!r} is not finite")
         if not (h > 0.0 and math.isfinite(h)):
-            raise InputError(f"h={h!r} is invalid: the step size must be finite and > 0")
+            check_step_size(h, "step size h")           # raises TimingError (an InputError)
         tau = _input_vector("tau", tau)
         tau_dist = _input_vector("tau_dist", tau_dist)
         m = _load_mass(load_mass)
