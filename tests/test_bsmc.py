@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 
 from dualarm import dynamics, kinematics
-from dualarm.bsmc import (GRASP_TIME_TOLERANCE, BsmcController, ControllerOutput, NominalModel,
+from dualarm.bsmc import (BsmcController, ControllerOutput, NominalModel,
                           bsmc_torque, nominal_model_term, validate_inputs)
 from dualarm.errors import InputError
 from dualarm.params import BsmcParams, RobotParams
+from dualarm.timing import EVENT_TIME_TOLERANCE as GRASP_TIME_TOLERANCE
 
 P = BsmcParams()
 ROBOT = RobotParams()

@@ -25,7 +25,8 @@ sw = sign (the paper's), tanh(s / eps) or sat(s / eps) = clip(s / eps, -1, 1) (b
 
 The BSMC's K_hat is the nominal model P(q) F_hat - C(q, qd) - beta qd, with F_hat the grasp forces
 of the reference load acceleration a_m(q_ref, qd_ref, qdd_ref) and the nominal load mass, zero
-before the grasp time t_g; the disturbance T_d and the true load mass are unknown to it.
+before the grasp time t_g (the time-event rule of ``timing``); the disturbance T_d and the true
+load mass are unknown to it.
 
 Implementation: the law and the nominal model run on Python floats with scalar ``math`` on the
 2x2 blocks of the block-diagonal M (numpy costs about 1 us per call on arrays this small, more
@@ -47,10 +48,7 @@ import numpy as np
 
 from . import dynamics, kinematics
 from .errors import InputError
-from .timing import check_step_size
-
-#: Grasp-time tolerance [s]: communication times computed as k h may land a hair below t_g.
-GRASP_TIME_TOLERANCE = 1e-9
+from .timing import check_step_size, event_threshold
 
 INPUT_NAMES = ("q", "qd", "q_ref", "qd_ref", "qdd_ref")
 
@@ -191,7 +189,7 @@ class NominalModel:
         self._c = dynamics.constants(robot)
         self._l = tuple(float(v) for v in robot.l)
         self._grasp = (float(robot.load_mass), float(robot.mu), float(robot.g))
-        self._t_grasp = float(robot.t_grasp) - GRASP_TIME_TOLERANCE
+        self._grasp_from = event_threshold(robot.t_grasp)     # F_hat acts for t >= this
 
     def mass_blocks(self, q: Sequence[float]) -> Blocks:
         """M(q) [kg m^2] as ``Blocks``; q: four floats [rad]."""
@@ -209,7 +207,7 @@ class NominalModel:
         C = dynamics.coriolis_values(q, qd, self._c)
         B = dynamics.friction_values(qd, self._c)
         K = [-C[0] - B[0], -C[1] - B[1], -C[2] - B[2], -C[3] - B[3]]
-        if t < self._t_grasp:
+        if t < self._grasp_from:
             return K
         l1, l2, l3, l4 = self._l
         # a_m of the reference motion: the mean of the hands' J qdd + dJ/dt qd
@@ -225,7 +223,7 @@ def nominal_model_term(t: float, q, qd, q_ref, qd_ref, qdd_ref, robot) -> np.nda
     """K_hat = P(q) F_hat - C(q, qd) - beta qd [N m], shape (4,), the BSMC's nominal model.
 
     F_hat = grasp_forces(a_m_ref, robot.load_mass) with a_m_ref the load acceleration of the
-    reference motion, from t >= t_g - GRASP_TIME_TOLERANCE on; F_hat = 0 before.
+    reference motion, from the grasp time t_g on (``timing.event_reached``); F_hat = 0 before.
     """
     return np.array(NominalModel(robot).k_hat(float(t), _floats(q), _floats(qd), _floats(q_ref),
                                               _floats(qd_ref), _floats(qdd_ref)))

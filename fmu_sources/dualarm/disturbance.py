@@ -10,6 +10,10 @@ Scenario 2, joint i = 1..4 (the T_d of the paper's eq. 9, Fig. 8 reconstructed):
 The defaults give T_d1 = 2 sin 3t + 1(t >= 3), T_d2 = 1.5 cos 3t, T_d3 = 2 sin(3t + pi/3) +
 1(t >= 5), T_d4 = 1.5 cos 2t and the step 0.5 -> 1.0 kg at t = 4 s.
 
+The steps at T_i and at mass_step_time are time events: "t >= T" is the rule of
+``timing.event_threshold`` (a time within its tolerance below T counts as at T), so that every
+FMI host's clock switches at the same communication point.
+
 Band-limited noise n_i (only when noise_std > 0), stateless in t: a sum of N = NOISE_TERMS
 sinusoids per joint::
 
@@ -32,6 +36,7 @@ import numpy as np
 
 from .errors import InputError
 from .params import DisturbanceParams
+from .timing import event_threshold
 
 #: Number of sinusoids per joint in the band-limited noise.
 NOISE_TERMS = 32
@@ -49,26 +54,36 @@ def joint_disturbance(t: float, params: DisturbanceParams) -> np.ndarray:
 
     The noise is not included (it needs the seeded draw of ``DisturbanceSource``).
     """
-    t = _check_time(t)
-    if params.scenario == 1:
+    return _joint_disturbance(_check_time(t), params, _step_thresholds(params))
+
+
+def load_mass_schedule(t: float, params: DisturbanceParams) -> float:
+    """Load mass at t [kg]: constant in scenario 1, a step at mass_step_time in scenario 2."""
+    return _load_mass(_check_time(t), params, event_threshold(params.mass_step_time))
+
+
+def _step_thresholds(params: DisturbanceParams) -> tuple:
+    """The four ``event_threshold(step_time[i])``: step i is on for t >= the i-th value."""
+    return tuple(event_threshold(T) for T in params.step_time)
+
+
+def _joint_disturbance(t: float, p: DisturbanceParams, step_from: tuple) -> np.ndarray:
+    if p.scenario == 1:
         return np.zeros(4)
-    p = params
     out = np.empty(4)
     for i in range(4):
         x = p.omega[i] * t + p.phase[i]
         if not math.isfinite(x):        # math.sin(inf) would raise a bare "math domain error"
             raise InputError(f"t={t!r} s is out of range: the phase omega[{i + 1}] t + "
                              f"phase[{i + 1}] overflows")
-        out[i] = p.amplitude[i] * math.sin(x) + (p.step[i] if t >= p.step_time[i] else 0.0)
+        out[i] = p.amplitude[i] * math.sin(x) + (p.step[i] if t >= step_from[i] else 0.0)
     return out
 
 
-def load_mass_schedule(t: float, params: DisturbanceParams) -> float:
-    """Load mass at t [kg]: constant in scenario 1, a step at mass_step_time in scenario 2."""
-    t = _check_time(t)
-    if params.scenario == 2 and t >= params.mass_step_time:
-        return params.load_mass_final
-    return params.load_mass_initial
+def _load_mass(t: float, p: DisturbanceParams, mass_step_from: float) -> float:
+    if p.scenario == 2 and t >= mass_step_from:
+        return p.load_mass_final
+    return p.load_mass_initial
 
 
 class DisturbanceSource:
@@ -95,6 +110,8 @@ class DisturbanceSource:
         self.noise_amplitude = params.noise_std * math.sqrt(2.0 / NOISE_TERMS)
         self._omega_noise = 2.0 * math.pi * self.noise_frequency
         self._omega_noise_max = float(self._omega_noise.max())
+        self._step_from = _step_thresholds(params)
+        self._mass_step_from = event_threshold(params.mass_step_time)
 
     def noise(self, t: float) -> np.ndarray:
         """The band-limited noise n(t), shape (4,) [N m] (zeros without noise)."""
@@ -114,7 +131,7 @@ class DisturbanceSource:
             t is not finite, or so large (|t| > ~5e306 s) that a phase omega t overflows.
         """
         t = _check_time(t)
-        tau = joint_disturbance(t, self.params)
+        tau = _joint_disturbance(t, self.params, self._step_from)
         if self._noisy:
             tau = tau + self.noise(t)
-        return tau, load_mass_schedule(t, self.params)
+        return tau, _load_mass(t, self.params, self._mass_step_from)

@@ -20,11 +20,17 @@ and for the whole robot:
     chattering      = sum_i sum_(k>=1) |tau_i(t_k+1) - tau_i(t_k)| / T  (total variation per second,
                       summed over the joints)                                         [N m/s]
     min_slip_margin = min over t >= t_grasp of both hands' slip margins (None without data) [N]
+
+"t >= t_grasp" and the window bounds are the time-event rule of ``timing`` (a sample time within
+its tolerance below t_grasp belongs to the carry), the rule by which the plant and the
+controllers switch: the windows hold the same samples whatever clock produced the times.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from .timing import event_threshold
 
 #: Default settling band on the joint error [rad] (the interface's default).
 SETTLING_BAND = 0.005
@@ -42,7 +48,7 @@ def settling_time(time: np.ndarray, error: np.ndarray, t_grasp: float,
     Returns 0.0 when the error never leaves the band, None when it is outside the band at the
     last sample before ``t_grasp`` (it did not settle in the approach phase).
     """
-    approach = time < t_grasp
+    approach = time < event_threshold(t_grasp)
     t = time[approach]
     outside = np.abs(error[approach]) >= band
     if t.size == 0:
@@ -58,7 +64,7 @@ def settling_time(time: np.ndarray, error: np.ndarray, t_grasp: float,
 def window_max_abs_error(time: np.ndarray, q: np.ndarray, q_ref: np.ndarray,
                          t_start: float, t_stop: float) -> list:
     """max |q - q_ref| per joint over samples with t_start <= t < t_stop; shape (4,) as list."""
-    mask = (time >= t_start) & (time < t_stop)
+    mask = (time >= event_threshold(t_start)) & (time < event_threshold(t_stop))
     if not mask.any():
         return [None] * q.shape[1]
     return [float(v) for v in np.max(np.abs(q[mask] - q_ref[mask]), axis=0)]
@@ -91,7 +97,7 @@ def tracking_metrics(time: np.ndarray, q: np.ndarray, q_ref: np.ndarray, tau: np
     chattering = tv / duration if duration > 0 else np.zeros(n_joints)
     min_slip = None
     if slip_margin is not None:
-        carry = time >= t_grasp
+        carry = time >= event_threshold(t_grasp)
         if carry.any():
             min_slip = float(np.min(np.asarray(slip_margin)[carry]))
     return {

@@ -5,7 +5,9 @@ State x = (q, qd), x' = (qd, qdd(q, qd, tau, tau_dist, m)) with qdd from
 communication step [t, t + h) is split into ``n_substeps`` equal RK4 substeps; tau, tau_dist
 and the load mass are held constant over the whole step (zero-order hold, as the master
 delivers them). Whether the grasp forces act is decided once per substep from its start time,
-so no RK4 substep straddles the switch when t_g is a communication point.
+by the time-event rule of ``timing`` (a time within its tolerance below t_g counts as at t_g,
+so that every host's clock switches at the same step), so no RK4 substep straddles the switch
+when t_g is a communication point.
 
 Outputs after ``step``: q, qd at t + h, and qdd, F, slip_margin evaluated at t + h with the held
 inputs (one more forward-dynamics solve), load_position from the kinematics. Before the grasp
@@ -29,13 +31,7 @@ import numpy as np
 from . import kinematics
 from .dynamics import _slip_margins, _solve, constants
 from .errors import DivergenceError, InputError, ParameterError
-from .timing import check_step_size
-
-#: A (sub)step counts as grasped when it starts at t >= t_g - GRASP_TIME_TOL [s]. Communication
-#: points computed in floating point can land a hair below t_g (a clock accumulated by t += h
-#: reaches 1.9999999999998905 after 2000 steps of 0.001; k h + h and k h_ns / 1e9 can be off by
-#: an ulp); 1e-9 s is far above such rounding (~1e-13 s) and far below any step size.
-GRASP_TIME_TOL = 1e-9
+from .timing import check_step_size, event_threshold
 
 _STATE_VECTORS = ("q", "qd", "qdd", "F", "slip_margin")
 
@@ -87,6 +83,7 @@ class RobotPlant:
         self.params = params
         self.n_substeps = n_substeps
         self._c = constants(params)
+        self._grasp_from = event_threshold(params.t_grasp)     # grasped: t >= this
         self.reset()
 
     # --- outputs ------------------------------------------------------------------------
@@ -176,7 +173,7 @@ class RobotPlant:
         m = _load_mass(load_mass)
 
         k = self._c.values
-        t_switch = self.params.t_grasp - GRASP_TIME_TOL
+        t_switch = self._grasp_from
         n = self.n_substeps
         hs = h / n
         half, sixth = 0.5 * hs, hs / 6.0
@@ -230,7 +227,7 @@ class RobotPlant:
 
     def _outputs(self, t, q, qd, u, m, guess) -> None:
         """qdd, F and slip_margin at t for the state (q, qd) and u = tau - tau_dist."""
-        grasped = t >= self.params.t_grasp - GRASP_TIME_TOL
+        grasped = t >= self._grasp_from
         qdd, F, _ = _solve(self._c.values, q, qd, u, m, grasped, guess)
         if not math.isfinite(math.fsum(qdd) + math.fsum(F)):
             raise DivergenceError(f"acceleration or grasp force is not finite at t={t!r} s "
@@ -282,4 +279,4 @@ class RobotPlant:
         self._q, self._qd, self._qdd = values["q"], values["qd"], values["qdd"]
         self._F, self._slip = values["F"], values["slip_margin"]
         self._t = float(state["t"])
-        self._grasped = self._t >= self.params.t_grasp - GRASP_TIME_TOL
+        self._grasped = self._t >= self._grasp_from

@@ -17,6 +17,10 @@ Cartesian path, all analytic (position, velocity, acceleration)::
 
     hold, t > t_end: the final point, zero velocity and acceleration.  t < 0 is treated as t = 0.
 
+The phase switches at t_g and t_end are time events: a time within the tolerance of
+``timing.event_threshold`` below t_g (t_end) is already in the carry (the hold), so that every
+FMI host's clock switches at the same communication point.
+
 The exponential approach ends at t_g with a residual (x_i - x_f) exp(-a t_g^2) (4e-18 of the
 distance for the defaults a = 10 1/s^2, t_g = 2 s), so the position is continuous to rounding.
 
@@ -49,6 +53,7 @@ from .errors import InputError, UnreachableError
 from .kinematics import (arm_inverse_kinematics, arm_jacobian_derivative_entries,
                          arm_jacobian_entries, hand_positions)
 from .params import TrajectoryParams
+from .timing import event_threshold
 
 TWO_PI = 2.0 * math.pi
 
@@ -123,6 +128,8 @@ class Reference:
         self.params = p
         self.t_grasp = p.t_grasp
         self.t_end = p.t_end
+        self._carry_from = event_threshold(p.t_grasp)    # carry for t >= this (time event)
+        self._hold_from = event_threshold(p.t_end)       # hold for t >= this
         self._duration = math.pi / p.phi
         self._quintic = p.time_scaling == "quintic"
         self._l = tuple(p.l)
@@ -152,7 +159,7 @@ class Reference:
     def _carry_angle(self, t: float) -> tuple[float, float, float]:
         """(theta [rad], dtheta [rad/s], ddtheta [rad/s2]) of the carry at t >= t_g."""
         p = self.params
-        if t >= self.t_end:
+        if t >= self._hold_from:
             return 0.0, 0.0, 0.0
         if not self._quintic:
             return -math.pi + p.phi * (t - self.t_grasp), p.phi, 0.0
@@ -168,7 +175,7 @@ class Reference:
 
         Order: x1, y1, x2, y2, vx1, vy1, vx2, vy2, ax1, ay1, ax2, ay2 (SI units).
         """
-        if t < self.t_grasp:
+        if t < self._carry_from:
             a = self.params.approach_rate
             e = math.exp(-a * t * t)
             fv = -2.0 * a * t * e
