@@ -2,22 +2,33 @@
 
     python build_fmus.py [--dest DIR] [--ssp-dest DIR] [--no-ssp] [--doc FILE.md]
 
-FMUs go to ``--dest`` (default <repo>/build/fmus); the SSP 1.0 system files
-``case1.ssp``, ``case2.ssp`` (FNN-BSMC) and ``case1-bsmc.ssp``, ``case2-bsmc.ssp`` (the FMUs
-inside, parameters bound inline, the 1 ms step in the OSP annotation; cosim/ssp.py) go to
+FMUs go to ``--dest`` (default <repo>/build/fmus): the five of ``dualarm.interface.FMUS``, each
+from its wrapper script in ``fmu_sources/``. The SSP 1.0 system files ``case1.ssp``,
+``case2.ssp`` (FNN-BSMC) and ``case1-bsmc.ssp``, ``case2-bsmc.ssp`` (the FMUs inside,
+parameters bound inline, the 1 ms step in the OSP annotation; cosim/ssp.py) go to
 ``--ssp-dest`` (default: ``ssp`` next to the FMU folder, i.e. <dest>/../ssp).
 
-Each FMU bundles its wrapper script (``fmu_sources/*_fmu.py``), the math package ``dualarm`` and
-the FMI glue ``dualarm_fmi`` in ``resources/``; the host needs only Python and numpy. The FMUs can
-get, set and serialise their state. A wrapper whose math module does not exist yet is skipped
-with a message, so the build works while the package is being written.
+Each FMU bundles its wrapper script, the math package ``dualarm`` and the FMI glue
+``dualarm_fmi`` in ``resources/``; the host needs only Python and numpy. The FMUs can get, set
+and serialise their state.
+
+**Each build owns its module names.** A pythonfmu FMU runs in the host's interpreter, where
+all FMUs share one ``sys.modules``: two FMUs that bundle a package of one name get whichever
+was imported first. So the bundled copies are named for their content: ``dualarm_<tag>``,
+``dualarm_fmi_<tag>`` and ``<script stem>_<tag>``, where ``<tag>`` is the first 10 hex digits
+of the SHA-256 of every bundled source file (``source_tag``); the import statements of the
+bundled files are rewritten to those names. FMUs built from the same sources share the tag and
+may share the modules (they are the same code); FMUs from different sources never do, and
+neither collides with an installed ``dualarm`` (the one cosim and the monolithic run use).
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import hashlib
 import io
+import re
 import shutil
 import sys
 import tempfile
@@ -27,51 +38,70 @@ REPO = Path(__file__).resolve().parent
 SOURCES = REPO / "fmu_sources"
 PACKAGES = ("dualarm", "dualarm_fmi")
 DEFAULT_DEST = REPO / "build" / "fmus"   # fixed, whatever the cwd; a relative --dest is cwd's
-
-#: model identifier (= FMU file name) -> (wrapper script, math modules it needs)
-FMUS: dict[str, tuple[str, tuple[str, ...]]] = {
-    "DualArmRobot": ("dual_arm_robot_fmu.py", ("plant",)),
-    "TrajectoryGenerator": ("trajectory_generator_fmu.py", ("trajectory",)),
-    "BsmcController": ("bsmc_controller_fmu.py", ("bsmc",)),
-    "FnnBsmcController": ("fnn_bsmc_controller_fmu.py", ("fnn_bsmc",)),
-    "DisturbanceSource": ("disturbance_source_fmu.py", ("disturbance",)),
-}
+TAG_LENGTH = 10
 
 BUILD_OPTIONS = {"canGetAndSetFMUstate": True, "canSerializeFMUstate": True}
 
-#: SSP file stem -> (case, controller); the system itself is cosim.system.default_system.
+#: SSP file stem -> (case, controller); the system itself is cosim's default_system.
 SSP_FILES = {"case1": (1, "fnn-bsmc"), "case2": (2, "fnn-bsmc"),
              "case1-bsmc": (1, "bsmc"), "case2-bsmc": (2, "bsmc")}
 SSP_STEP_SIZE = 1e-3   # [s], the master's default step
 SSP_STOP_TIME = 8.0    # [s], the master's default stop time
 
-
-def available() -> dict[str, Path]:
-    """{model identifier: script} of the FMUs whose wrapper and math modules exist."""
-    found = {}
-    for name, (script, modules) in FMUS.items():
-        path = SOURCES / script
-        if path.exists() and all((SOURCES / "dualarm" / f"{m}.py").exists() for m in modules):
-            found[name] = path
-    return found
+#: ``from dualarm... import`` / ``import dualarm_fmi...`` at the start of a line.
+_IMPORT = re.compile(r"^(\s*(?:from|import)\s+)(dualarm_fmi|dualarm)\b", re.MULTILINE)
 
 
-def _stage_packages(staging: Path) -> list[Path]:
-    """Copy the bundled packages without caches, so the FMU holds sources only."""
-    staged = []
+def _interface():
+    """dualarm.interface from this source tree (never from an installed copy)."""
+    if str(SOURCES) not in sys.path:
+        sys.path.insert(0, str(SOURCES))
+    from dualarm import interface
+    return interface
+
+
+def _bundled_sources() -> list[Path]:
+    files = [p for package in PACKAGES for p in sorted((SOURCES / package).rglob("*.py"))]
+    return files + [SOURCES / fmu.script for fmu in _interface().FMUS]
+
+
+def source_tag() -> str:
+    """The content tag of this source tree's bundled files (module docstring)."""
+    digest = hashlib.sha256()
+    for path in _bundled_sources():
+        digest.update(path.relative_to(SOURCES).as_posix().encode() + b"\0")
+        digest.update(path.read_bytes() + b"\0")
+    return digest.hexdigest()[:TAG_LENGTH]
+
+
+def _renamed(text: str, tag: str) -> str:
+    return _IMPORT.sub(lambda m: f"{m.group(1)}{m.group(2)}_{tag}", text)
+
+
+def _stage(staging: Path, tag: str) -> tuple[list[Path], dict[str, Path]]:
+    """Copy the packages and scripts under their tagged names, imports rewritten; return
+    (package folders, {model identifier: staged script})."""
+    packages = []
     for package in PACKAGES:
-        target = staging / package
-        shutil.copytree(SOURCES / package, target,
-                        ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-        staged.append(target)
-    return staged
+        target = staging / f"{package}_{tag}"
+        for src in sorted((SOURCES / package).rglob("*.py")):
+            dst = target / src.relative_to(SOURCES / package)
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            dst.write_text(_renamed(src.read_text(encoding="utf-8"), tag), encoding="utf-8")
+        packages.append(target)
+    scripts = {}
+    for fmu in _interface().FMUS:
+        src = SOURCES / fmu.script
+        dst = staging / f"{src.stem}_{tag}.py"
+        dst.write_text(_renamed(src.read_text(encoding="utf-8"), tag), encoding="utf-8")
+        scripts[fmu.model_identifier] = dst
+    return packages, scripts
 
 
-def build_fmu(name: str, dest: Path, project_files: list[Path]) -> Path:
-    """Build one FMU ``dest/<name>.fmu`` from its wrapper script; return its path."""
+def build_fmu(name: str, script: Path, dest: Path, project_files: list[Path]) -> Path:
+    """Build one FMU ``dest/<name>.fmu`` from its (staged) wrapper script; return its path."""
     from pythonfmu.builder import FmuBuilder
 
-    script = SOURCES / FMUS[name][0]
     # pythonfmu prints nothing useful on success; keep the one-line-per-FMU output clean.
     with contextlib.redirect_stdout(io.StringIO()):
         path = FmuBuilder.build_FMU(script, dest=dest, project_files=project_files,
@@ -83,18 +113,24 @@ def build_fmu(name: str, dest: Path, project_files: list[Path]) -> Path:
 
 
 def build_all(dest: Path) -> dict[str, Path]:
-    """Build every available FMU into ``dest``; return {model identifier: path}."""
+    """Build every FMU of the interface into ``dest``; return {model identifier: path}."""
     dest = Path(dest).resolve()
     dest.mkdir(parents=True, exist_ok=True)
-    # The builder imports the wrapper by its stem from fmu_sources; the wrappers import
-    # dualarm and dualarm_fmi from the same folder (never from an installed copy).
-    if str(SOURCES) not in sys.path:
-        sys.path.insert(0, str(SOURCES))
+    tag = source_tag()
     built = {}
     with tempfile.TemporaryDirectory(prefix="dualarm_fmus_") as staging:
-        project_files = _stage_packages(Path(staging))
-        for name in available():
-            built[name] = build_fmu(name, dest, project_files)
+        project_files, scripts = _stage(Path(staging), tag)
+        # The builder imports each staged script by its stem (it puts the script's folder on
+        # sys.path); the script imports the tagged packages from the same folder.
+        sys.path.insert(0, staging)
+        try:
+            for name, script in scripts.items():
+                built[name] = build_fmu(name, script, dest, project_files)
+        finally:
+            sys.path.remove(staging)
+            for module in [m for m in sys.modules if m.endswith(f"_{tag}")
+                           or f"_{tag}." in m]:
+                del sys.modules[module]     # the staging folder is gone
     return built
 
 
@@ -102,12 +138,12 @@ def build_ssp(fmu_dir: Path, ssp_dest: Path | None = None) -> dict[str, Path]:
     """Write the SSP archives of SSP_FILES from the FMUs in ``fmu_dir``; return {stem: path}.
 
     ``ssp_dest`` defaults to ``<fmu_dir>/../ssp``. Each archive is written from the one system
-    definition (cosim.system.default_system) by cosim.ssp.write_ssp.
+    definition (cosim.dualarm_system.default_system) by cosim.ssp.write_ssp.
     """
     if str(REPO) not in sys.path:
         sys.path.insert(0, str(REPO))
+    from cosim.dualarm_system import default_system
     from cosim.ssp import write_ssp
-    from cosim.system import default_system
 
     fmu_dir = Path(fmu_dir).resolve()
     ssp_dest = fmu_dir.parent / "ssp" if ssp_dest is None else Path(ssp_dest)
@@ -149,20 +185,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--doc", type=Path, default=None,
                         help="also write the Markdown table of the FMUs' variables here")
     args = parser.parse_args(argv)
-    missing = sorted(set(FMUS) - set(available()))
     built = build_all(args.dest)
     for name, path in built.items():
         print(f"built {name}: {path}")
-    if not args.no_ssp and not missing:
+    if not args.no_ssp:
         for name, path in build_ssp(args.dest, args.ssp_dest).items():
             print(f"wrote {name}: {path}")
     if args.doc is not None:
         args.doc.write_text(variable_table(built) + "\n", encoding="utf-8")
         print(f"wrote {args.doc}")
-    for name in missing:
-        print(f"skipped {name}: {FMUS[name][0]} or its math module does not exist yet",
-              file=sys.stderr)
-    return 0 if built else 1
+    return 0
 
 
 if __name__ == "__main__":

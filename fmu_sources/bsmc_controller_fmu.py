@@ -1,23 +1,22 @@
-"""BsmcController.fmu: backstepping sliding-mode control, eq. (21) with M-dot z2 (MODEL.md 7).
+"""BsmcController.fmu: backstepping sliding-mode control, eq. (21) with M-dot z2
+(docs/model.md, the controllers).
 
 K-hat is the nominal model (its parameters are the plant's names). The gain parameters are
 ``c1_nominal`` and ``c2_nominal``: FMI forbids a parameter and an output of one name, and the
-outputs ``c1``, ``c2`` report the gains in force. Interface and sampling: dualarm_fmi.controller.
+outputs ``c1``, ``c2`` report the gains in force. Variables: dualarm.interface.BSMC; sampling:
+dualarm_fmi.controller.
 """
 
 from dualarm.bsmc import BsmcController as _Controller
-from dualarm.params import BsmcParams
+from dualarm.interface import BSMC
 from dualarm_fmi import keep_namespace
 from dualarm_fmi.controller import ControllerSlave
 
-keep_namespace(globals())   # pythonfmu 0.7 instantiation bug: see dualarm_fmi.slave
+keep_namespace(globals())   # pythonfmu 0.7 instantiation bug: see dualarm_fmi.workarounds
 
 
 class BsmcController(ControllerSlave):
     """BSMC with the nominal model as K-hat; tau computed in doStep(t, h), held over the step."""
 
-    description = ("Backstepping sliding-mode controller (BSMC) of the dual-arm robot, "
-                   "nominal-model compensation; parameters c1_nominal, c2_nominal are the "
-                   "gains c1, c2 (outputs c1, c2 report the gains in force)")
-    params_class = BsmcParams
+    definition = BSMC
     controller_class = _Controller

@@ -26,26 +26,23 @@ from fmpy.fmi1 import FMICallException  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 from fmu_instance import FmuInstance as Instance  # noqa: E402
 
+from dualarm.interface import FMUS as FMU_DEFINITIONS  # noqa: E402
+from dualarm.interface import by_model_identifier  # noqa: E402
 from dualarm.params import (BsmcParams, DisturbanceParams, FnnBsmcParams,  # noqa: E402
                             RobotParams, TrajectoryParams, flat_variables,
                             to_flat)
 
 REPO = Path(__file__).resolve().parents[1]
 
-SCRIPTS = {
-    "DualArmRobot": "dual_arm_robot_fmu.py",
-    "TrajectoryGenerator": "trajectory_generator_fmu.py",
-    "BsmcController": "bsmc_controller_fmu.py",
-    "FnnBsmcController": "fnn_bsmc_controller_fmu.py",
-    "DisturbanceSource": "disturbance_source_fmu.py",
-}
+SCRIPTS = {fmu.model_identifier: fmu.script for fmu in FMU_DEFINITIONS}
 
 V4 = lambda name: [f"{name}[{i}]" for i in range(1, 5)]  # noqa: E731
 _CONTROLLER_INPUTS = V4("q") + V4("qd") + V4("q_ref") + V4("qd_ref") + V4("qdd_ref")
 _CONTROLLER_OUTPUTS = V4("tau") + V4("s") + ["c1", "c2"]
 _UNUSED_BY_CONTROLLER = set(V4("q0") + V4("qd0") + ["max_joint_speed"])
 
-#: INTERFACE.md: inputs, outputs, and the parameters (flat names of the parameter sets).
+#: The public contract (docs/interface.md) written out independently of dualarm.interface:
+#: inputs, outputs, and the parameters (flat names of the parameter sets).
 INTERFACE = {
     "DualArmRobot": (
         V4("tau") + V4("tau_dist") + ["load_mass"],
@@ -115,20 +112,49 @@ def _controller_run(inst: Instance, n_steps: int) -> list:
 # --- archive, validation, interface -------------------------------------------------------
 
 
+def _tag() -> str:
+    import build_fmus  # loaded by conftest's fmu_paths fixture (sys.modules)
+    return build_fmus.source_tag()
+
+
+def _tagged(script: str, tag: str) -> str:
+    return script.replace(".py", f"_{tag}.py")
+
+
 @pytest.mark.parametrize("name", list(SCRIPTS))
 def test_zip_layout(fmu_paths, name):
+    """The script and both packages under the build's content-tagged names (build_fmus.py)."""
     _need(fmu_paths, name)
+    tag = _tag()
     with zipfile.ZipFile(fmu_paths[name]) as zf:
         files = set(zf.namelist())
+        script = zf.read(f"resources/{_tagged(SCRIPTS[name], tag)}").decode()
     for required in ("modelDescription.xml", f"binaries/linux64/{name}.so",
-                     f"resources/{SCRIPTS[name]}", "resources/dualarm/__init__.py",
-                     "resources/dualarm/params.py", "resources/dualarm_fmi/__init__.py",
-                     "resources/dualarm_fmi/slave.py", "resources/dualarm_fmi/state_codec.py"):
+                     f"resources/{_tagged(SCRIPTS[name], tag)}",
+                     f"resources/dualarm_{tag}/__init__.py",
+                     f"resources/dualarm_{tag}/params.py",
+                     f"resources/dualarm_{tag}/interface.py",
+                     f"resources/dualarm_fmi_{tag}/__init__.py",
+                     f"resources/dualarm_fmi_{tag}/slave.py",
+                     f"resources/dualarm_fmi_{tag}/state_codec.py"):
         assert required in files, required
     assert not [f for f in files if "__pycache__" in f or f.endswith(".pyc")]
+    # No untagged copy, and the script imports the tagged names only.
+    assert not [f for f in files if f.startswith(("resources/dualarm/", "resources/dualarm_fmi/"))]
+    assert not re.search(r"^\s*(from|import)\s+dualarm(_fmi)?\b(?!_)", script, re.MULTILINE)
     # Only the packages, never the wrappers' folder: no other FMU's script inside.
-    others = {f"resources/{s}" for n, s in SCRIPTS.items() if n != name}
+    others = {f"resources/{_tagged(s, tag)}" for n, s in SCRIPTS.items() if n != name}
     assert not files & others
+
+
+@pytest.mark.parametrize("name", list(SCRIPTS))
+def test_interface_module_matches_the_contract(name):
+    """dualarm.interface (which the wrappers register from) says what the contract says."""
+    d = by_model_identifier(name)
+    inputs, outputs, parameters = INTERFACE[name]
+    assert list(d.input_names()) == inputs
+    assert list(d.output_names()) == outputs
+    assert d.file == f"{name}.fmu"
 
 
 @pytest.mark.parametrize("name", list(SCRIPTS))
@@ -206,9 +232,11 @@ _ISOLATED_RUN = textwrap.dedent("""
     values = slave.getReal(vrs)
     slave.terminate()
     slave.freeInstance()
+    tag = sys.argv[3]
     print(json.dumps({"finite": all(math.isfinite(v) for v in values),
-                      "dualarm": sys.modules["dualarm"].__file__,
-                      "dualarm_fmi": sys.modules["dualarm_fmi"].__file__,
+                      "dualarm": sys.modules["dualarm_" + tag].__file__,
+                      "dualarm_fmi": sys.modules["dualarm_fmi_" + tag].__file__,
+                      "untagged": [m for m in ("dualarm", "dualarm_fmi") if m in sys.modules],
                       "sys_path": [str(Path(p or ".").resolve()) for p in sys.path]}))
 """)
 
@@ -238,12 +266,13 @@ def test_runs_alone_from_its_own_resources(fmu_paths, name, tmp_path):
     env["PYTHONPATH"] = str(host)
     folder = tmp_path / "extracted"
     proc = subprocess.run([sys.executable, "-S", "-c", _ISOLATED_RUN,
-                           str(fmu_paths[name]), str(folder)],
+                           str(fmu_paths[name]), str(folder), _tag()],
                           cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     result = json.loads(proc.stdout.strip().splitlines()[-1])
     assert "error" not in result, result["error"]
     assert result["finite"]
+    assert result["untagged"] == []
     resources = (folder / "resources").resolve()
     for module in ("dualarm", "dualarm_fmi"):
         assert Path(result[module]).resolve().is_relative_to(resources), result[module]

@@ -57,6 +57,9 @@ from .timing import event_threshold
 
 TWO_PI = 2.0 * math.pi
 
+#: The order of ``Reference.values``: (name, length), as the FMU's output buffer takes it.
+VALUES = (("q_ref", 4), ("qd_ref", 4), ("qdd_ref", 4), ("x_load_ref", 1), ("y_load_ref", 1))
+
 #: Spacing of the reachability / continuity grid of the constructor [s].
 CHECK_STEP = 1e-3
 

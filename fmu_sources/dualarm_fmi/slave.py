@@ -1,9 +1,11 @@
 """The FMI glue shared by the five wrappers: variables, initialisation, stepping, FMU state.
 
-``DualArmSlave`` is a pythonfmu ``Fmi2Slave`` that a wrapper specialises with three hooks:
+``DualArmSlave`` is a pythonfmu ``Fmi2Slave`` that a wrapper specialises with a class attribute
+and three hooks:
 
-- ``__init__`` registers its variables with :meth:`register_parameters`,
-  :meth:`register_inputs` and :meth:`register_outputs`, then calls :meth:`finish_setup`;
+- ``definition``: the FMU's ``dualarm.interface.FmuDefinition``; ``__init__`` registers its
+  parameters, inputs and outputs from it (the one definition of the interface) and computes
+  the outputs at t = 0 for the default parameters;
 - ``build(flat)`` turns the flat parameter values into the wrapped object (once, at
   ``exit_initialization_mode``; a ``ParameterError`` there fails that FMI call with its message);
 - ``start(t0)`` publishes the outputs at the start time, ``advance(t, h)`` performs one
@@ -11,9 +13,9 @@
 
 Every variable value lives in a numpy array of this instance (``self.inputs[name]``,
 ``self.outputs[name]``; a scalar variable is an array of shape (1,)), so the FMU state is one
-dict and two instances in one process share nothing. ``finish_setup`` packs all inputs into one
-flat array ``self.input_buffer`` and all outputs into ``self.output_buffer`` (registration
-order) and makes the per-name arrays views into them.
+dict and two instances in one process share nothing. All inputs are packed into one flat array
+``self.input_buffer`` and all outputs into ``self.output_buffer``, in the interface's order;
+the per-name arrays are views into them.
 
 Speed: fmi2GetReal / fmi2SetReal on inputs or on outputs only (what a master does every step)
 take a fast path: the value references are resolved once per distinct request and then served
@@ -24,85 +26,34 @@ Reference-FMUs: ``doStep(t, h)`` must start where the previous step ended (or at
 and ``h`` must be positive, else the call fails with both values in the message.
 
 Failures raise: pythonfmu turns an exception into fmi2Fatal (the only failure status it can
-return besides fmi2Discard) and writes its text to the host's logger when logging is on.
-
-pythonfmu 0.7's C++ error path (``handle_py_exception``) releases its references to the model
-class, the instance and the instance's log queue, keeps the pointers, and releases them again
-in fmi2FreeInstance (or fmi2Reset). One failed call therefore over-releases three objects: the
-log list is freed while the instance still holds it and the next garbage collection crashes
-the host (seen here as a segfault in pytest after a test of a failing doStep). Every FMI entry
-point is therefore wrapped by :func:`_fmi_entry`, which takes one extra reference to those three
-objects just before the exception leaves Python. If a later pythonfmu fixes its error path,
-this costs three small leaked objects per failed instance, never a crash.
+return besides fmi2Discard) and writes its text to the host's logger when logging is on. Every
+FMI entry point is wrapped by ``workarounds.fmi_entry`` (pythonfmu 0.7's error path
+over-releases three objects; see that module).
 """
 
 from __future__ import annotations
 
 import copy
-import ctypes
-import functools
 import math
 from typing import Any, Iterable
 
 import numpy as np
-from xml.etree.ElementTree import Element, SubElement
-
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer
-from pythonfmu import Real as _PythonfmuReal
-from pythonfmu.variables import ScalarVariable
 
+from dualarm.interface import FmuDefinition, Port
 from dualarm.params import flat_variables
 
 from . import state_codec
+from .workarounds import Real, fmi_entry as _fmi_entry, keep_namespace
 
-__all__ = ["DualArmSlave", "FmiUsageError", "flat_parameter_names", "keep_namespace"]
+__all__ = ["DualArmSlave", "FmiUsageError", "keep_namespace"]
 
 
 class FmiUsageError(ValueError):
     """The host called the FMU out of order or with an invalid communication point."""
 
 
-class Real(_PythonfmuReal):
-    """A Real whose start value in modelDescription.xml round-trips exactly.
-
-    pythonfmu writes ``f"{start:.16g}"``, which is not always the same double (pi/2 becomes
-    1.570796326794897); a host that sets parameters from the XML start values would then run
-    with other numbers than the defaults. ``repr`` is the shortest exact form.
-    """
-
-    def to_xml(self) -> Element:
-        parent = ScalarVariable.to_xml(self)
-        attrib = {} if self.start is None else {"start": repr(float(self.start))}
-        SubElement(parent, "Real", attrib)
-        return parent
-
-
-def keep_namespace(namespace: dict) -> None:
-    """Call as ``keep_namespace(globals())`` at the top level of every wrapper script.
-
-    pythonfmu 0.7's fmi2Instantiate (``findClass``) re-executes the script with the module's
-    ``__dict__`` as globals and then releases that dict although it only borrowed it: each
-    instantiation takes one reference too many, and after a few instances the wrapper module's
-    namespace is freed under the running code (segfault on the next instantiation). The
-    re-execution runs this call, so each instantiation adds exactly the reference it will lose
-    (plus one harmless extra reference from the first import).
-    """
-    ctypes.pythonapi.Py_IncRef(ctypes.py_object(namespace))
-
-
-def _fmi_entry(method):
-    """Wrap an FMI entry point: on an exception, pre-pay pythonfmu's extra releases (above)."""
-
-    @functools.wraps(method)
-    def entry(self, *args):
-        try:
-            return method(self, *args)
-        except BaseException:
-            for obj in (type(self), self, self.log_queue):
-                ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
-            raise
-
-    return entry
+_FMI_TYPE = {bool: Boolean, int: Integer, float: Real}
 
 
 def _with_unit(description: str) -> str:
@@ -110,15 +61,11 @@ def _with_unit(description: str) -> str:
     return description if "[" in description else f"{description} [1]"
 
 
-def flat_parameter_names(params: Any, exclude: Iterable[str] = ()) -> list[str]:
-    """The flat FMI parameter names of ``params`` (``dualarm.params.flat_variables``) minus
-    ``exclude``."""
-    skip = set(exclude)
-    return [v.name for v in flat_variables(params) if v.name not in skip]
-
-
 class DualArmSlave(Fmi2Slave):
     """Base class of the wrappers (see the module docstring for the hooks)."""
+
+    #: The FMU's interface; a wrapper sets it.
+    definition: FmuDefinition
 
     #: At most this many distinct value-reference requests are planned per instance (a master
     #: repeats a handful; a host that reads variables one by one falls back beyond it).
@@ -129,16 +76,33 @@ class DualArmSlave(Fmi2Slave):
         self.flat: dict[str, Any] = {}          # parameter values by flat FMI name
         self.inputs: dict[str, np.ndarray] = {}
         self.outputs: dict[str, np.ndarray] = {}
-        self.input_buffer = np.zeros(0)         # all inputs, flat (after finish_setup)
-        self.output_buffer = np.zeros(0)        # all outputs, flat (after finish_setup)
         self._io_vrs: dict[str, list] = {"inputs": [], "outputs": []}
-        self._io_pos: dict[str, dict] = {"inputs": {}, "outputs": {}}
         self._get_plans: dict[tuple, tuple] = {}
         self._set_plans: dict[tuple, Any] = {}
         self.t0 = 0.0                           # start time from setup_experiment
         self.t_next: float | None = None        # expected next communication point
         self.h_last: float | None = None
         self.initialized = False
+        d = self.definition
+        self.description = d.description
+        if d.parameters is not None:
+            self.register_parameters(d.parameters(), exclude=d.exclude)
+        for extra in d.extra:
+            self.add_parameter(extra.name, _FMI_TYPE[extra.kind], extra.kind(extra.start),
+                               f"{extra.description} [{extra.unit}]")
+        for port in d.inputs:
+            self._register_port(port, "inputs")
+        for port in d.outputs:
+            self._register_port(port, "outputs")
+        self.input_buffer = self._pack("inputs")    # all inputs, flat, in interface order
+        self.output_buffer = self._pack("outputs")  # all outputs, flat, in interface order
+        self._io_pos = {group: {vr: i for i, vr in enumerate(vrs)}
+                        for group, vrs in self._io_vrs.items()}
+        # The outputs at t = 0 for the default parameters: the start values that the builder
+        # reads from this fresh instance into modelDescription.xml are then the values that
+        # initialisation with the defaults publishes.
+        self.build(dict(self.flat))
+        self.start(0.0)
 
     # --- registration ---------------------------------------------------------------------
 
@@ -152,14 +116,9 @@ class DualArmSlave(Fmi2Slave):
         for v in flat_variables(params):
             if v.name in skip:
                 continue
-            if v.kind is bool:
-                self.add_parameter(v.name, Boolean, bool(v.default), v.description)
-            elif v.kind is int:
-                self.add_parameter(v.name, Integer, int(v.default), v.description)
-            elif v.kind is float:
-                self.add_parameter(v.name, Real, float(v.default), v.description)
-            else:
+            if v.kind not in _FMI_TYPE:
                 raise TypeError(f"parameter {v.name} of type {v.kind.__name__} has no FMI type")
+            self.add_parameter(v.name, _FMI_TYPE[v.kind], v.kind(v.default), v.description)
 
     def add_parameter(self, name: str, kind: type, default: Any, description: str) -> None:
         """Register one fixed parameter stored in ``self.flat[name]``."""
@@ -177,50 +136,36 @@ class DualArmSlave(Fmi2Slave):
                                 "after initialization (use fmi2Reset)")
         self.flat[name] = value
 
-    def register_inputs(self, name: str, size: int | None, description: str,
-                        start: float | Iterable[float] = 0.0) -> None:
-        """Register a Real input: ``name[1]..name[size]``, or the scalar ``name`` if size is
-        None. Values are stored in ``self.inputs[name]`` (shape (size,) or (1,))."""
-        n = 1 if size is None else size
-        values = np.array(np.broadcast_to(np.asarray(start, dtype=float), (n,)))
-        self.inputs[name] = values
-        for i in range(n):
-            var = Real(name if size is None else f"{name}[{i + 1}]",
-                       causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
-                       description=_with_unit(description),
-                       getter=lambda n=name, i=i: self.inputs[n][i],
-                       setter=lambda value, n=name, i=i: self.inputs[n].__setitem__(i, value))
-            self.register_variable(var)
-            self._io_vrs["inputs"].append(var.value_reference)
+    def _register_port(self, port: Port, group: str) -> None:
+        """Register ``port`` as Real inputs (continuous) or outputs (continuous, exact).
 
-    def register_outputs(self, name: str, size: int | None, description: str) -> None:
-        """Register a Real output (``initial=exact``) read from ``self.outputs[name]``."""
-        n = 1 if size is None else size
-        self.outputs[name] = np.zeros(n)
-        for i in range(n):
-            var = Real(name if size is None else f"{name}[{i + 1}]",
-                       causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
-                       initial=Fmi2Initial.exact, description=_with_unit(description),
-                       getter=lambda n=name, i=i: self.outputs[n][i])
+        Values live in ``self.inputs[name]`` / ``self.outputs[name]`` (shape (length,))."""
+        store = getattr(self, group)
+        store[port.name] = np.full(port.length, float(port.start))
+        for i, fmi_name in enumerate(port.fmi_names):
+            if group == "inputs":
+                var = Real(fmi_name, causality=Fmi2Causality.input,
+                           variability=Fmi2Variability.continuous, description=port.text,
+                           getter=lambda n=port.name, i=i: self.inputs[n][i],
+                           setter=lambda value, n=port.name, i=i:
+                           self.inputs[n].__setitem__(i, value))
+            else:
+                var = Real(fmi_name, causality=Fmi2Causality.output,
+                           variability=Fmi2Variability.continuous, initial=Fmi2Initial.exact,
+                           description=port.text,
+                           getter=lambda n=port.name, i=i: self.outputs[n][i])
             self.register_variable(var)
-            self._io_vrs["outputs"].append(var.value_reference)
+            self._io_vrs[group].append(var.value_reference)
 
-    def finish_setup(self) -> None:
-        """Pack the inputs and outputs into their flat buffers, then compute the outputs at
-        t = 0 for the default parameters, so that the start values in modelDescription.xml
-        (read by the builder from a fresh instance) are the values that initialisation with
-        the defaults publishes."""
-        for group in ("inputs", "outputs"):
-            arrays = getattr(self, group)
-            flat = np.concatenate([a for a in arrays.values()]) if arrays else np.zeros(0)
-            offset = 0
-            for name, a in arrays.items():
-                arrays[name] = flat[offset:offset + a.size]      # a view: one storage
-                offset += a.size
-            setattr(self, "input_buffer" if group == "inputs" else "output_buffer", flat)
-            self._io_pos[group] = {vr: i for i, vr in enumerate(self._io_vrs[group])}
-        self.build(dict(self.flat))
-        self.start(0.0)
+    def _pack(self, group: str) -> np.ndarray:
+        """One flat array of the group's values; the per-name arrays become views of it."""
+        arrays = getattr(self, group)
+        flat = np.concatenate(list(arrays.values())) if arrays else np.zeros(0)
+        offset = 0
+        for name, a in arrays.items():
+            arrays[name] = flat[offset:offset + a.size]
+            offset += a.size
+        return flat
 
     # --- fast value access (module docstring, "Speed") --------------------------------------
 

@@ -10,8 +10,6 @@ Reference checks its whole path).
 
 from __future__ import annotations
 
-from typing import Any
-
 from dualarm.params import from_flat
 
 from .slave import DualArmSlave
@@ -20,19 +18,14 @@ from .slave import DualArmSlave
 class SourceSlave(DualArmSlave):
     """Wraps ``source_class(params)`` (an object with ``.params``) as ``self.source``.
 
-    A subclass sets ``params_class`` and ``source_class``, registers its outputs, and implements
-    :meth:`publish`.
+    A subclass sets ``definition`` and ``source_class`` and implements :meth:`publish`.
     """
 
-    params_class: type
     source_class: type
-
-    def __init__(self, **kwargs: Any) -> None:
-        super().__init__(**kwargs)
-        self.source = None
+    source = None
 
     def build(self, flat: dict) -> None:
-        params = from_flat(self.params_class, flat)
+        params = from_flat(self.definition.parameters, flat)
         if self.source is None or self.source.params != params:
             self.source = self.source_class(params)
 
