@@ -1,196 +1,34 @@
-"""cosim: the fmpy co-simulation master of the dual-arm FMUs.
+"""cosim: the co-simulation master of the dual-arm FMUs (fmpy, and libcosim through SSP).
 
     result = cosim.run(case=2, controller="fnn-bsmc", stop_time=8.0, step_size=1e-3)
     result["plant.q[1]"], result.time, result.metrics, result.status
 
-Layers: ``system`` (the plain-data description and its checks against the model descriptions),
-``master`` (the stepping loop on fmpy's FMU2Slave), ``results`` (table, CSV, metrics),
-``plots``, ``cli``. The master knows FMUs, variables and connections only; the robot lives in the
-FMUs.
+Two layers (docs/design.md, "Architecture"):
+
+- the generic co-simulation layer, which knows FMUs, variables and connections and no robot:
+  ``errors`` (types and phases), ``options`` (algorithms, clocks, engines, the step rule),
+  ``system`` (the plain-data System and its checks), ``fmu_instance`` (one FMU: extraction,
+  logger, checked calls), ``master`` (the fmpy stepping loop), ``libcosim_engine``, ``ssp``,
+  ``results`` (table, CSV, JSON);
+- the dual-arm robot on top of it: ``dualarm_system`` (the default system from
+  ``dualarm.interface``, its columns and tracking metrics), ``api`` (run, compare,
+  run_system), ``plots``, ``report``, ``cli``.
 """
 
 from __future__ import annotations
 
 import logging
-import math
-import sys
-import time as _time
-from pathlib import Path
-from typing import Any, Mapping
 
-from .libcosim_engine import ENGINES, resolve_algorithm
-from .master import ALGORITHMS, CLOCKS, CosimError, simulate, validate_run_options
-from .results import Result, run_metrics
-from .system import (ConfigurationError, Connection, Instance, MissingFmuError, System,
-                     check_system, default_system, parameter_value)
+from .api import compare, run, run_system
+from .dualarm_system import CONTROLLER_CHOICES, default_system
+from .errors import ConfigurationError, CosimError, MissingFmuError
+from .master import simulate
+from .options import ALGORITHMS, CLOCKS, ENGINES
+from .results import Result
+from .system import Connection, Instance, System
 
 __all__ = ["run", "compare", "run_system", "simulate", "default_system", "System", "Instance",
            "Connection", "Result", "CosimError", "ConfigurationError", "MissingFmuError",
-           "ALGORITHMS", "CONTROLLER_CHOICES", "ENGINES"]
+           "ALGORITHMS", "CLOCKS", "CONTROLLER_CHOICES", "ENGINES"]
 
 logging.getLogger(__name__).addHandler(logging.NullHandler())
-_log = logging.getLogger(__name__)
-
-CONTROLLER_CHOICES = ("fnn-bsmc", "bsmc")
-
-
-def _progress_printer(label: str):
-    """Progress for runs longer than about 2 s of wall time: a bar on a TTY, else lines."""
-    tty = sys.stderr.isatty()
-
-    def report(fraction: float, t: float, wall: float) -> None:
-        if wall / fraction < 2.0:  # projected run shorter than ~2 s: stay silent
-            return
-        if tty:
-            bar = "#" * round(20 * fraction)
-            end = "\n" if fraction >= 1.0 else ""
-            sys.stderr.write(f"\r{label} [{bar:<20}] {fraction:4.0%} t={t:.3f} s "
-                             f"{wall:.1f} s wall{end}")
-            sys.stderr.flush()
-        else:
-            print(f"{label}: {fraction:.0%} (t={t:.3f} s, {wall:.1f} s wall)", flush=True)
-    return report
-
-
-def run_system(system: System, stop_time: float = 8.0, step_size: float = 1e-3,
-               algorithm: str | None = None, out: str | Path | None = None,
-               quiet: bool = True, clock: str = "step-count", t_grasp: float | None = None,
-               label: str = "cosim", plots: bool = True, engine: str = "fmpy",
-               metadata: Mapping[str, Any] | None = None) -> Result:
-    """Simulate any ``System``, add metrics, and write the files to ``out`` (None: no files).
-
-    ``metadata`` (e.g. the case and the controller) is added to the metrics before they are
-    written, also for a failed run.
-
-    ``engine`` 'fmpy' (this package's master) or 'libcosim' (cosim.libcosim_engine: the system
-    as an SSP file, run by libcosim, Jacobi on its nanosecond clock; with ``out`` the SSP is kept
-    as ``out/system.ssp``). ``algorithm`` None is the engine's default (gauss-seidel for fmpy).
-    On a failure during the run the partial result is written (with its status) and the
-    ``CosimError`` is re-raised; ``error.result`` holds the rows so far.
-    """
-    algorithm = resolve_algorithm(engine, algorithm)
-    if engine == "libcosim":
-        clock = "libcosim"
-    if out is not None:
-        out = prepare_out(out)
-    if t_grasp is None:
-        try:
-            t_grasp = float(parameter_value(system, "plant", "t_grasp"))
-        except ConfigurationError:
-            t_grasp = None
-    progress = None if quiet else _progress_printer(label)
-    error = None
-    try:
-        if engine == "libcosim":
-            from .libcosim_engine import simulate as simulate_libcosim
-            result = simulate_libcosim(system, stop_time, step_size, progress=progress,
-                                       ssp_path=None if out is None else out / "system.ssp")
-        else:
-            result = simulate(system, stop_time, step_size, algorithm, clock=clock,
-                              progress=progress)
-    except CosimError as err:
-        error, result = err, err.result
-    result.metrics = run_metrics(result, t_grasp)
-    n = len(result) - 1
-    if result.wall_time_s and n > 0:
-        result.metrics["wall_time_per_step_us"] = 1e6 * result.wall_time_s / n
-    result.metrics.update(algorithm=algorithm, step_size=step_size, stop_time=stop_time,
-                          clock=clock, engine=engine, **(metadata or {}))
-    result.info = {"system": system.to_dict(), "t_grasp": t_grasp}
-    result.error = error
-    if out is not None:
-        write_outputs(result, system, out, plots=plots)
-    if error is not None:
-        raise error
-    return result
-
-
-def prepare_out(out: str | Path) -> Path:
-    """Create the output folder and check it is writable (ConfigurationError otherwise)."""
-    out = Path(out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".cosim_write_test"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as exc:
-        raise ConfigurationError(f"cannot write to output folder {str(out)!r}: "
-                                 f"{exc.strerror or exc}") from None
-    return out
-
-
-def write_outputs(result: Result, system: System | None, out: Path, plots: bool = True) -> list:
-    """result.csv, metrics.json and the PNG plots of one run."""
-    files = [result.write_csv(out / "result.csv"), result.write_metrics(out / "metrics.json")]
-    if plots and len(result) >= 2:
-        from .plots import obstacle_point, write_run_plots
-        files += write_run_plots(result, out, obstacle_point(system))
-    return files
-
-
-def _check_common(case: Any, stop_time: float, step_size: float, algorithm: str | None,
-                  engine: str = "fmpy") -> str:
-    if isinstance(case, bool) or case not in (1, 2):
-        raise ConfigurationError(f"case={case!r} is invalid: expected 1 or 2")
-    algorithm = resolve_algorithm(engine, algorithm)
-    validate_run_options(stop_time, step_size, algorithm)
-    return algorithm
-
-
-def run(case: int = 2, controller: str | Path = "fnn-bsmc", stop_time: float = 8.0,
-        step_size: float = 1e-3, algorithm: str | None = None,
-        overrides: Mapping[str, Any] | None = None, out: str | Path | None = None,
-        fmu_dir: str | Path | None = None, quiet: bool = True,
-        clock: str = "step-count", engine: str = "fmpy") -> Result:
-    """Run the interface's system (INTERFACE.md) and return its ``Result``.
-
-    Parameters mirror ``python -m cosim run``: case 1 or 2; controller 'fnn-bsmc', 'bsmc' or a
-    path to a controller FMU; stop_time and step_size [s] (a whole number of steps); algorithm
-    'gauss-seidel' or 'jacobi' (None: the engine's default, gauss-seidel for fmpy); engine
-    'fmpy' or 'libcosim' (Jacobi only, on its nanosecond clock; ``clock`` is then ignored);
-    overrides {"plant.m[1]": 1.2}; out: folder for result.csv,
-    metrics.json and plots (None: no files); fmu_dir: the built FMUs (default build/fmus).
-
-    Raises ConfigurationError (a ValueError) for invalid options, MissingFmuError when the FMUs
-    are not built, CosimError (a RuntimeError, with ``.result``) on a failure during the run.
-    """
-    algorithm = _check_common(case, stop_time, step_size, algorithm, engine)
-    system = default_system(case, controller, fmu_dir, overrides)
-    result = run_system(system, stop_time, step_size, algorithm, out=out, quiet=quiet,
-                        clock=clock, label=f"case {case} {Path(str(controller)).stem}",
-                        engine=engine, metadata={"case": case, "controller": str(controller)})
-    return result
-
-
-def compare(case: int = 2, controllers: tuple = CONTROLLER_CHOICES, stop_time: float = 8.0,
-            step_size: float = 1e-3, algorithm: str | None = None,
-            overrides: Mapping[str, Any] | None = None, out: str | Path | None = None,
-            fmu_dir: str | Path | None = None, quiet: bool = True,
-            engine: str = "fmpy") -> dict:
-    """Run each controller on the same scenario; return {controller: Result}.
-
-    Unlike ``run``, a failed run does not raise: its partial Result has ``status`` != "ok"
-    and ``.error`` set, and the other runs still happen. With ``out``, each run's files go to
-    ``out/<controller>/``, the overlay plots and ``compare.md`` to ``out``.
-    """
-    algorithm = _check_common(case, stop_time, step_size, algorithm, engine)
-    systems = {str(c): default_system(case, c, fmu_dir, overrides) for c in controllers}
-    if out is not None:
-        out = prepare_out(out)
-    results = {}
-    for label, system in systems.items():
-        name = Path(label).stem if label.lower().endswith(".fmu") else label
-        sub = None if out is None else out / name
-        try:
-            results[name] = run_system(system, stop_time, step_size, algorithm, out=sub,
-                                       quiet=quiet, label=f"case {case} {name}",
-                                       engine=engine,
-                                       metadata={"case": case, "controller": label})
-        except CosimError as err:
-            results[name] = err.result
-    if out is not None:
-        from .plots import obstacle_point, write_compare_plots
-        from .report import compare_table
-        (out / "compare.md").write_text(compare_table(results, case))
-        write_compare_plots(results, out, obstacle_point(next(iter(systems.values()))))
-    return results

@@ -1,9 +1,10 @@
-"""Command line: ``python -m cosim run`` and ``python -m cosim compare`` (INTERFACE.md).
+"""Command line: ``python -m cosim run`` and ``python -m cosim compare`` (docs/interface.md).
 
-Exit status: 0 ok; 1 a failure during the run (one line naming instance, time and reason; the
-rows so far and metrics.json are still written); 2 a bad option, value, variable name, output
-folder or missing FMUs, or a parameter value an FMU rejects at initialization (one line naming
-it). No traceback unless --debug.
+Exit status (cosim.errors.exit_status, by the error's type and phase, never by its text): 0 ok;
+1 a failure during the run (one line naming instance, time and reason; the rows so far and
+metrics.json are still written); 2 a bad option, value, variable name, output folder or missing
+FMUs, or a parameter value an FMU rejects before the first step (one line naming it); 130 on
+Ctrl-C. No traceback unless --debug.
 """
 
 from __future__ import annotations
@@ -14,9 +15,10 @@ import math
 import sys
 from pathlib import Path
 
-from .libcosim_engine import ENGINES
-from .master import ALGORITHMS
-from .system import DEFAULT_FMU_DIR, ConfigurationError, MissingFmuError
+from .dualarm_system import CONTROLLER_CHOICES, DEFAULT_FMU_DIR
+from .errors import ConfigurationError, CosimError, exit_status
+from .options import ALGORITHMS, CLOCKS, ENGINES
+
 
 
 class UsageError(Exception):
@@ -60,8 +62,9 @@ def build_parser() -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=text, description=text)
         p.add_argument("--case", type=_case, default=2, help="scenario 1 or 2 (default 2)")
         if name == "run":
-            p.add_argument("--controller", default="fnn-bsmc",
-                           help="fnn-bsmc, bsmc or PATH.fmu (default fnn-bsmc)")
+            p.add_argument("--controller", default=CONTROLLER_CHOICES[0],
+                           help=f"{', '.join(CONTROLLER_CHOICES)} or PATH.fmu "
+                                f"(default {CONTROLLER_CHOICES[0]})")
         p.add_argument("--stop-time", type=_positive, default=8.0, help="[s] (default 8)")
         p.add_argument("--step-size", type=_positive, default=1e-3, help="[s] (default 1e-3)")
         p.add_argument("--engine", choices=ENGINES, default="fmpy",
@@ -70,9 +73,10 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--algorithm", choices=ALGORITHMS, default=None,
                        help="default gauss-seidel with fmpy, jacobi (the only one) with "
                             "libcosim")
-        p.add_argument("--clock", choices=("step-count", "libcosim"), default="step-count",
-                       help="t_k = k h (default) or libcosim's integer-nanosecond clock "
-                            "(fmpy engine; libcosim always uses its own)")
+        p.add_argument("--clock", choices=CLOCKS, default="step-count",
+                       help="t_k = k h (default), libcosim's integer-nanosecond clock, or "
+                            "accumulate (t_(k+1) = t_k + h, as Ecos and CoFmuPy); fmpy "
+                            "engine, libcosim always uses its own")
         p.add_argument("--set", type=_assignment, action="append", default=[],
                        metavar="INSTANCE.VARIABLE=VALUE", help="parameter value (repeatable)")
         p.add_argument("--out", type=Path, default=Path("results"),
@@ -110,7 +114,7 @@ def _execute(args) -> int:
     results = cosim.compare(case=args.case, stop_time=args.stop_time,
                             step_size=args.step_size, algorithm=args.algorithm,
                             overrides=overrides, out=args.out, fmu_dir=args.fmu_dir,
-                            quiet=args.quiet, engine=args.engine)
+                            quiet=args.quiet, engine=args.engine, clock=args.clock)
     failed = [r for r in results.values() if not r.ok]
     if not args.quiet:
         for name, r in results.items():
@@ -126,36 +130,16 @@ def main(argv: list | None = None) -> int:
     debug = "--debug" in argv
     logging.basicConfig(level=logging.DEBUG if debug else logging.CRITICAL + 1,
                         format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
-    from .master import CosimError
-
     try:
         args = build_parser().parse_args(argv)
         return _execute(args)
     except UsageError as exc:
         return _fail(2, f"error: {exc}", debug)
-    except MissingFmuError as exc:
-        return _fail(2, f"error: {exc}{'' if 'build_fmus' in str(exc) else ' (run python build_fmus.py)'}",
-                     debug)
-    except ConfigurationError as exc:
-        return _fail(2, f"error: {exc}", debug)
-    except CosimError as exc:
-        if _before_first_step(exc):  # the FMUs rejected a parameter: a bad value, exit 2
-            return _fail(2, f"error: {exc}", debug)
-        return _fail(1, f"failed: {exc}", debug)
+    except (ConfigurationError, CosimError) as exc:
+        code = exit_status(exc)
+        return _fail(code, f"{'error' if code == 2 else 'failed'}: {exc}", debug)
     except KeyboardInterrupt:
         return _fail(130, "interrupted", debug)
-
-
-#: FMI calls made before the first doStep; ``set<Type>(name)`` are the parameter setters.
-_SETUP_CALLS = ("instantiate", "setupExperiment", "enterInitializationMode",
-                "exitInitializationMode", "from_ssp_file")
-
-
-def _before_first_step(exc) -> bool:
-    """A failure while instantiating or initialising: a parameter value (or an FMU) the FMUs
-    reject, which INTERFACE.md counts as a bad parameter (exit 2), not a failure of the run."""
-    call = str(getattr(exc, "call", ""))
-    return call in _SETUP_CALLS or (call.startswith("set") and call.endswith(")"))
 
 
 def _fail(code: int, line: str, debug: bool) -> int:

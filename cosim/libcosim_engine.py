@@ -16,8 +16,8 @@ so that results, metrics and plots are shared. libcosimpy 0.0.6 drops one sample
 read that includes step 0 (it trims the arrays by counting step numbers equal to 0), so step 0
 is read alone (two slots, one survives) and steps 1..n in a second read.
 
-libcosimpy is imported lazily: without it, ``LibcosimUnavailable`` (a ConfigurationError) says
-``pip install .[libcosim]``.
+libcosimpy is imported lazily: without it, ``LibcosimUnavailable`` (a ConfigurationError,
+cosim.options) says ``pip install .[libcosim]``.
 """
 
 from __future__ import annotations
@@ -31,20 +31,15 @@ from typing import Callable
 
 import numpy as np
 
-from .master import CosimError, _last_line, validate_run_options
+from .errors import ConfigurationError, CosimError
+from .fmu_instance import last_line
+from .options import (LIBCOSIM_ALGORITHM, LIBCOSIM_CLOCK, LibcosimUnavailable,
+                      check_run_options)
 from .results import Result
 from .ssp import write_ssp
-from .system import ConfigurationError, System, check_system
+from .system import System, check_system
 
-#: The engines of ``cosim.run(engine=...)`` / ``python -m cosim run --engine``.
-ENGINES = ("fmpy", "libcosim")
-#: The one algorithm libcosim's fixed-step master has.
-ALGORITHM = "jacobi"
 _NS = 1_000_000_000
-
-
-class LibcosimUnavailable(ConfigurationError):
-    """libcosimpy is not installed."""
 
 
 def _libcosim():
@@ -55,24 +50,6 @@ def _libcosim():
         raise LibcosimUnavailable("the libcosim engine needs libcosimpy: "
                                   "pip install .[libcosim]") from None
     return CosimEnums, CosimExecution, CosimLogging, CosimObserver, get_last_error_message
-
-
-def resolve_algorithm(engine: str, algorithm: str | None) -> str:
-    """The algorithm an engine runs: fmpy's default is gauss-seidel, libcosim's only jacobi.
-
-    Raises ConfigurationError for an unknown engine, an explicit non-Jacobi algorithm with
-    libcosim, and (LibcosimUnavailable) for libcosim without libcosimpy.
-    """
-    if engine not in ENGINES:
-        raise ConfigurationError(f"engine={engine!r} is invalid: expected one of "
-                                 f"{', '.join(ENGINES)}")
-    if engine == "fmpy":
-        return "gauss-seidel" if algorithm is None else algorithm
-    if algorithm not in (None, ALGORITHM):
-        raise ConfigurationError(f"algorithm={algorithm!r} is not available with engine "
-                                 f"'libcosim' (its fixed-step algorithm is jacobi)")
-    _libcosim()
-    return ALGORITHM
 
 
 def _instance_in(message: str, names: list) -> str:
@@ -99,7 +76,7 @@ def simulate(system: System, stop_time: float, step_size: float, ssp_path: str |
     invalid options, ``LibcosimUnavailable`` without libcosimpy, ``CosimError`` (with
     ``.result``, the rows up to the failure) when libcosim fails to load or to step.
     """
-    n_steps = validate_run_options(stop_time, step_size, ALGORITHM, "libcosim")
+    n_steps = check_run_options(stop_time, step_size, LIBCOSIM_ALGORITHM, LIBCOSIM_CLOCK)
     enums, execution_mod, logging_mod, observer_mod, last_error = _libcosim()
     infos = check_system(system)
     h_ns = round(step_size * 1e9)
@@ -127,7 +104,8 @@ def simulate(system: System, stop_time: float, step_size: float, ssp_path: str |
         except AssertionError:
             message = last_error() or "cannot load the SSP file"
             raise CosimError(_instance_in(message, [i.name for i in system.instances]),
-                             "from_ssp_file", 0.0, _last_line(message)) from None
+                             "from_ssp_file", 0.0, last_line(message),
+                             phase="initialization") from None
         observer = observer_mod.CosimObserver.create_time_series()
         execution.add_observer(observer)
         refs = []
@@ -146,7 +124,7 @@ def simulate(system: System, stop_time: float, step_size: float, ssp_path: str |
                 message = last_error() or "simulate_until failed"
                 t_fail = execution.status().current_time / _NS
                 error = CosimError(_instance_in(message, [i.name for i in system.instances]),
-                                   "doStep", t_fail, _last_line(message))
+                                   "doStep", t_fail, last_line(message))
                 break
             if progress is not None:
                 progress(k / n_steps, k * h_ns / _NS, _time.perf_counter() - wall0)

@@ -15,24 +15,11 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from .results import JOINTS, Q, Q_REF, TAU, Result  # noqa: E402
-from .system import ConfigurationError, System, parameter_value  # noqa: E402
+from .dualarm_system import JOINTS, LOAD_MASS, Q, Q_REF, TAU, TAU_DIST, XY, XY_REF  # noqa: E402
+from .results import Result  # noqa: E402
 
-TAU_DIST, LOAD_MASS = "disturbance.tau_dist[{}]", "disturbance.load_mass"
-XY, XY_REF = ("plant.x_load", "plant.y_load"), ("trajectory.x_load_ref", "trajectory.y_load_ref")
 _STYLE = ({"color": "tab:blue"}, {"color": "tab:red", "linestyle": "--"},
           {"color": "tab:green", "linestyle": "-."})
-
-
-def obstacle_point(system: System | None) -> tuple | None:
-    """(x0, y0) of the trajectory: its bound parameters or the FMU's start values."""
-    if system is None:
-        return None
-    try:
-        return (float(parameter_value(system, "trajectory", "x0")),
-                float(parameter_value(system, "trajectory", "y0")))
-    except ConfigurationError:
-        return None
 
 
 def _joint_grid(title: str, ylabel: str):

@@ -14,12 +14,6 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-#: The columns the tracking metrics read (the interface's names; no physics here).
-JOINTS = (1, 2, 3, 4)
-Q, Q_REF, TAU = "plant.q[{}]", "trajectory.q_ref[{}]", "controller.tau[{}]"
-SLIP = ("plant.slip_margin[1]", "plant.slip_margin[2]")
-
-
 class Result:
     """Recorded rows of a run.
 
@@ -71,8 +65,17 @@ class Result:
     def __len__(self) -> int:
         return self.data.shape[0]
 
-    def vector(self, pattern: str, indices: Iterable[int] = JOINTS) -> np.ndarray:
-        """(rows, n) array of ``pattern.format(i)`` for i in indices, e.g. "plant.q[{}]"."""
+    def vector(self, pattern: str, indices: Iterable[int] | None = None) -> np.ndarray:
+        """(rows, n) array of ``pattern.format(i)`` for i in indices, e.g. "plant.q[{}]".
+
+        ``indices`` None: i = 1, 2, ... as long as the column exists (a structured vector).
+        """
+        if indices is None:
+            indices = []
+            while pattern.format(len(indices) + 1) in self._index:
+                indices.append(len(indices) + 1)
+            if not indices:
+                raise KeyError(f"no column {pattern.format(1)!r} in the result")
         return np.column_stack([self[pattern.format(i)] for i in indices])
 
     def has(self, *names: str) -> bool:
@@ -121,29 +124,15 @@ def _json_safe(value: Any) -> Any:
     return value
 
 
-def run_metrics(result: Result, t_grasp: float | None = None,
-                band: float | None = None) -> dict:
-    """Tracking metrics of ``result`` (dualarm.metrics) plus status, wall time, real-time factor.
-
-    The tracking metrics are left out when the result lacks the plant/trajectory/controller
-    columns (a test-double system) or has fewer than two rows.
-    """
-    metrics: dict = {"status": result.status}
-    names = [p.format(i) for p in (Q, Q_REF, TAU) for i in JOINTS]
-    if result.has(*names) and len(result) >= 2:
-        from dualarm.metrics import SETTLING_BAND, tracking_metrics
-        slip = np.column_stack([result[c] for c in SLIP]) if result.has(*SLIP) else None
-        kwargs = {"band": SETTLING_BAND if band is None else band}
-        if t_grasp is not None:
-            kwargs["t_grasp"] = float(t_grasp)
-        with np.errstate(all="ignore"):  # a diverged run's huge values: no stderr noise
-            metrics.update(tracking_metrics(result.time, result.vector(Q),
-                                            result.vector(Q_REF), result.vector(TAU), slip,
-                                            **kwargs))
+def run_metrics(result: Result) -> dict:
+    """The metrics of any run: status, wall time [s], real-time factor, last time [s]."""
     wall = result.wall_time_s
     simulated = float(result.time[-1] - result.time[0]) if len(result) else 0.0
-    metrics["wall_time_s"] = wall
-    metrics["real_time_factor"] = simulated / wall if wall else None
+    metrics: dict = {"status": result.status, "wall_time_s": wall,
+                     "real_time_factor": simulated / wall if wall else None}
     if len(result):
         metrics["stopped_at_s"] = float(result.time[-1])
+    n = len(result) - 1
+    if wall and n > 0:
+        metrics["wall_time_per_step_us"] = 1e6 * wall / n
     return metrics

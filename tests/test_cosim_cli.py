@@ -17,7 +17,8 @@ from build import build_doubles, toy_system_dir  # noqa: E402
 
 import cosim  # noqa: E402
 from cosim import ConfigurationError, MissingFmuError, Result  # noqa: E402
-from cosim.system import default_system, parameter_value  # noqa: E402
+from cosim.dualarm_system import default_system  # noqa: E402
+from cosim.system import parameter_value  # noqa: E402
 
 PYTHON = sys.executable
 

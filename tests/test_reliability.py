@@ -55,8 +55,9 @@ _FAULT_SCRIPT = textwrap.dedent("""
     from pathlib import Path
     import numpy as np
     import cosim
-    from cosim import master
-    from cosim.system import Connection, Instance, System, default_system
+    from cosim import fmu_instance, master
+    from cosim.dualarm_system import default_system
+    from cosim.system import Connection, Instance, System
 
     fmu_dir, failer, mode, algorithm, out = sys.argv[1:6]
     base = default_system(2, "fnn-bsmc", Path(fmu_dir))
@@ -70,7 +71,7 @@ _FAULT_SCRIPT = textwrap.dedent("""
         raise SystemExit("the failer did not fail")
     except cosim.CosimError as err:
         doc = {"message": str(err), "instance": err.instance, "call": err.call,
-               "time": err.time, "rows": len(err.result), "live": sorted(master._LIVE),
+               "time": err.time, "rows": len(err.result), "live": sorted(fmu_instance._LIVE),
                "finite": bool(np.all(np.isfinite(err.result.data)))}
     # every instance was freed: the same system (failer disarmed) runs again here
     again = System(system.instances[:-1] + (Instance("failer", Path(failer),

@@ -14,8 +14,14 @@ import pytest
 
 lxml_etree = pytest.importorskip("lxml.etree")
 
-from cosim.ssp import NS_OSP, NS_SSC, NS_SSD, NS_SSV, OSP_ANNOTATION, SSD_NAME, write_ssp
-from cosim.system import ConfigurationError, default_system
+from cosim.ssp import (NS_OSP, NS_SSC, NS_SSD, NS_SSV, OSP_ANNOTATION, PARAMETER_SET,
+                       SSD_NAME, write_ssp)
+from cosim.system import ConfigurationError
+
+try:   # the robot's system is moving out of cosim.system
+    from cosim.dualarm_system import default_system
+except ImportError:
+    from cosim.dualarm_system import default_system
 
 SCHEMA_DIR = Path(__import__("fmpy").__file__).parent / "ssp" / "schema"
 NS = {"ssd": NS_SSD, "ssc": NS_SSC, "ssv": NS_SSV, "osp": NS_OSP}
@@ -132,6 +138,31 @@ def test_overrides_are_bound_inline_exactly(fmu_dir, tmp_path):
     assert _schema("SystemStructureDescription.xsd").validate(root)
 
 
+def _set_names(root) -> dict:
+    """{component: [names of its inline parameter sets]}."""
+    return {comp.get("name"): [ps.get("name") for ps in
+                               comp.findall(".//ssd:ParameterValues/ssv:ParameterSet", NS)]
+            for comp in root.findall("ssd:System/ssd:Elements/ssd:Component", NS)}
+
+
+def test_one_parameter_set_name_for_the_whole_archive(fmu_dir, tmp_path):
+    """Every component with bindings has exactly one inline set, named PARAMETER_SET, so one
+    name (Ecos: --parameterSet parameters) selects every binding of the system; components
+    without bindings have none."""
+    system = default_system(1, "bsmc", fmu_dir, {"plant.m[1]": 1.2, "controller.switching": 1})
+    root = _ssd(write_ssp(system, tmp_path / "s.ssp", 1e-3))
+    assert PARAMETER_SET == "parameters"
+    assert _set_names(root) == {"plant": [PARAMETER_SET], "trajectory": [],
+                                "controller": [PARAMETER_SET], "disturbance": [PARAMETER_SET]}
+    from fmpy.ssp.ssd import read_ssd
+
+    ssd = read_ssd(str(tmp_path / "s.ssp"), validate=True)
+    named = {(e.name, ps.name, p.name) for e in ssd.system.elements
+             for b in e.parameterBindings for ps in b.parameterValues for p in ps.parameters}
+    assert named == {("plant", PARAMETER_SET, "m[1]"), ("controller", PARAMETER_SET, "switching"),
+                     ("disturbance", PARAMETER_SET, "scenario")}
+
+
 def test_archive_is_deterministic(fmu_dir, tmp_path):
     system = default_system(1, "bsmc", fmu_dir)
     a = write_ssp(system, tmp_path / "a.ssp", 1e-3).read_bytes()
@@ -139,7 +170,7 @@ def test_archive_is_deterministic(fmu_dir, tmp_path):
     assert a == b
 
 
-@pytest.mark.parametrize("step", [0.0, -1e-3, float("nan"), float("inf")])
+@pytest.mark.parametrize("step", [0.0, -1e-3, float("nan"), float("inf"), True, None])
 def test_invalid_step_is_rejected(fmu_dir, tmp_path, step):
     with pytest.raises(ConfigurationError, match="step_size"):
         write_ssp(default_system(2, "bsmc", fmu_dir), tmp_path / "x.ssp", step)

@@ -1,0 +1,74 @@
+"""The co-simulation's errors, by type and phase, so that callers never parse messages.
+
+- ``ConfigurationError`` (a ValueError): an option, the system, a parameter name or value is
+  invalid before anything runs; ``MissingFmuError`` when an FMU file does not exist. The
+  message names what is wrong; ``problems`` lists every problem found (``check_system``
+  reports them all at once).
+- ``CosimError`` (a RuntimeError): an FMU or the engine failed; it names the instance, the FMI
+  call, the time and the reason, and carries a ``phase``:
+
+  ========================  =========================================================
+  ``"parameter"``           an FMU rejected a parameter value (fmi2Set<Type> of a
+                            parameter)
+  ``"initialization"``      instantiate, setupExperiment, enter/exitInitializationMode,
+                            or an engine that fails to load the system
+  ``"step"``                a failure during the run (doStep, getReal, setReal of inputs,
+                            a non-finite output)
+  ========================  =========================================================
+
+  ``result`` holds the rows computed before the failure. The command line maps the types and
+  phases to exit statuses (``exit_status``): a bad option or parameter value is 2, a failure
+  of the run is 1.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+PHASES = ("parameter", "initialization", "step")
+
+
+class ConfigurationError(ValueError):
+    """The system, an option or a parameter is invalid; the message names it.
+
+    ``problems`` is the list of every problem found (the message joins them).
+    """
+
+    def __init__(self, message: str, problems: list | None = None):
+        super().__init__(message)
+        self.problems = list(problems) if problems else [message]
+
+
+class MissingFmuError(ConfigurationError):
+    """An FMU file does not exist; ``hint`` says how to make it (or None)."""
+
+    def __init__(self, message: str, hint: str | None = None):
+        super().__init__(message)
+        self.hint = hint
+
+
+class CosimError(RuntimeError):
+    """A failure during the run: ``instance``, FMI ``call``, ``time`` [s], ``reason``, ``phase``.
+
+    ``result`` holds the rows computed before the failure (set by the engine).
+    """
+
+    def __init__(self, instance: str, call: str, time: float, reason: str,
+                 phase: str = "step"):
+        if phase not in PHASES:
+            raise ValueError(f"phase={phase!r} is not one of {', '.join(PHASES)}")
+        self.instance, self.call, self.time, self.reason = instance, call, time, reason
+        self.phase = phase
+        self.result: Any = None
+        super().__init__(f"{instance}.{call} failed at t={time:.9g} s: {reason}")
+
+
+def exit_status(error: BaseException) -> int:
+    """The command line's exit status for ``error``: 2 for a bad option, system or parameter
+    value (including a value an FMU rejects before the first step), 1 for a failure of the run.
+    """
+    if isinstance(error, ConfigurationError):
+        return 2
+    if isinstance(error, CosimError):
+        return 1 if error.phase == "step" else 2
+    raise TypeError(f"no exit status for {type(error).__name__}")

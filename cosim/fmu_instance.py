@@ -1,0 +1,264 @@
+"""FMU instances on ``fmpy.fmi2.FMU2Slave``: extraction, the logger, checked FMI calls.
+
+``FmuInstance`` is one instantiated FMU of a run: its value references, preallocated ctypes
+buffers for the stepping calls (fmi2SetReal, fmi2DoStep, fmi2GetReal called raw, their status
+checked here), and the lifecycle calls through fmpy. Every failure becomes a ``CosimError``
+naming the instance, the call and the time, with the phase it happened in (errors.py); the
+reason is the FMU's last logged error line when it logged one.
+
+Each FMU file is extracted once per process (``extract_fmu``), and the folder is kept until the
+process exits: pythonfmu imports the FMU's Python code into the shared interpreter, whose
+modules may still read files from the extracted folder.
+
+The FMU logger: fmpy's native logger proxy (which formats the variadic message) keeps ONE
+Python callback for the whole process, the last one registered; so there is one callback
+struct, never freed, and it dispatches on the instance name to the live instance of that name
+(``dispatch_log``), which logs to the ``cosim.<instance>`` logger.
+"""
+
+from __future__ import annotations
+
+import atexit
+import ctypes
+import logging
+import math
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+from fmpy import calloc, extract, free
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2True)
+
+from .errors import CosimError
+from .system import ModelInfo, coerce_value
+
+_log = logging.getLogger(__name__)
+_STATUS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING")
+_LEVEL = (logging.DEBUG, logging.WARNING, logging.WARNING, logging.ERROR, logging.CRITICAL,
+          logging.DEBUG)
+_c_double_p = ctypes.POINTER(ctypes.c_double)
+
+_EXTRACTED: dict = {}
+_EXTRACT_ROOT: list = []
+
+
+def extract_fmu(path: Path) -> str:
+    """The folder of the extracted FMU file (extracted once per process and kept)."""
+    st = path.stat()
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    if key not in _EXTRACTED:
+        if not _EXTRACT_ROOT:
+            root = tempfile.mkdtemp(prefix="cosim_fmus_")
+            _EXTRACT_ROOT.append(root)
+            atexit.register(shutil.rmtree, root, True)
+        _EXTRACTED[key] = str(extract(path, tempfile.mkdtemp(dir=_EXTRACT_ROOT[0])))
+    return _EXTRACTED[key]
+
+
+class FmuInstance:
+    """One instantiated FMU: value references, preallocated buffers, FMI calls checked here.
+
+    ``outputs`` is the master's current row; this instance's outputs are ``outputs[out_slice]``.
+    """
+
+    def __init__(self, name: str, info: ModelInfo, parameters: dict, outputs: np.ndarray,
+                 out_slice: slice):
+        self.name = name
+        self.info = info
+        self.parameters = parameters
+        self.last_message = ""
+        self.fmu: FMU2Slave | None = None
+        self.component = None
+        self.initialized = False
+        md = info.description
+        self.out_names = [v.name for v in md.modelVariables if v.causality == "output"]
+        self.out_types = [info.variables[n].type for n in self.out_names]
+        n_out = len(self.out_names)
+        self.outputs = outputs[out_slice]           # a view into the master's current row
+        vr = (ctypes.c_uint * n_out)(*[info.variables[n].valueReference
+                                      for n in self.out_names])
+        self.real_out = [i for i, t in enumerate(self.out_types) if t == "Real"]
+        self.other_out = [i for i, t in enumerate(self.out_types) if t != "Real"]
+        # Real outputs come first in our column order only if they are contiguous; keep a
+        # separate buffer otherwise (Integer/Boolean outputs are rare and copied slowly).
+        self._real_vr = (ctypes.c_uint * len(self.real_out))(*[vr[i] for i in self.real_out])
+        self._real_buf = np.zeros(len(self.real_out))
+        self._real_ptr = self._real_buf.ctypes.data_as(_c_double_p)
+        self._contiguous = self.real_out == list(range(n_out))
+        if self._contiguous:
+            self._real_ptr = self.outputs.ctypes.data_as(_c_double_p)
+        self.in_vr = None
+        self.in_buf = np.zeros(0)
+        self.in_src = np.zeros(0, dtype=np.intp)
+        self._in_ptr = None
+        self._n_in = 0
+        self._n_real_out = len(self._real_vr)
+        # The raw ctypes functions of the stepping calls (set after instantiate): fmpy's
+        # wrappers add a Python call, argument logging hooks and a status check per call,
+        # about a third of the cost of a small FMU's step; the status is checked here instead.
+        self._set_real = self._do_step = self._get_real = None
+
+    # --- wiring
+    def set_inputs_from(self, names: list, src_index: list) -> None:
+        vrs = [self.info.variables[n].valueReference for n in names]
+        self.in_vr = (ctypes.c_uint * len(vrs))(*vrs)
+        self.in_buf = np.zeros(len(vrs))
+        self.in_src = np.asarray(src_index, dtype=np.intp)
+        self._in_ptr = self.in_buf.ctypes.data_as(_c_double_p)
+        self._n_in = len(vrs)
+
+    # --- lifecycle
+    def instantiate(self, unzipdir: str, start: float, stop: float) -> None:
+        md = self.info.description
+        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir,
+                             modelIdentifier=md.coSimulation.modelIdentifier,
+                             instanceName=self.name)
+        _LIVE[self.name] = self
+        try:
+            self.fmu.instantiate(callbacks=_callbacks(), loggingOn=True)
+        except Exception as exc:
+            raise CosimError(self.name, "instantiate", start, self.reason(exc),
+                             phase="initialization") from None
+        self.component = self.fmu.component
+        functions = self.fmu._functions
+        self._set_real = functions["fmi2SetReal"]
+        self._do_step = functions["fmi2DoStep"]
+        self._get_real = functions["fmi2GetReal"]
+        self.call("setupExperiment", start, self.fmu.setupExperiment, None, start, stop,
+                  phase="initialization")
+        for name, value in self.parameters.items():
+            var = self.info.variables[name]
+            value = coerce_value(var, value, f"{self.name}.{name}")
+            setter = {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger,
+                      "Enumeration": self.fmu.setInteger, "Boolean": self.fmu.setBoolean,
+                      "String": self.fmu.setString}[var.type]
+            self.call(f"set{var.type}({name})", start, setter, [var.valueReference], [value],
+                      phase="parameter")
+
+    def call(self, what: str, t: float, fn: Callable, *args, phase: str = "step"):
+        """``fn(*args)``; an FMI failure becomes a CosimError of ``phase``."""
+        try:
+            return fn(*args)
+        except FMICallException as exc:
+            raise CosimError(self.name, what, t, self.reason(exc), phase=phase) from None
+
+    def reason(self, exc: Exception) -> str:
+        return self.last_message or str(exc) or type(exc).__name__
+
+    def _on_log(self, env, instance_name, status, category, message) -> None:
+        text = message.decode("utf-8", "replace") if message else ""
+        status = status if 0 <= status < len(_STATUS) else 3
+        if status >= 2 and text:
+            self.last_message = last_line(text)
+        logging.getLogger(f"cosim.{self.name}").log(
+            _LEVEL[status], "[%s] %s", _STATUS[status], text)
+
+    def failed(self, call: str, function: str, status: int, t: float,
+               phase: str = "step") -> CosimError:
+        """The CosimError of a raw FMI call that returned ``status`` (> fmi2Warning)."""
+        return CosimError(self.name, call, t,
+                          self.reason(FMICallException(function=function, status=status)),
+                          phase=phase)
+
+    def set_inputs(self, current: np.ndarray, t: float, phase: str = "step") -> None:
+        """Set the inputs from their sources' entries of the current row."""
+        if self.in_vr is None:
+            return
+        np.take(current, self.in_src, out=self.in_buf)
+        status = self._set_real(self.component, self.in_vr, self._n_in, self._in_ptr)
+        if status > 1:
+            raise self.failed("setReal", "fmi2SetReal", status, t, phase)
+
+    def do_step(self, t: float, h: float) -> None:
+        status = self._do_step(self.component, t, h, fmi2True)
+        if status > 1:
+            raise self.failed("doStep", "fmi2DoStep", status, t)
+
+    def get_outputs(self, t: float, call: str = "doStep", phase: str = "step") -> None:
+        """Read every output into the current row; a non-finite value fails ``call`` at t."""
+        status = self._get_real(self.component, self._real_vr, self._n_real_out,
+                                self._real_ptr)
+        if status > 1:
+            raise self.failed("getReal", "fmi2GetReal", status, t, phase)
+        try:
+            if not self._contiguous:
+                self.outputs[self.real_out] = self._real_buf
+                for i in self.other_out:
+                    getter = (self.fmu.getInteger if self.out_types[i] != "Boolean"
+                              else self.fmu.getBoolean)
+                    vr = self.info.variables[self.out_names[i]].valueReference
+                    self.outputs[i] = float(getter([vr])[0])
+        except FMICallException as exc:
+            raise CosimError(self.name, "getReal", t, self.reason(exc), phase=phase) from None
+        if not math.isfinite(self.outputs.sum()):
+            bad = [f"{n} = {v!r}" for n, v in zip(self.out_names, self.outputs.tolist())
+                   if not math.isfinite(v)]
+            raise CosimError(self.name, call, t, "non-finite output "
+                             + (", ".join(bad[:3]) if bad else "(sum overflows)"), phase=phase)
+
+    def free(self) -> None:
+        if self.fmu is None or self.component is None:
+            return
+        try:
+            if self.initialized:
+                self.fmu.terminate()
+        except Exception as exc:
+            _log.debug("%s.terminate: %s", self.name, exc)
+        try:
+            self.fmu.freeInstance()  # fmi2FreeInstance, then unload the library
+        except Exception as exc:
+            _log.debug("%s.freeInstance: %s", self.name, exc)
+        self.component = None
+        if _LIVE.get(self.name) is self:
+            del _LIVE[self.name]
+
+
+# --- the FMU logger (module docstring) ---------------------------------------------------------
+_LIVE: dict = {}
+_CALLBACKS: list = []
+
+
+def dispatch_log(env, instance_name, status, category, message) -> None:
+    name = instance_name.decode("utf-8", "replace") if instance_name else "?"
+    slave = _LIVE.get(name)
+    if slave is not None:
+        slave._on_log(env, instance_name, status, category, message)
+    else:
+        text = message.decode("utf-8", "replace") if message else ""
+        logging.getLogger(f"cosim.{name}").debug("%s", text)
+
+
+def _callbacks() -> fmi2CallbackFunctions:
+    """The process-wide callback struct, (re-)registered with fmpy's proxy on every call.
+
+    Registering again before each instantiation matters: any other code in the process that
+    registers its own callback (a test, another tool) replaces the proxy's target, and that
+    callback may be freed while our instances still log. ``addLoggerProxy`` swaps the struct's
+    logger for the native proxy, so the Python logger is put back first.
+    """
+    if not _CALLBACKS:
+        cb = fmi2CallbackFunctions()
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        _CALLBACKS.extend([cb, fmi2CallbackLoggerTYPE(dispatch_log)])
+    cb, python_logger = _CALLBACKS
+    cb.logger = python_logger
+    try:
+        from fmpy.logging import addLoggerProxy
+        addLoggerProxy(ctypes.byref(cb))
+    except Exception as exc:  # pragma: no cover - platform without fmpy's proxy library
+        _log.debug("no fmpy logger proxy: %s", exc)
+    return cb
+
+
+def last_line(text: str) -> str:
+    """The last non-empty line of a log message: the FMU's own reason when a host (pythonfmu's
+    traceback, libcosim's "Simulation error: ...") wraps it."""
+    lines = [ln.strip() for ln in text.strip().splitlines() if ln.strip()]
+    return lines[-1] if lines else text
+
+

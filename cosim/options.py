@@ -1,0 +1,117 @@
+"""The run options of every engine, checked in one place: algorithms, clocks, engines, steps.
+
+- ``ALGORITHMS``: ``gauss-seidel`` (instances one after another in the step order, each with
+  its sources' newest outputs) and ``jacobi`` (every input from the outputs at t_k, then every
+  instance steps); docs/design.md, "Sampling semantics".
+- ``CLOCKS``: how the master computes its communication points t_k and steps h_k
+  (``time_grid``):
+
+  - ``step-count``: t_k = start + k h from the integer k, h_k = h (fmpy's own rule);
+  - ``libcosim``: libcosim's integer-nanosecond clock, t_k = (start_ns + k h_ns) / 1e9,
+    h_k = t_(k+1) - t_k, which a bit-identical comparison with libcosim needs;
+  - ``accumulate``: t_(k+1) = t_k + h in floating point with h_k = h, as Ecos and CoFmuPy do
+    (t_2000 = 1.9999999999998905 at 1 ms), to reproduce such hosts.
+
+- ``ENGINES``: ``fmpy`` (cosim.master) and ``libcosim`` (cosim.libcosim_engine; Jacobi on its
+  own nanosecond clock only).
+- The step rule (a run is a whole number of steps; a step is finite and > 0) is
+  ``dualarm.timing.step_count``, the one definition that the FMUs and the monolithic run apply
+  too; ``check_run_options`` wraps its message into a ConfigurationError.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+
+from dualarm.errors import TimingError
+from dualarm.timing import step_count
+
+from .errors import ConfigurationError
+
+ALGORITHMS = ("gauss-seidel", "jacobi")
+CLOCKS = ("step-count", "libcosim", "accumulate")
+ENGINES = ("fmpy", "libcosim")
+#: The one algorithm libcosim's fixed-step master has, and the clock it runs on.
+LIBCOSIM_ALGORITHM, LIBCOSIM_CLOCK = "jacobi", "libcosim"
+_NS = 1_000_000_000
+
+
+def _choice(label: str, value, choices: tuple) -> None:
+    if value not in choices:
+        raise ConfigurationError(f"{label}={value!r} is invalid: expected one of "
+                                 f"{', '.join(choices)}")
+
+
+def check_run_options(stop_time: float, step_size: float, algorithm: str = "gauss-seidel",
+                      clock: str = "step-count", start_time: float = 0.0) -> int:
+    """Check the stepping options once; return the number of macro steps.
+
+    Raises ConfigurationError naming the option: an unknown algorithm or clock, a stop time or
+    step size that is not a finite number > 0, a run that is not a whole number of steps, or
+    (clock 'libcosim') a step that is not a whole number of nanoseconds.
+    """
+    _choice("algorithm", algorithm, ALGORITHMS)
+    _choice("clock", clock, CLOCKS)
+    try:
+        n = step_count(stop_time, step_size, start_time)
+    except TimingError as exc:
+        raise ConfigurationError(str(exc)) from None
+    if clock == "libcosim" and abs(step_size * 1e9 - round(step_size * 1e9)) > 1e-6:
+        raise ConfigurationError(f"step_size={step_size!r} is not a whole number of "
+                                 f"nanoseconds (clock='libcosim')")
+    return n
+
+
+def resolve_algorithm(engine: str, algorithm: str | None) -> str:
+    """The algorithm an engine runs: fmpy's default is gauss-seidel, libcosim's only jacobi.
+
+    Raises ConfigurationError for an unknown engine or algorithm, an explicit non-Jacobi
+    algorithm with libcosim, and (``LibcosimUnavailable``) for libcosim without libcosimpy.
+    """
+    _choice("engine", engine, ENGINES)
+    if engine == "fmpy":
+        algorithm = "gauss-seidel" if algorithm is None else algorithm
+        _choice("algorithm", algorithm, ALGORITHMS)
+        return algorithm
+    if algorithm not in (None, LIBCOSIM_ALGORITHM):
+        raise ConfigurationError(f"algorithm={algorithm!r} is not available with engine "
+                                 f"'libcosim' (its fixed-step algorithm is jacobi)")
+    check_libcosim()
+    return LIBCOSIM_ALGORITHM
+
+
+def resolve_clock(engine: str, clock: str) -> str:
+    """The clock a run uses: the option for fmpy; libcosim always runs on its own."""
+    _choice("clock", clock, CLOCKS)
+    if engine == "libcosim":
+        if clock not in ("step-count", LIBCOSIM_CLOCK):
+            raise ConfigurationError(f"clock={clock!r} is not available with engine "
+                                     f"'libcosim' (it runs on its own nanosecond clock)")
+        return LIBCOSIM_CLOCK
+    return clock
+
+
+class LibcosimUnavailable(ConfigurationError):
+    """libcosimpy is not installed."""
+
+
+def check_libcosim() -> None:
+    """Raise LibcosimUnavailable unless libcosimpy can be imported."""
+    if importlib.util.find_spec("libcosimpy") is None:
+        raise LibcosimUnavailable("the libcosim engine needs libcosimpy: "
+                                  "pip install .[libcosim]")
+
+
+def time_grid(start: float, h: float, n_steps: int, clock: str) -> tuple:
+    """(t_k for k = 0..n, h_k for k = 0..n-1) as Python floats, on ``clock``."""
+    if clock == "libcosim":
+        h_ns, t0_ns = round(h * _NS), round(start * _NS)
+        t = [(t0_ns + k * h_ns) / _NS for k in range(n_steps + 1)]
+        return t, [t[k + 1] - t[k] for k in range(n_steps)]
+    if clock == "accumulate":
+        t = [start]
+        for _ in range(n_steps):
+            t.append(t[-1] + h)
+        return t, [h] * n_steps
+    _choice("clock", clock, CLOCKS)
+    return [start + k * h for k in range(n_steps + 1)], [h] * n_steps
