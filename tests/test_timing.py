@@ -133,9 +133,10 @@ def _assert_fires_at(probe, t_event: str, h: str, clock: str, times=None) -> Non
         at_point = t[j]
         from_previous = t[j - 1] + hk[j - 1]
         for time in (at_point, from_previous):
+            seen = "on" if not expected else "off"
             assert probe(time) is expected, (
-                f"{clock} clock, h={h}: event at {t_event} s seen {'on' if not expected else 'off'}"
-                f" at k={j} (t={time!r}); the exact grid switches at k={k}")
+                f"{clock} clock, h={h}: event at {t_event} s seen {seen} at k={j} "
+                f"(t={time!r}); the exact grid switches at k={k}")
 
 
 # Events: the defaults (2 s grasp, 3 s and 5 s torque steps, 4 s mass step) and times between

@@ -184,8 +184,13 @@ _SWITCHING = ("sign", "tanh", "sat")
 
 
 @dataclass(frozen=True, kw_only=True)
-class BsmcParams:
-    """Backstepping sliding-mode controller, eq. (21) with the M-dot term (spec section 7)."""
+class SlidingModeParams:
+    """The parameters of the sliding-mode law both controllers share (``sliding_mode``).
+
+    The base of ``BsmcParams`` and ``FnnBsmcParams``; its fields come first in both, in this
+    order (and so do their flat FMI names). The nominal robot model is declared by each
+    controller, because it comes last in both.
+    """
 
     c1_nominal: float = _num(10.0, "virtual-control gain c1", "1/s", "positive")
     c2_nominal: float = _num(3.0, "switching gain c2", "N m", "nonnegative")
@@ -200,30 +205,34 @@ class BsmcParams:
                                  "positive")
     mdot_term: bool = field(default=True, metadata=_p(
         "include the M-dot z2 term of s-dot (off: the paper-literal eq. 21)"))
-    robot: RobotParams = field(default_factory=RobotParams, metadata=_p(
-        "nominal robot model", check=None))
 
     def __post_init__(self) -> None:
         _validate_fields(self)
 
 
+def _redoc(name: str, doc: str) -> Any:
+    """The ``SlidingModeParams`` field ``name`` with another description (same default, unit
+    and check); a redeclared field keeps its place in the field order."""
+    f = SlidingModeParams.__dataclass_fields__[name]
+    return field(default=f.default, metadata={**f.metadata, "doc": doc})
+
+
 @dataclass(frozen=True, kw_only=True)
-class FnnBsmcParams:
+class BsmcParams(SlidingModeParams):
+    """Backstepping sliding-mode controller, eq. (21) with the M-dot term (spec section 7)."""
+
+    robot: RobotParams = field(default_factory=RobotParams, metadata=_p(
+        "nominal robot model", check=None))
+
+
+@dataclass(frozen=True, kw_only=True)
+class FnnBsmcParams(SlidingModeParams):
     """FNN-BSMC, eq. (26): RBF estimate of K, sigma-modified adaptation (30), fuzzy gains."""
 
-    c1_nominal: float = _num(10.0, "c1 when the fuzzy modifier is off", "1/s", "positive")
-    c2_nominal: float = _num(3.0, "c2 when the fuzzy modifier is off", "N m", "nonnegative")
-    lam: tuple = _vec((5.0,) * 4, "sliding-surface weight lambda_i", "N m s/rad", "positive",
-                      flat="lambda")
-    sigma: float = _num(1e-3, "regulariser sigma of s z1'z2 / (s's + sigma)", "N2 m2 s2",
-                        "positive")
-    switching: str = field(default="sign", metadata=_p(
-        "switching function: sign (the paper's), tanh(s/eps) or sat(s/eps)",
-        choices=_SWITCHING))
-    boundary_layer: float = _num(0.01, "boundary-layer width eps of tanh/sat", "N m s",
-                                 "positive")
-    mdot_term: bool = field(default=True, metadata=_p(
-        "include the M-dot z2 term of s-dot (off: the paper-literal eq. 26)"))
+    c1_nominal: float = _redoc("c1_nominal", "c1 when the fuzzy modifier is off")
+    c2_nominal: float = _redoc("c2_nominal", "c2 when the fuzzy modifier is off")
+    mdot_term: bool = _redoc("mdot_term",
+                             "include the M-dot z2 term of s-dot (off: the paper-literal eq. 26)")
     gamma: float = _num(100.0, "adaptation gain Gamma", "1", "positive")
     delta: float = _num(0.01, "sigma-modification leakage delta", "1/s", "nonnegative")
     eta: float = _num(3.0, "RBF width eta (on the normalised input)", "1", "positive")
