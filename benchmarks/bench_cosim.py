@@ -41,8 +41,8 @@ import numpy as np  # noqa: E402
 
 import build_fmus  # noqa: E402
 import floor_fmus  # noqa: E402
-from cosim import master  # noqa: E402
-from cosim.system import default_system  # noqa: E402
+from cosim import fmu_instance, master  # noqa: E402
+from cosim.dualarm_system import default_system  # noqa: E402
 from dualarm.closed_loop import simulate as simulate_monolithic  # noqa: E402
 
 
@@ -89,23 +89,23 @@ class StepTimer:
         self._saved = None
 
     def __enter__(self) -> "StepTimer":
-        slave = master._Slave
+        slave = fmu_instance.FmuInstance
         self._saved = (slave.set_inputs, slave.do_step, slave.get_outputs)
         set_inputs, do_step, get_outputs = self._saved
         clock = time.perf_counter_ns
         timer = self
 
-        def timed_set(s, current, t):
+        def timed_set(s, current, t, phase="step"):
             s._bench_t0 = clock()
-            set_inputs(s, current, t)
+            set_inputs(s, current, t, phase)
 
         def timed_step(s, t, h):
             t0 = clock()
             do_step(s, t, h)
             timer.do_step.setdefault(s.name, []).append(clock() - t0)
 
-        def timed_get(s, t, call="doStep"):
-            get_outputs(s, t, call)
+        def timed_get(s, t, call="doStep", phase="step"):
+            get_outputs(s, t, call, phase)
             if call == "doStep":
                 timer.exchange.setdefault(s.name, []).append(clock() - s._bench_t0)
 
@@ -113,7 +113,7 @@ class StepTimer:
         return self
 
     def __exit__(self, *exc) -> None:
-        slave = master._Slave
+        slave = fmu_instance.FmuInstance
         slave.set_inputs, slave.do_step, slave.get_outputs = self._saved
 
     @staticmethod

@@ -73,28 +73,22 @@ class {cls}(Fmi2Slave):
 '''
 
 _GLUE = _HEADER + '''
+from dualarm.interface import ExtraParameter, FmuDefinition, Port
 from dualarm_fmi.slave import DualArmSlave, keep_namespace
-from pythonfmu import Boolean, Integer
-from dualarm_fmi.slave import Real
 
 keep_namespace(globals())
 
-PARAMETERS = {parameters!r}
-INPUTS = {inputs!r}
-OUTPUTS = {outputs!r}
-_TYPES = {{"Real": Real, "Integer": Integer, "Boolean": Boolean}}
+_KINDS = {{"Real": float, "Integer": int, "Boolean": bool}}
+DEFINITION = FmuDefinition(
+    model_identifier={cls!r}, instance="floor", script="", description="floor twin",
+    inputs=tuple(Port(name, size, "input", "1", start[0]) for name, size, start in {inputs!r}),
+    outputs=tuple(Port(name, size, "output", "1") for name, size in {outputs!r}),
+    extra=tuple(ExtraParameter(name, _KINDS[kind], start, "parameter")
+                for name, kind, start in {parameters!r}))
 
 
 class {cls}(DualArmSlave):
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        for name, kind, start in PARAMETERS:
-            self.add_parameter(name, _TYPES[kind], start, "parameter")
-        for name, size, start in INPUTS:
-            self.register_inputs(name, size, "input", start)
-        for name, size in OUTPUTS:
-            self.register_outputs(name, size, "output")
-        self.finish_setup()
+    definition = DEFINITION
 
     def build(self, flat):
         pass
@@ -156,9 +150,15 @@ def build_floor(real_fmu_dir: Path, dest: Path, flavour: str) -> Path:
         sys.path.insert(0, str(build_fmus.SOURCES))
     with tempfile.TemporaryDirectory(prefix="floor_fmus_") as tmp:
         staging = Path(tmp)
-        project_files = build_fmus._stage_packages(staging / "pkg") if flavour == "glue" else []
+        tag = "floor" + build_fmus.source_tag()
+        project_files = []
+        if flavour == "glue":
+            (staging / "pkg").mkdir()
+            project_files = build_fmus._stage(staging / "pkg", tag)[0]
+            sys.path.insert(0, str(staging / "pkg"))
         for fmu in sorted(Path(real_fmu_dir).glob("*.fmu")):
             cls, text = wrapper_source(fmu, flavour)
+            text = build_fmus._renamed(text, tag)
             script = staging / f"{cls.lower()}.py"
             script.write_text(text)
             with contextlib.redirect_stdout(io.StringIO()):

@@ -86,7 +86,7 @@ def main(argv: list | None = None) -> int:
     args = parser.parse_args(argv)
 
     from cosim.master import simulate
-    from cosim.system import default_system
+    from cosim.dualarm_system import default_system
 
     fmu_dir = args.fmu_dir or build_fmus(Path(tempfile.mkdtemp(prefix="soak_fmus_")))
     overrides = {}

@@ -14,11 +14,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import zipfile
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 from typing import Any, Mapping
 
+import fmpy
 from fmpy import read_model_description
 
 from .errors import ConfigurationError, MissingFmuError
@@ -93,24 +95,47 @@ class ModelInfo:
 
 @lru_cache(maxsize=64)
 def _read(path: str, mtime_ns: int, size: int) -> ModelInfo:
+    name = Path(path).name
+    try:
+        with zipfile.ZipFile(path) as zf:
+            corrupt = zf.testzip()
+            files = set(zf.namelist())
+    except (zipfile.BadZipFile, OSError) as exc:
+        raise ConfigurationError(f"cannot read {path}: {exc}") from None
+    if corrupt is not None:
+        raise ConfigurationError(f"{name} is corrupt: {corrupt} fails its CRC check")
+    if "modelDescription.xml" not in files:
+        raise ConfigurationError(f"cannot read {path}: there is no item named "
+                                 f"'modelDescription.xml' in the archive")
     md = read_model_description(path)
+    if md.fmiVersion != "2.0" or md.coSimulation is None:
+        raise ConfigurationError(f"{name} is not an FMI 2.0 co-simulation FMU")
+    binary = (f"binaries/{fmpy.platform}/{md.coSimulation.modelIdentifier}"
+              f"{fmpy.sharedLibraryExtension}")
+    if binary not in files:
+        found = sorted(f for f in files if f.startswith("binaries/") and not f.endswith("/"))
+        raise ConfigurationError(f"{name} has no binary for this platform: {binary} is "
+                                 f"missing (it has {', '.join(found) or 'no binaries'})")
     return ModelInfo(Path(path), md, {v.name: v for v in md.modelVariables})
 
 
 def model_info(fmu: Path | str) -> ModelInfo:
-    """The parsed model description of an FMU (cached while the file is unchanged)."""
+    """The parsed model description of an FMU (cached while the file is unchanged).
+
+    The archive is checked first, each problem one ConfigurationError naming the file: not a
+    zip, a member that fails its CRC, no modelDescription.xml, not FMI 2.0 co-simulation, no
+    binary of this platform for the model identifier.
+    """
     path = Path(fmu)
     if not path.is_file():
         raise MissingFmuError(f"FMU not found: {path}")
     st = path.stat()
     try:
-        info = _read(str(path.resolve()), st.st_mtime_ns, st.st_size)
-    except Exception as exc:  # fmpy raises bare Exceptions for broken archives
-        raise ConfigurationError(f"cannot read {path}: {exc}") from exc
-    md = info.description
-    if md.fmiVersion != "2.0" or md.coSimulation is None:
-        raise ConfigurationError(f"{path.name} is not an FMI 2.0 co-simulation FMU")
-    return info
+        return _read(str(path.resolve()), st.st_mtime_ns, st.st_size)
+    except ConfigurationError:
+        raise
+    except Exception as exc:  # fmpy raises bare Exceptions for broken descriptions
+        raise ConfigurationError(f"cannot read {path}: {exc}") from None
 
 
 def coerce_value(var: Any, value: Any, label: str) -> Any:

@@ -1,14 +1,25 @@
-"""Shared fixtures: the FMUs are built once per test session into a temporary folder."""
+"""Shared fixtures: the FMUs and the test doubles are built once per test session into
+temporary folders.
+
+``doubles`` are the small pythonfmu FMUs of tests/doubles/ (``cosim_dbl_<name>.py``: a clock,
+an integrator, a failer, a PD controller, and toy plant, reference and disturbance with the
+real FMUs' interfaces); ``toy_dir`` lays the toys out like build/fmus under the real file
+names, with the PD double as both controllers, so that the default system can be exercised
+without the real FMUs.
+"""
 
 from __future__ import annotations
 
 import importlib.util
+import shutil
 import sys
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+DOUBLES = REPO / "tests" / "doubles"
+DOUBLE_NAMES = ("clock", "integrator", "failer", "pd", "toyplant", "toyref", "toydist")
 
 
 def _load_build_module():
@@ -42,3 +53,25 @@ def unzipped(fmu_paths, tmp_path_factory) -> dict:
     root = tmp_path_factory.mktemp("unzipped")
     return {name: (extract(str(path), str(root / name)), read_model_description(str(path)))
             for name, path in fmu_paths.items()}
+
+
+@pytest.fixture(scope="session")
+def doubles(tmp_path_factory) -> dict:
+    """{name: path} of the test-double FMUs (module docstring)."""
+    from pythonfmu import FmuBuilder
+
+    dest = tmp_path_factory.mktemp("doubles")
+    return {name: Path(FmuBuilder.build_FMU(DOUBLES / f"cosim_dbl_{name}.py", dest=dest))
+            for name in DOUBLE_NAMES}
+
+
+@pytest.fixture(scope="session")
+def toy_dir(doubles, tmp_path_factory) -> Path:
+    """A folder laid out like build/fmus, filled with the toy doubles."""
+    from dualarm.interface import BSMC, DISTURBANCE, FNN_BSMC, PLANT, TRAJECTORY
+
+    dest = tmp_path_factory.mktemp("toy_fmus")
+    for src, fmu in (("toyplant", PLANT), ("toyref", TRAJECTORY), ("toydist", DISTURBANCE),
+                     ("pd", BSMC), ("pd", FNN_BSMC)):
+        shutil.copy(doubles[src], dest / fmu.file)
+    return dest

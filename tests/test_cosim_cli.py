@@ -12,8 +12,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent / "doubles"))
-from build import build_doubles, toy_system_dir  # noqa: E402
 
 import cosim  # noqa: E402
 from cosim import ConfigurationError, MissingFmuError, Result  # noqa: E402
@@ -21,16 +19,6 @@ from cosim.dualarm_system import default_system  # noqa: E402
 from cosim.system import parameter_value  # noqa: E402
 
 PYTHON = sys.executable
-
-
-@pytest.fixture(scope="module")
-def doubles(tmp_path_factory):
-    return build_doubles(tmp_path_factory.mktemp("cosim_cli_doubles"))
-
-
-@pytest.fixture(scope="module")
-def toy_dir(doubles, tmp_path_factory):
-    return toy_system_dir(doubles, tmp_path_factory.mktemp("toy_fmus"))
 
 
 def cli(*args, cwd):

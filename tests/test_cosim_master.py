@@ -9,8 +9,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent / "doubles"))
-from build import build_doubles  # noqa: E402
 
 from cosim import CosimError, Result  # noqa: E402
 from cosim.master import simulate  # noqa: E402
@@ -18,11 +16,6 @@ from cosim.system import (ConfigurationError, Connection, Instance, System,  # n
                           check_system)
 
 H = 1e-3
-
-
-@pytest.fixture(scope="module")
-def doubles(tmp_path_factory):
-    return build_doubles(tmp_path_factory.mktemp("cosim_doubles"))
 
 
 def chain(doubles, order=("src", "int"), **params):

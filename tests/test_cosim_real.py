@@ -10,8 +10,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent / "doubles"))
-from build import build_doubles  # noqa: E402
 
 import cosim  # noqa: E402
 
@@ -39,8 +37,8 @@ def test_jacobi_differs_from_gauss_seidel_by_the_torque_delay(fmu_dir):
     assert not np.array_equal(gs["plant.q[1]"], ja["plant.q[1]"])
 
 
-def test_swapped_in_pd_controller(fmu_dir, tmp_path_factory):
-    pd = build_doubles(tmp_path_factory.mktemp("pd"))["pd"]
+def test_swapped_in_pd_controller(fmu_dir, doubles):
+    pd = doubles["pd"]
     r = cosim.run(case=1, controller=pd, stop_time=STOP, fmu_dir=fmu_dir,
                   overrides={"controller.kp": 400.0, "controller.kd": 40.0})
     assert r.ok and np.all(np.isfinite(r.data))

@@ -11,7 +11,7 @@ says why it is what it is.
 from __future__ import annotations
 
 import dataclasses
-import sys
+import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -23,10 +23,11 @@ from dualarm.fnn_bsmc import FnnBsmcController
 from dualarm.params import BsmcParams, FnnBsmcParams
 
 DATA = Path(__file__).resolve().parent / "data"
-sys.path.insert(0, str(DATA))
-import make_pre_optimisation as recorded  # noqa: E402  (the recorder defines the inputs)
-
-sys.path.remove(str(DATA))
+# The recorder defines the inputs; loaded by file location (tests/data is no package).
+_spec = importlib.util.spec_from_file_location("make_pre_optimisation",
+                                               DATA / "make_pre_optimisation.py")
+recorded = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(recorded)
 
 REF = np.load(DATA / "pre_optimisation.npz")
 

@@ -26,8 +26,6 @@ import pytest
 
 from cosim import Result
 
-sys.path.insert(0, str(Path(__file__).parent / "doubles"))
-from build import build_doubles  # noqa: E402
 
 PYTHON = sys.executable
 H = 1e-3
@@ -40,13 +38,6 @@ def run(args, cwd, timeout=120):
 
 def cli(args, cwd, fmu_dir):
     return run(["-m", "cosim", "run", "--fmu-dir", fmu_dir, "--quiet", *args], cwd)
-
-
-@pytest.fixture(scope="module")
-def doubles(tmp_path_factory) -> dict:
-    """The failer: mode 0 raises a Python exception, 1 outputs NaN, 2 discards."""
-    dest = tmp_path_factory.mktemp("reliability_doubles")
-    return {"failer": build_doubles(dest)["failer"]}
 
 
 # --- a fault inside one instance of the real system ------------------------------------------
