@@ -6,12 +6,22 @@ An ``.ssp`` archive is a zip holding ``SystemStructure.ssd`` and the FMUs under 
       System: Elements (one ssd:Component per instance, source="resources/<file>.fmu",
               its inputs and outputs as ssd:Connectors, the bound parameters as kind="parameter",
               every binding inline: ssd:ParameterBindings/ssd:ParameterBinding/
-              ssd:ParameterValues/ssv:ParameterSet), Connections (startElement/startConnector =
-              the source's output, endElement/endConnector = the input)
+              ssd:ParameterValues/ssv:ParameterSet name="parameters"), Connections
+              (startElement/startConnector = the source's output, endElement/endConnector =
+              the input)
       DefaultExperiment startTime, stopTime, and the fixed step in libcosim's OSP annotation:
           <ssc:Annotation type="com.opensimulationplatform">
             <osp:Algorithm><osp:FixedStepAlgorithm baseStepSize="0.001"/></osp:Algorithm>
           </ssc:Annotation>
+
+**One parameter-set name per archive.** Every component's inline set is named
+``PARAMETER_SET`` ("parameters"), so the whole system's bindings form one SSP parameter set.
+Ecos applies inline bindings only when run with ``--parameterSet NAME`` (one name per run; with
+one set per component named after the component, it could apply one component's bindings and
+silently run the others on the FMUs' start values): ``ecos simulate --parameterSet parameters``
+applies all of them. libcosim applies each component's first set whatever its name (its default
+set, the one ``from_ssp_file`` uses), so the name changes nothing there (tests/test_ssp.py,
+tests/test_libcosim.py, tests/test_ecos.py).
 
 The annotation is the form libcosim's SSP parser reads (src/cosim/ssp/ssp_parser.cpp: it looks
 for ``osp:Algorithm/osp:FixedStepAlgorithm@baseStepSize`` under the DefaultExperiment's
@@ -25,10 +35,12 @@ a decimal, Boolean as ``true``/``false``.
 
 from __future__ import annotations
 
-import math
 import zipfile
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
+
+from dualarm.errors import TimingError
+from dualarm.timing import check_step_size
 
 from .system import ConfigurationError, System, check_system, coerce_value
 
@@ -39,6 +51,9 @@ NS_OSP = "http://opensimulationplatform.com/SSP/OSPAnnotations"
 #: The annotation type libcosim reads the fixed step from.
 OSP_ANNOTATION = "com.opensimulationplatform"
 SSD_NAME = "SystemStructure.ssd"
+#: The name of the one parameter set of an archive: every component's inline bindings carry it
+#: (Ecos: ``--parameterSet parameters``).
+PARAMETER_SET = "parameters"
 _ZIP_DATE = (2020, 1, 1, 0, 0, 0)   # fixed timestamps: the same system gives the same bytes
 _TYPES = {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean", "String": "String"}
 
@@ -78,9 +93,10 @@ def resource_names(system: System) -> dict:
 def system_structure(system: System, step_size: float, stop_time: float | None = None,
                      name: str = "dualarm") -> str:
     """The SystemStructure.ssd text of ``system`` with the fixed step ``step_size`` [s]."""
-    if not (isinstance(step_size, (int, float)) and math.isfinite(step_size) and step_size > 0):
-        raise ConfigurationError(f"step_size={step_size!r} is invalid: expected a finite "
-                                 f"number > 0")
+    try:   # the one step-size rule of the FMUs and the masters
+        step_size = check_step_size(step_size, "step_size")
+    except TimingError as exc:
+        raise ConfigurationError(str(exc)) from None
     infos = check_system(system)
     sources = resource_names(system)
     out = ['<?xml version="1.0" encoding="UTF-8"?>',
@@ -106,7 +122,7 @@ def system_structure(system: System, step_size: float, stop_time: float | None =
                     '          <ssd:ParameterBinding>',
                     '            <ssd:ParameterValues>',
                     f'              <ssv:ParameterSet version="1.0" '
-                    f'name={quoteattr(inst.name + "-parameters")}>',
+                    f'name={quoteattr(PARAMETER_SET)}>',
                     '                <ssv:Parameters>']
             for pname, value in inst.parameters.items():
                 var = info.variables[pname]

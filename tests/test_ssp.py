@@ -18,10 +18,7 @@ from cosim.ssp import (NS_OSP, NS_SSC, NS_SSD, NS_SSV, OSP_ANNOTATION, PARAMETER
                        SSD_NAME, write_ssp)
 from cosim.system import ConfigurationError
 
-try:   # the robot's system is moving out of cosim.system
-    from cosim.dualarm_system import default_system
-except ImportError:
-    from cosim.dualarm_system import default_system
+from cosim.dualarm_system import default_system
 
 SCHEMA_DIR = Path(__import__("fmpy").__file__).parent / "ssp" / "schema"
 NS = {"ssd": NS_SSD, "ssc": NS_SSC, "ssv": NS_SSV, "osp": NS_OSP}
