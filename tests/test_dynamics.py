@@ -12,6 +12,7 @@ import sympy as sp
 from dualarm import dynamics as dyn
 from dualarm import kinematics as kin
 from dualarm.errors import DivergenceError
+from dualarm.grasp import grasp_root
 from dualarm.params import RobotParams
 
 P = RobotParams()
@@ -343,7 +344,7 @@ def test_grasp_root_unique_case_is_exact(A, c, ay):
     # A > |c|: one root. Build B from a chosen root and get it back to rounding.
     g2 = 9.81 ** 2
     B = A * ay - c * math.sqrt(ay * ay + g2)
-    r = dyn._grasp_root(A, B, c, g2, near=0.0)
+    r = grasp_root(A, B, c, g2, near=0.0)
     assert r == pytest.approx(ay, rel=1e-12, abs=1e-12)
 
 
@@ -354,19 +355,19 @@ def test_grasp_root_two_roots_takes_the_one_nearest_the_warm_start():
     B = 5.0
     roots = []
     for near in (-100.0, 100.0):
-        r = dyn._grasp_root(A, B, c, g2, near)
+        r = grasp_root(A, B, c, g2, near)
         assert abs(_root_residual(A, B, c, g2, r)) <= 1e-12 * (abs(B) + abs(A * r) + 1.0)
         roots.append(r)
     assert roots[0] < roots[1]          # two distinct solutions, each picked by its warm start
     # and no solution at all when B is too small for h to reach zero
-    assert dyn._grasp_root(A, -5.0, c, g2, 0.0) is None
+    assert grasp_root(A, -5.0, c, g2, 0.0) is None
 
 
 def test_grasp_root_degenerate_cases():
     g2 = 4.0
-    assert dyn._grasp_root(2.0, 3.0, 0.0, g2, 0.0) == 1.5                 # c = 0: linear
-    assert dyn._grasp_root(0.0, 3.0, 0.0, g2, 0.0) is None                # 0 ay = 3
+    assert grasp_root(2.0, 3.0, 0.0, g2, 0.0) == 1.5                      # c = 0: linear
+    assert grasp_root(0.0, 3.0, 0.0, g2, 0.0) is None                     # 0 ay = 3
     # A = |c|: the squared equation is linear; its root checked against the unsquared one
     A, c, B = 1.0, -1.0, 3.0
-    r = dyn._grasp_root(A, B, c, g2, 0.0)
+    r = grasp_root(A, B, c, g2, 0.0)
     assert r is not None and abs(_root_residual(A, B, c, g2, r)) <= 1e-12

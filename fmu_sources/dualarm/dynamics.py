@@ -30,15 +30,7 @@ P is the paper's listed 4x4 matrix "J" itself (it maps F to torques directly, no
 transpose): the load pushes hand 1 to +x and hand 2 to -x, and the grip friction loads both
 hands by -F_sy.
 
-Grasp forces, eqs (2)-(8) merged into one formula (a_m = (ax, ay) the load acceleration,
-m the load mass, mu the grip friction coefficient)::
-
-    F_min = (1/mu) sqrt((m ay / 2)^2 + (m g / 2)^2)
-    F1 = F_min + m max(-ax, 0)     F2 = F_min + m max(ax, 0)     F_s1y = F_s2y = m ay / 2
-
-so that m ax = F2 - F1 (eq. 2) and m ay = F_s1y + F_s2y (eq. 3). Slip margins, eqs (5)-(6):
-``mu F_i - sqrt(F_siy^2 + (m g / 2)^2)``, which must stay >= 0 (it is 0 by construction on the
-side that does not accelerate the load).
+The grip forces F(a_m) and the slip margins (eqs 2-8) are those of ``grasp``, re-exported here.
 
 The implicit plant. The arms are not constrained to each other, so a_m is defined as the mean
 of the hands' accelerations, a_m = 0.5 [(J_a qdd_a + dJ_a qd_a) + (J_b qdd_b + dJ_b qd_b)].
@@ -48,21 +40,8 @@ beta qd - tau_dist) the load-free solution and W_a = J_a M_a^-1 J_a^T, W_b = J_b
 
     g(a) = a - a0 - 0.5 W_a (F1, -F_sy) - 0.5 W_b (-F2, -F_sy) = 0,   a0 = a_m(qdd0),
 
-after which qdd = qdd0 + M^-1 P F. These two equations are solved in closed form
-(``_solve_grasp``): on each branch of the kink (ax >= 0: F1 = F_min, F2 = F_min + m ax; ax < 0:
-F1 = F_min - m ax, F2 = F_min) the x equation is linear in ax, and eliminating ax leaves
-
-    A ay - B = c sqrt(ay^2 + g^2)        (F_min = (m / 2 mu) sqrt(ay^2 + g^2))
-
-whose squared form is a quadratic in ay; the root with the sign of c is the solution. When
-A > |c| (the usual case) there is exactly one; otherwise there may be none (DivergenceError "no
-solution": the grip force grows with |ay| faster than the arms can follow) or two, of which the
-one nearest to the warm start is taken. The branch tried first is the warm start's (the sign of
-its ax); the other is tried when the first one's ax has the wrong sign. This gives the same
-solution as Newton's method on qdd with the Jacobian M - P (dF/da) (da_m/dqdd) (used before, at
-1e-12 relative tolerance and 1-6 iterations), without iterating. Plain fixed-point iteration on
-qdd diverges for load masses above about 0.65 kg with the nominal parameters (the load's
-inertia fed back through W has a loop gain above 1).
+after which qdd = qdd0 + M^-1 P F. ``grasp.solve_grasp`` solves them in closed form (see there;
+one quadratic per branch of the kink of F, no iteration).
 
 Paper-literal variant (``RobotParams(paper_literal=True)``), for comparison only: the paper's
 M omits m12 = m21 (it does list m34 = m43 = A5 + A6 c4, which is kept), its Coriolis terms lack
@@ -71,7 +50,8 @@ the factor 2 (C1 = -A3 s2 (qd1 qd2 + qd2^2), C3 likewise), and it counts viscous
 are not reproduced: literal here means b_i qd_i in both places.
 
 Speed: the plant calls the forward dynamics 17 times per 1 ms communication step (4 RK4
-substeps and the outputs), so the hot path (``_solve``) works on Python floats with scalar
+substeps and the outputs), so the hot path (``forward_dynamics_values``) works on Python floats
+with scalar
 ``math`` on the 2x2 blocks (numpy costs about 1 us per call on arrays this small); the
 matrix-valued functions are for controllers and tests.
 """
@@ -79,13 +59,15 @@ matrix-valued functions are for controllers and tests.
 from __future__ import annotations
 
 import math
-from math import cos, sin, sqrt
+from math import cos, sin
 from typing import NamedTuple, Sequence
 
 import numpy as np
 
 from . import kinematics
-from .errors import DivergenceError
+from .grasp import (grasp_force_jacobian, grasp_force_values, grasp_forces,  # noqa: F401
+                    slip_margin_values, slip_margins, solve_grasp)
+from .vectors import four_floats
 
 def inertia_constants(p) -> tuple:
     """(A1, ..., A6) [kg m^2] of the two arms from the link parameters of ``p``."""
@@ -97,11 +79,11 @@ def inertia_constants(p) -> tuple:
             m3 * k3 * k3 + m4 * l3 * l3 + i3, m4 * k4 * k4 + i4, m4 * l3 * k4)
 
 
-class _Constants:
-    """The parameter-derived numbers of the hot path, as plain floats.
+class ModelConstants:
+    """The parameter-derived numbers of the hot path, as plain floats (``constants``).
 
-    ``values`` holds them as one tuple in the order of ``_solve``'s unpacking (one attribute
-    load instead of eighteen per call).
+    ``values`` holds them as one tuple in the order of ``forward_dynamics_values``' unpacking
+    (one attribute load instead of eighteen per call).
     """
 
     __slots__ = ("a1", "a2", "a3", "a4", "a5", "a6", "l1", "l2", "l3", "l4",
@@ -123,37 +105,35 @@ class _Constants:
                        self.mu, self.g, self.coupling, self.cor)
 
 
-def constants(p) -> _Constants:
-    """Precompute the hot-path constants of ``p`` (for callers of ``solve_forward_dynamics``)."""
-    return _Constants(p)
-
-
-def _floats(x) -> list:
-    return x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
+def constants(p) -> ModelConstants:
+    """Precompute the hot-path constants of ``p`` (for ``solve_forward_dynamics``,
+    ``forward_dynamics_values`` and the block-form functions)."""
+    return ModelConstants(p)
 
 
 # --- the model terms: block form on floats (the definitions), matrices for tests --------------
 # A block-diagonal symmetric 4x4 matrix travels as its 2x2 blocks (b11, b12, b22, b33, b34,
 # b44): rows/columns 1-2 are arm 1, 3-4 arm 2 (M and dM/dt have this form). The controllers'
 # nominal model calls these functions; the matrix functions below build numpy arrays from them;
-# ``_solve`` has the same expressions inline (the plant's hot path; tests check it against them).
+# ``forward_dynamics_values`` has the same expressions inline (the plant's hot path; tests
+# check it against them).
 
 
-def mass_blocks(q, c: _Constants) -> tuple:
+def mass_blocks(q, c: ModelConstants) -> tuple:
     """M(q) [kg m^2] as its 2x2 blocks (m11, m12, m22, m33, m34, m44); q: four floats [rad]."""
     h2, h4 = c.a3 * math.cos(q[1]), c.a6 * math.cos(q[3])
     m12 = c.a2 + h2 if c.coupling else 0.0          # paper-literal: no m12 = m21
     return (c.a1 + c.a2 + 2.0 * h2, m12, c.a2, c.a4 + c.a5 + 2.0 * h4, c.a5 + h4, c.a5)
 
 
-def mass_derivative_blocks(q, qd, c: _Constants) -> tuple:
+def mass_derivative_blocks(q, qd, c: ModelConstants) -> tuple:
     """dM/dt along (q [rad], qd [rad/s]) [kg m^2/s] as 2x2 blocks, like ``mass_blocks``."""
     d2 = -c.a3 * math.sin(q[1]) * qd[1]
     d4 = -c.a6 * math.sin(q[3]) * qd[3]
     return (2.0 * d2, d2 if c.coupling else 0.0, 0.0, 2.0 * d4, d4, 0.0)
 
 
-def coriolis_values(q, qd, c: _Constants) -> tuple:
+def coriolis_values(q, qd, c: ModelConstants) -> tuple:
     """Coriolis/centrifugal torques C(q, qd) [N m] as four floats (no friction)."""
     qd1, qd2, qd3, qd4 = qd
     h2 = c.a3 * math.sin(q[1])
@@ -163,7 +143,7 @@ def coriolis_values(q, qd, c: _Constants) -> tuple:
             -h4 * (k * qd3 * qd4 + qd4 * qd4), h4 * qd3 * qd3)
 
 
-def friction_values(qd, c: _Constants) -> tuple:
+def friction_values(qd, c: ModelConstants) -> tuple:
     """Viscous friction torques beta qd [N m] as four floats (2 beta qd when paper-literal)."""
     return (c.b1 * qd[0], c.b2 * qd[1], c.b3 * qd[2], c.b4 * qd[3])
 
@@ -185,22 +165,22 @@ def _block_matrix(b: tuple) -> np.ndarray:
 
 def mass_matrix(q, p) -> np.ndarray:
     """Mass matrix M(q), shape (4, 4) [kg m^2]; block diagonal, symmetric positive definite."""
-    return _block_matrix(mass_blocks(q, _Constants(p)))
+    return _block_matrix(mass_blocks(q, ModelConstants(p)))
 
 
 def mass_matrix_derivative(q, qd, p) -> np.ndarray:
     """Time derivative dM/dt along the motion (q, qd), shape (4, 4) [kg m^2/s]."""
-    return _block_matrix(mass_derivative_blocks(q, qd, _Constants(p)))
+    return _block_matrix(mass_derivative_blocks(q, qd, ModelConstants(p)))
 
 
 def coriolis(q, qd, p) -> np.ndarray:
     """Coriolis/centrifugal torques C(q, qd), shape (4,) [N m]; friction is not included."""
-    return np.array(coriolis_values(q, qd, _Constants(p)))
+    return np.array(coriolis_values(q, qd, ModelConstants(p)))
 
 
 def friction(qd, p) -> np.ndarray:
     """Viscous friction torques beta qd, shape (4,) [N m] (2 beta qd when paper-literal)."""
-    return np.array(friction_values(qd, _Constants(p)))
+    return np.array(friction_values(qd, ModelConstants(p)))
 
 
 def force_map(q, p) -> np.ndarray:
@@ -213,48 +193,6 @@ def force_map(q, p) -> np.ndarray:
     ja = kinematics.arm_jacobian_entries(q[0], q[1], l1, l2)
     jb = kinematics.arm_jacobian_entries(q[2], q[3], l3, l4)
     return np.array([external_torques(ja, jb, e) for e in np.eye(4).tolist()]).T
-
-
-def grasp_forces(a_m, load_mass: float, p) -> np.ndarray:
-    """Grasp forces F = [F1, F_s1y, F2, F_s2y], shape (4,) [N], from a_m = (ax, ay) [m/s^2]."""
-    return np.array(grasp_force_values(float(a_m[0]), float(a_m[1]), float(load_mass),
-                                       float(p.mu), float(p.g)))
-
-
-def grasp_force_values(ax: float, ay: float, m: float, mu: float, g: float) -> tuple:
-    """``grasp_forces`` on floats: (F1, F_s1y, F2, F_s2y) [N] for a_m = (ax, ay) [m/s^2], load
-    mass m [kg], friction coefficient mu [1] and gravity g [m/s^2]."""
-    # F_min = (1/mu) sqrt((m ay / 2)^2 + (m g / 2)^2), in the form _solve_grasp uses
-    fmin = (0.5 * m / mu) * math.sqrt(ay * ay + g * g)
-    fs = 0.5 * m * ay
-    return (fmin + m * max(-ax, 0.0), fs, fmin + m * max(ax, 0.0), fs)
-
-
-def grasp_force_jacobian(a_m, load_mass: float, p) -> np.ndarray:
-    """dF/da_m, shape (4, 2) [kg]. At ax = 0 (the kink) the ax >= 0 branch, eq. (7), is used."""
-    ax, ay = float(a_m[0]), float(a_m[1])
-    m = float(load_mass)
-    dmin = _dfmin_day(ay, m, float(p.mu), float(p.g))
-    return np.array([[-m if ax < 0.0 else 0.0, dmin],
-                     [0.0, 0.5 * m],
-                     [m if ax >= 0.0 else 0.0, dmin],
-                     [0.0, 0.5 * m]])
-
-
-def _dfmin_day(ay: float, m: float, mu: float, g: float) -> float:
-    root = math.sqrt(ay * ay + g * g)
-    return (0.5 * m / mu) * ay / root if root > 0.0 else 0.0
-
-
-def slip_margins(F, load_mass: float, p) -> np.ndarray:
-    """Slip margins mu F_i - sqrt(F_siy^2 + (m g / 2)^2), shape (2,) [N], eqs (5)-(6)."""
-    return np.array(_slip_margins([float(f) for f in F], float(load_mass), float(p.mu),
-                                  float(p.g)))
-
-
-def _slip_margins(F: Sequence[float], m: float, mu: float, g: float) -> list:
-    w2 = (0.5 * m * g) ** 2
-    return [mu * F[0] - math.sqrt(F[1] * F[1] + w2), mu * F[2] - math.sqrt(F[3] * F[3] + w2)]
 
 
 # --- forward dynamics ------------------------------------------------------------------------
@@ -298,24 +236,29 @@ def forward_dynamics(q, qd, tau, tau_dist, load_mass: float, grasped: bool, p,
 
 
 def solve_forward_dynamics(q, qd, tau, tau_dist, load_mass: float, grasped: bool, p,
-                           qdd_guess=None, consts: _Constants | None = None) -> ForwardSolution:
+                           qdd_guess=None,
+                           consts: ModelConstants | None = None) -> ForwardSolution:
     """As ``forward_dynamics``, also reporting the number of branches tried.
 
     ``consts`` (from ``constants(p)``) skips recomputing the parameter constants.
     """
-    c = consts if consts is not None else _Constants(p)
-    guess = None if qdd_guess is None else _floats(qdd_guess)
-    u = [a - b for a, b in zip(_floats(tau), _floats(tau_dist))]
-    qdd, F, n = _solve(c.values, _floats(q), _floats(qd), u, float(load_mass), bool(grasped),
-                       guess)
+    c = consts if consts is not None else ModelConstants(p)
+    guess = None if qdd_guess is None else four_floats(qdd_guess)
+    u = [a - b for a, b in zip(four_floats(tau), four_floats(tau_dist))]
+    qdd, F, n = forward_dynamics_values(c.values, four_floats(q), four_floats(qd), u,
+                                        float(load_mass), bool(grasped), guess)
     return ForwardSolution(np.array(qdd), np.array(F), n)
 
 
-def _solve(k: tuple, q: Sequence[float], qd: Sequence[float], u: Sequence[float], m: float,
-           grasped: bool, guess: Sequence[float] | None) -> tuple[tuple, tuple, int]:
-    """Hot path of the forward dynamics on Python floats: (qdd, F, branches tried).
+def forward_dynamics_values(k: tuple, q: Sequence[float], qd: Sequence[float],
+                            u: Sequence[float], m: float, grasped: bool,
+                            guess: Sequence[float] | None) -> tuple[tuple, tuple, int]:
+    """``solve_forward_dynamics`` on Python floats, the plant's hot path: (qdd, F, branches
+    tried), qdd and F as tuples of four floats.
 
-    k : ``_Constants.values``;  u = tau - tau_dist [N m] (4 floats); m the load mass [kg].
+    k : ``constants(p).values``;  q, qd : four floats each [rad, rad/s];  u = tau - tau_dist
+    [N m] (four floats);  m : the load mass [kg];  grasped : whether F acts;  guess : the warm
+    start qdd (four floats) or None. Raises DivergenceError as ``forward_dynamics`` does.
     """
     a1, a2, a3, a4, a5, a6, l1, l2, l3, l4, b1, b2, b3, b4, mu, grav, coupling, cor = k
     q1, q2, q3, q4 = q
@@ -383,87 +326,8 @@ def _solve(k: tuple, q: Sequence[float], qd: Sequence[float], u: Sequence[float]
         gx = 0.5 * (ja11 * e1 + ja12 * e2 + jb11 * e3 + jb12 * e4 + vx)
         gy = 0.5 * (ja21 * e1 + ja22 * e2 + jb21 * e3 + jb22 * e4 + vy)
 
-    f1, fs, f2, n = _solve_grasp(a0x, a0y, gx, gy, wa11, wa12, wa22, wb11, wb12, wb22, m, mu,
-                                 grav)
+    f1, fs, f2, n = solve_grasp(a0x, a0y, gx, gy, wa11, wa12, wa22, wb11, wb12, wb22, m, mu,
+                                grav)
     # qdd = qdd0 + M^-1 P F: force on hand 1 (F1, -F_s1y), on hand 2 (-F2, -F_s2y)
     return ((u1 + xa11 * f1 - xa12 * fs, u2 + xa21 * f1 - xa22 * fs,
              u3 - xb11 * f2 - xb12 * fs, u4 - xb21 * f2 - xb22 * fs), (f1, fs, f2, fs), n)
-
-
-def _solve_grasp(a0x: float, a0y: float, gx: float, gy: float, wa11: float, wa12: float,
-                 wa22: float, wb11: float, wb12: float, wb22: float, m: float, mu: float,
-                 grav: float) -> tuple[float, float, float, int]:
-    """Solve g(a) = 0 (module docstring) in closed form: (F1, F_sy, F2, branches tried).
-
-    (gx, gy) is the warm start: its ax picks the branch tried first, and its ay the root where
-    a branch has two. The forces are those of ``grasp_force_values`` at the solution, computed here
-    from its intermediate terms (the hot path).
-    """
-    half_m = 0.5 * m
-    # x equation: D ax = a0x + 0.5 dx F_min - 0.5 sx F_sy;  y: ay = a0y + 0.5 dy F_min
-    # - 0.5 sy F_sy - 0.5 m wy ax, with (D, wy) of the branch, F_sy = m ay / 2.
-    dx, sx = wa11 - wb11, wa12 + wb12
-    dy, sy = wa12 - wb12, wa22 + wb22
-    kf = half_m / mu                                   # F_min = kf sqrt(ay^2 + g^2)
-    g2 = grav * grav
-    positive = gx >= 0.0
-    for n in (1, 2):
-        wx, wy = (wb11, wb12) if positive else (wa11, wa12)
-        d = 1.0 + half_m * wx
-        e = half_m * wy / d
-        # A ay - B = c sqrt(ay^2 + g^2)
-        A = 1.0 + 0.5 * half_m * (sy - e * sx)
-        B = a0y - e * a0x
-        c = 0.5 * kf * (dy - e * dx)
-        ay = _grasp_root(A, B, c, g2, gy)
-        if ay is not None:
-            fmin = kf * sqrt(ay * ay + g2)
-            fs = half_m * ay
-            ax = (a0x + 0.5 * dx * fmin - 0.5 * sx * fs) / d
-            if (ax >= 0.0) == positive:
-                if not math.isfinite(ax + ay):
-                    break
-                # grasp_force_values: F1 = F_min + m max(-ax, 0), F2 = F_min + m max(ax, 0)
-                if positive:
-                    return fmin, fs, fmin + m * ax, n
-                return fmin - m * ax, fs, fmin, n
-        positive = not positive
-    if not all(map(math.isfinite, (a0x, a0y, gx, gy, wa11, wa12, wa22, wb11, wb12, wb22))):
-        raise DivergenceError(
-            f"forward dynamics: non-finite load acceleration terms (a0 = ({a0x!r}, {a0y!r}) "
-            f"m/s^2) with load mass {m!r} kg")
-    raise DivergenceError(
-        f"forward dynamics: eq. (9) has no solution here (load mass {m!r} kg): the grip force "
-        f"grows with |ay| faster than the arms can follow (loop gain above 1)")
-
-
-def _grasp_root(A: float, B: float, c: float, g2: float, near: float) -> float | None:
-    """The ay with A ay - B = c sqrt(ay^2 + g2) nearest to ``near``, or None if there is none.
-
-    Squared: (A^2 - c^2) ay^2 - 2 A B ay + B^2 - c^2 g2 = 0; a root is valid when A ay - B has
-    the sign of c. For A > |c| the left side minus the right is increasing in ay: one root,
-    ay = (A B + c S) / (A^2 - c^2) with S = sqrt(B^2 + g2 (A^2 - c^2)), computed in the form
-    without cancellation.
-    """
-    if c == 0.0:
-        return B / A if A != 0.0 else None
-    q2 = A * A - c * c
-    if A > 0.0 and q2 > 0.0:
-        S = sqrt(B * B + g2 * q2)
-        if (A * B >= 0.0) == (c > 0.0):
-            return (A * B + c * S) / q2
-        return (B * B - c * c * g2) / (A * B - c * S)
-    # The general case: zero, one or two valid roots (rare; not reached by the default runs).
-    roots = []
-    if q2 == 0.0:
-        if A * B != 0.0:
-            roots.append((B * B - c * c * g2) / (2.0 * A * B))
-    else:
-        disc = c * c * (B * B + g2 * q2)
-        if disc >= 0.0:
-            S = sqrt(disc)
-            roots += [(A * B + S) / q2, (A * B - S) / q2]
-    valid = [r for r in roots if (A * r - B) * c >= 0.0 and math.isfinite(r)]
-    if not valid:
-        return None
-    return min(valid, key=lambda r: abs(r - near))

@@ -29,7 +29,7 @@ import math
 import numpy as np
 
 from . import kinematics
-from .dynamics import _slip_margins, _solve, constants
+from .dynamics import constants, forward_dynamics_values, slip_margin_values
 from .errors import DivergenceError, InputError, ParameterError
 from .timing import check_step_size, event_threshold
 
@@ -173,6 +173,7 @@ class RobotPlant:
         m = _load_mass(load_mass)
 
         k = self._c.values
+        solve = forward_dynamics_values             # a local name: the 16 calls below
         t_switch = self._grasp_from
         n = self.n_substeps
         hs = h / n
@@ -187,23 +188,23 @@ class RobotPlant:
             # stage i has q_i = q + c_i hs w_(i-1), w_i = w + c_i hs a_(i-1), a_i = qdd(q_i, w_i).
             for i in range(n):
                 grasped = t + i * hs >= t_switch
-                a1 = guess = _solve(k, (q1, q2, q3, q4), (w1, w2, w3, w4), u, m, grasped,
-                                    guess)[0]
+                a1 = guess = solve(k, (q1, q2, q3, q4), (w1, w2, w3, w4), u, m, grasped,
+                                   guess)[0]
                 x1, x2, x3, x4 = (w1 + half * a1[0], w2 + half * a1[1], w3 + half * a1[2],
                                   w4 + half * a1[3])
-                a2 = guess = _solve(k, (q1 + half * w1, q2 + half * w2, q3 + half * w3,
-                                        q4 + half * w4), (x1, x2, x3, x4), u, m, grasped,
-                                    guess)[0]
+                a2 = guess = solve(k, (q1 + half * w1, q2 + half * w2, q3 + half * w3,
+                                       q4 + half * w4), (x1, x2, x3, x4), u, m, grasped,
+                                   guess)[0]
                 y1, y2, y3, y4 = (w1 + half * a2[0], w2 + half * a2[1], w3 + half * a2[2],
                                   w4 + half * a2[3])
-                a3 = guess = _solve(k, (q1 + half * x1, q2 + half * x2, q3 + half * x3,
-                                        q4 + half * x4), (y1, y2, y3, y4), u, m, grasped,
-                                    guess)[0]
+                a3 = guess = solve(k, (q1 + half * x1, q2 + half * x2, q3 + half * x3,
+                                       q4 + half * x4), (y1, y2, y3, y4), u, m, grasped,
+                                   guess)[0]
                 z1, z2, z3, z4 = (w1 + hs * a3[0], w2 + hs * a3[1], w3 + hs * a3[2],
                                   w4 + hs * a3[3])
-                a4 = guess = _solve(k, (q1 + hs * y1, q2 + hs * y2, q3 + hs * y3,
-                                        q4 + hs * y4), (z1, z2, z3, z4), u, m, grasped,
-                                    guess)[0]
+                a4 = guess = solve(k, (q1 + hs * y1, q2 + hs * y2, q3 + hs * y3,
+                                       q4 + hs * y4), (z1, z2, z3, z4), u, m, grasped,
+                                   guess)[0]
                 q1 += sixth * (w1 + 2.0 * (x1 + y1) + z1)
                 q2 += sixth * (w2 + 2.0 * (x2 + y2) + z2)
                 q3 += sixth * (w3 + 2.0 * (x3 + y3) + z3)
@@ -228,12 +229,12 @@ class RobotPlant:
     def _outputs(self, t, q, qd, u, m, guess) -> None:
         """qdd, F and slip_margin at t for the state (q, qd) and u = tau - tau_dist."""
         grasped = t >= self._grasp_from
-        qdd, F, _ = _solve(self._c.values, q, qd, u, m, grasped, guess)
+        qdd, F, _ = forward_dynamics_values(self._c.values, q, qd, u, m, grasped, guess)
         if not math.isfinite(math.fsum(qdd) + math.fsum(F)):
             raise DivergenceError(f"acceleration or grasp force is not finite at t={t!r} s "
                                   f"(qdd={list(qdd)}, F={list(F)})")
         if grasped:
-            slip = _slip_margins(F, m, self._c.mu, self._c.g)
+            slip = slip_margin_values(F, m, self._c.mu, self._c.g)
         else:
             slip = [0.0, 0.0]
         self._qdd, self._F, self._slip, self._t, self._grasped = qdd, F, slip, t, grasped
