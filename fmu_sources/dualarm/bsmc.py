@@ -1,39 +1,19 @@
-"""Backstepping sliding-mode control, BSMC (spec section 7; the paper's eqs 11-21).
+"""Backstepping sliding-mode control, BSMC (spec section 7.1; the paper's eqs 11-21).
 
-Per joint vector (all (4,), arm 1 then arm 2), with x1 = q, x2 = qd::
+The law is the sliding-mode law of ``sliding_mode`` (eq. 21 with the M-dot z2 term the paper
+drops; ``mdot_term=False`` gives the paper-literal eq. 21), with constant gains c1, c2 and::
 
-    z1 = q - q_ref                                   error
-    alpha = -c1 z1 + qd_ref                          virtual control, eq. (11)
-    z2 = qd - alpha                                  eq. (12): z1_dot = z2 - c1 z1
-    s = lam z1 + M z2                                sliding surface, eq. (15)
-    z1_dot = qd - qd_ref
-    alpha_dot = -c1 z1_dot + qdd_ref
+    K_hat = P(q) F_hat - C(q, qd) - beta qd,
 
-With M qdd = K + tau, K = P F - C - beta qd - T_d (eq. 10; G = 0 in the horizontal plane), the
-derivative of s is (eq. 16 with the M-dot term the paper drops; M depends on q)::
+the nominal model (``sliding_mode.NominalModel``): F_hat the grasp forces of the reference load
+acceleration a_m(q_ref, qd_ref, qdd_ref) and the nominal load mass, zero before the grasp time
+t_g (the time-event rule of ``timing``); the disturbance T_d and the true load mass are unknown
+to it.
 
-    s_dot = lam z1_dot + M_dot z2 + K + tau - M alpha_dot
-
-The Lyapunov functions V1 = z1'z1 / 2 (13), V2 = V1 + s's / 2 (17) lead (18-20) to the law,
-eq. (21) with sigma > 0 regularising s'z1'z2 / s's near s = 0::
-
-    tau = -( s (z1' z2) / (s's + sigma) + c2 sw(s) + lam z1_dot + K_hat + M_dot z2 - M alpha_dot )
-
-so that, with K_hat = K and exact M, s_dot = -s z1'z2 / (s's + sigma) - c2 sw(s).
-sw = sign (the paper's), tanh(s / eps) or sat(s / eps) = clip(s / eps, -1, 1) (boundary layer).
-``mdot_term=False`` drops M_dot z2: the paper-literal eq. (21).
-
-The BSMC's K_hat is the nominal model P(q) F_hat - C(q, qd) - beta qd, with F_hat the grasp forces
-of the reference load acceleration a_m(q_ref, qd_ref, qdd_ref) and the nominal load mass, zero
-before the grasp time t_g (the time-event rule of ``timing``); the disturbance T_d and the true
-load mass are unknown to it.
-
-Implementation: the law and the nominal model run on Python floats with scalar ``math`` on the
-2x2 blocks of the block-diagonal M (numpy costs about 1 us per call on arrays this small, more
-than the arithmetic). ``NominalModel`` evaluates the model terms through the block-form
-functions of ``dynamics`` and ``kinematics`` (the ones behind their matrix functions);
-``bsmc_torque``, ``nominal_model_term`` and ``validate_inputs`` are the array interfaces of the
-same code.
+``bsmc_torque`` and ``nominal_model_term`` are the array interfaces of the float code. The names
+of the shared core (``ControllerOutput``, ``NominalModel``, ``validate_inputs``,
+``switching_function``, ``matrix_blocks``, ``INPUT_NAMES``, ``Blocks``) are also importable from
+here, where they were defined before ``sliding_mode`` existed.
 
 Sampling: ``step(t, h, ...)`` evaluates the law at the communication point t from the inputs at
 t; the torque is held over [t, t + h) by the caller (zero-order hold). BSMC has no state.
@@ -41,116 +21,20 @@ t; the torque is held over [t, t + h) by the caller (zero-order hold). BSMC has 
 
 from __future__ import annotations
 
-import math
-from typing import NamedTuple, Sequence
-
 import numpy as np
 
-from . import dynamics, kinematics
 from .errors import InputError
-from .timing import check_step_size, event_threshold
-
-INPUT_NAMES = ("q", "qd", "q_ref", "qd_ref", "qdd_ref")
-
-_FLOAT64 = np.dtype(np.float64)
-
-#: A block-diagonal symmetric 4x4 matrix as its 2x2 blocks, (b11, b12, b22, b33, b34, b44):
-#: rows/columns 1-2 are arm 1, 3-4 arm 2 (M and dM/dt have this form).
-Blocks = tuple
-
-
-class ControllerOutput(NamedTuple):
-    """Controller outputs at one communication point.
-
-    tau : (4,) joint torques [N m];  s : (4,) sliding variable [N m s];
-    c1 [1/s], c2 [N m] : the gains in force.
-    """
-
-    tau: np.ndarray
-    s: np.ndarray
-    c1: float
-    c2: float
-
-
-def _switching_values(s: Sequence[float], kind: str, boundary_layer: float) -> list:
-    """sw(s) for four floats: sign(s), tanh(s / eps) or clip(s / eps, -1, 1)."""
-    if kind == "sign":
-        return [1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0) for v in s]
-    if kind == "tanh":
-        return [math.tanh(v / boundary_layer) for v in s]
-    if kind == "sat":
-        return [max(-1.0, min(1.0, v / boundary_layer)) for v in s]
-    raise ValueError(f"switching={kind!r} is invalid: expected sign, tanh or sat")
-
-
-def switching_function(s, kind: str, boundary_layer: float) -> np.ndarray:
-    """sw(s), shape of s (4,): sign(s), tanh(s / eps) or clip(s / eps, -1, 1); eps [N m s]."""
-    a = np.asarray(s, dtype=float)
-    return np.array(_switching_values(a.ravel().tolist(), kind, boundary_layer)).reshape(a.shape)
-
-
-def _law(q, qd, q_ref, qd_ref, qdd_ref, K_hat, c1: float, c2: float, lam, sigma: float,
-         M: Blocks, Mdot: Blocks | None, switching: str, boundary_layer: float
-         ) -> tuple[list, list]:
-    """The BSMC law on Python floats (the implementation behind ``bsmc_torque``).
-
-    Vector arguments are sequences of four floats, M and Mdot ``Blocks`` (Mdot None drops the
-    M-dot z2 term). Returns (tau [N m], s [N m s]) as lists of four floats. Written out joint
-    by joint: with 2x2 blocks this is several times faster than numpy on (4,) arrays.
-    """
-    m11, m12, m22, m33, m34, m44 = M
-    # z1 = q - q_ref;  z1_dot = qd - qd_ref;  z2 = qd - alpha, alpha = -c1 z1 + qd_ref (11)-(12)
-    e1, e2, e3, e4 = q[0] - q_ref[0], q[1] - q_ref[1], q[2] - q_ref[2], q[3] - q_ref[3]
-    d1, d2, d3, d4 = (qd[0] - qd_ref[0], qd[1] - qd_ref[1], qd[2] - qd_ref[2],
-                      qd[3] - qd_ref[3])
-    z1, z2, z3, z4 = (qd[0] - (qd_ref[0] - c1 * e1), qd[1] - (qd_ref[1] - c1 * e2),
-                      qd[2] - (qd_ref[2] - c1 * e3), qd[3] - (qd_ref[3] - c1 * e4))
-    # alpha_dot = -c1 z1_dot + qdd_ref
-    g1, g2, g3, g4 = (qdd_ref[0] - c1 * d1, qdd_ref[1] - c1 * d2, qdd_ref[2] - c1 * d3,
-                      qdd_ref[3] - c1 * d4)
-    l1, l2, l3, l4 = lam
-    s = [l1 * e1 + (m11 * z1 + m12 * z2), l2 * e2 + (m12 * z1 + m22 * z2),      # eq. (15)
-         l3 * e3 + (m33 * z3 + m34 * z4), l4 * e4 + (m34 * z3 + m44 * z4)]
-    s1, s2, s3, s4 = s
-    ratio = ((e1 * z1 + e2 * z2) + (e3 * z3 + e4 * z4)) / (
-        ((s1 * s1 + s2 * s2) + (s3 * s3 + s4 * s4)) + sigma)         # z1'z2 / (s's + sigma)
-    w1, w2, w3, w4 = _switching_values(s, switching, boundary_layer)
-    k1, k2, k3, k4 = K_hat
-    u = [s1 * ratio + c2 * w1 + l1 * d1 + k1 - (m11 * g1 + m12 * g2),
-         s2 * ratio + c2 * w2 + l2 * d2 + k2 - (m12 * g1 + m22 * g2),
-         s3 * ratio + c2 * w3 + l3 * d3 + k3 - (m33 * g3 + m34 * g4),
-         s4 * ratio + c2 * w4 + l4 * d4 + k4 - (m34 * g3 + m44 * g4)]
-    if Mdot is not None:
-        n11, n12, n22, n33, n34, n44 = Mdot
-        u = [u[0] + (n11 * z1 + n12 * z2), u[1] + (n12 * z1 + n22 * z2),
-             u[2] + (n33 * z3 + n34 * z4), u[3] + (n34 * z3 + n44 * z4)]
-    if not math.isfinite(u[0] + u[1] + u[2] + u[3]):
-        # Only reachable with absurd inputs (|qd| ~ 1e154 overflows qd^2): never publish NaN.
-        raise InputError(f"the control law overflows for these inputs (tau={[-v for v in u]})")
-    return [-u[0], -u[1], -u[2], -u[3]], s                             # eq. (21)
-
-
-def _floats(x) -> list:
-    """Four floats from a (4,) array or sequence (numpy's float conversion rules)."""
-    a = np.asarray(x, dtype=float)
-    if a.shape != (4,):
-        raise ValueError(f"expected a 4-vector, got shape {a.shape}")
-    return a.tolist()
-
-
-def matrix_blocks(A) -> Blocks:
-    """The ``Blocks`` of a block-diagonal symmetric (4, 4) matrix; ValueError for any other."""
-    A = np.asarray(A, dtype=float)
-    if A.shape != (4, 4) or A[:2, 2:].any() or A[2:, :2].any() or (A != A.T).any():
-        raise ValueError("expected a block-diagonal symmetric (4, 4) matrix (2x2 block per arm)")
-    return (A[0, 0], A[0, 1], A[1, 1], A[2, 2], A[2, 3], A[3, 3])
+from .sliding_mode import (INPUT_NAMES, Blocks, ControllerOutput, NominalModel,  # noqa: F401
+                           checked_inputs, matrix_blocks, sliding_mode_law, switching_function,
+                           validate_inputs)
+from .vectors import four_floats
 
 
 def bsmc_torque(q, qd, q_ref, qd_ref, qdd_ref, K_hat, c1: float, c2: float, lam, sigma: float,
                 M, Mdot, switching: str = "sign", boundary_layer: float = 0.01,
                 mdot_term: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    """The BSMC law, eqs (11)-(21) with the M-dot z2 term: returns (tau [N m], s [N m s]),
-    each shape (4,).
+    """The sliding-mode law, eqs (11)-(21) with the M-dot z2 term, on arrays: returns
+    (tau [N m], s [N m s]), each shape (4,) (``sliding_mode.sliding_mode_law``).
 
     Parameters
     ----------
@@ -164,59 +48,12 @@ def bsmc_torque(q, qd, q_ref, qd_ref, qdd_ref, K_hat, c1: float, c2: float, lam,
     switching, boundary_layer : sw = sign, tanh(s/eps) or sat(s/eps); eps [N m s].
     mdot_term : include M_dot z2 (False: the paper-literal eq. 21).
     """
-    tau, s = _law(_floats(q), _floats(qd), _floats(q_ref), _floats(qd_ref), _floats(qdd_ref),
-                  _floats(K_hat), float(c1), float(c2), _floats(lam), float(sigma),
-                  matrix_blocks(M), matrix_blocks(Mdot) if mdot_term else None, switching,
-                  boundary_layer)
+    tau, s = sliding_mode_law(
+        four_floats(q), four_floats(qd), four_floats(q_ref), four_floats(qd_ref),
+        four_floats(qdd_ref), four_floats(K_hat), float(c1), float(c2), four_floats(lam),
+        float(sigma), matrix_blocks(M), matrix_blocks(Mdot) if mdot_term else None, switching,
+        boundary_layer)
     return np.array(tau), np.array(s)
-
-
-class NominalModel:
-    """The controllers' nominal robot model on Python floats, for the hot path of ``step``.
-
-    Thin: the terms are ``dynamics.mass_blocks``, ``mass_derivative_blocks``,
-    ``coriolis_values``, ``friction_values``, ``external_torques`` and ``grasp_force_values``
-    and ``kinematics.load_acceleration_xy`` / ``arm_jacobian_entries`` (the block forms behind
-    the matrix functions), with the constants of ``robot`` computed once here.
-
-    Parameters
-    ----------
-    robot : RobotParams, the nominal model.
-    """
-
-    def __init__(self, robot) -> None:
-        self.robot = robot
-        self._c = dynamics.constants(robot)
-        self._l = tuple(float(v) for v in robot.l)
-        self._grasp = (float(robot.load_mass), float(robot.mu), float(robot.g))
-        self._grasp_from = event_threshold(robot.t_grasp)     # F_hat acts for t >= this
-
-    def mass_blocks(self, q: Sequence[float]) -> Blocks:
-        """M(q) [kg m^2] as ``Blocks``; q: four floats [rad]."""
-        return dynamics.mass_blocks(q, self._c)
-
-    def mass_derivative_blocks(self, q: Sequence[float], qd: Sequence[float]) -> Blocks:
-        """dM/dt [kg m^2/s] along (q [rad], qd [rad/s]) as ``Blocks``."""
-        return dynamics.mass_derivative_blocks(q, qd, self._c)
-
-    def k_hat(self, t: float, q, qd, q_ref, qd_ref, qdd_ref) -> list:
-        """K_hat = P(q) F_hat - C(q, qd) - beta qd [N m], four floats (``nominal_model_term``).
-
-        Arguments are floats: t [s] and four floats each for q, qd, q_ref, qd_ref, qdd_ref.
-        """
-        C = dynamics.coriolis_values(q, qd, self._c)
-        B = dynamics.friction_values(qd, self._c)
-        K = [-C[0] - B[0], -C[1] - B[1], -C[2] - B[2], -C[3] - B[3]]
-        if t < self._grasp_from:
-            return K
-        l1, l2, l3, l4 = self._l
-        # a_m of the reference motion: the mean of the hands' J qdd + dJ/dt qd
-        ax, ay = kinematics.load_acceleration_xy(q_ref, qd_ref, qdd_ref, self.robot)
-        F = dynamics.grasp_force_values(ax, ay, *self._grasp)
-        # P F through the hand Jacobians at the measured q
-        P_F = dynamics.external_torques(kinematics.arm_jacobian_entries(q[0], q[1], l1, l2),
-                                        kinematics.arm_jacobian_entries(q[2], q[3], l3, l4), F)
-        return [K[0] + P_F[0], K[1] + P_F[1], K[2] + P_F[2], K[3] + P_F[3]]
 
 
 def nominal_model_term(t: float, q, qd, q_ref, qd_ref, qdd_ref, robot) -> np.ndarray:
@@ -225,52 +62,9 @@ def nominal_model_term(t: float, q, qd, q_ref, qd_ref, qdd_ref, robot) -> np.nda
     F_hat = grasp_forces(a_m_ref, robot.load_mass) with a_m_ref the load acceleration of the
     reference motion, from the grasp time t_g on (``timing.event_reached``); F_hat = 0 before.
     """
-    return np.array(NominalModel(robot).k_hat(float(t), _floats(q), _floats(qd), _floats(q_ref),
-                                              _floats(qd_ref), _floats(qdd_ref)))
-
-
-def _checked_inputs(t: float, h: float, q, qd, q_ref, qd_ref, qdd_ref) -> tuple:
-    """The checks of ``validate_inputs``; returns the five inputs as lists of four floats."""
-    if not (math.isfinite(t) and math.isfinite(h) and h > 0.0):
-        if not math.isfinite(t):
-            raise InputError(f"t={float(t)!r} is not finite")
-        check_step_size(h, "step size h")           # raises TimingError (an InputError)
-    vectors = (q, qd, q_ref, qd_ref, qdd_ref)
-    # The common case, (4,) float64 arrays, without numpy calls; anything else is converted
-    # by numpy's rules (lists, int arrays, ...) with the shape checks and messages below.
-    rows = []
-    for v in vectors:
-        if type(v) is not np.ndarray or v.dtype is not _FLOAT64 or v.shape != (4,):
-            break
-        rows.append(v.tolist())
-    if len(rows) != 5:
-        try:
-            x = np.array(vectors, dtype=float)
-        except (ValueError, TypeError):
-            x = None
-        if x is None or x.shape != (5, 4):
-            for name, v in zip(INPUT_NAMES, vectors):
-                if np.shape(v) != (4,):
-                    raise InputError(f"{name} must have shape (4,), got {np.shape(v)}")
-            raise InputError("controller inputs must be 4-vectors of numbers")
-        rows = x.tolist()
-    # One sum is finite if every entry is (it can also overflow for huge finite entries: then
-    # the entries are checked one by one and pass).
-    if not math.isfinite(sum(rows[0] + rows[1] + rows[2] + rows[3] + rows[4])):
-        for name, row in zip(INPUT_NAMES, rows):
-            for col, value in enumerate(row):
-                if not math.isfinite(value):
-                    raise InputError(f"{name}[{col + 1}]={value!r} is not finite")
-    return tuple(rows)
-
-
-def validate_inputs(t: float, h: float, q, qd, q_ref, qd_ref, qdd_ref) -> np.ndarray:
-    """Check the step inputs; return them stacked as a (5, 4) float array (rows INPUT_NAMES).
-
-    Raises InputError for a non-finite t, h <= 0 or non-finite h, a wrong shape, or a
-    non-finite entry (message like "q_ref[3]=nan is not finite", joints numbered from 1).
-    """
-    return np.array(_checked_inputs(t, h, q, qd, q_ref, qd_ref, qdd_ref))
+    return np.array(NominalModel(robot).k_hat(float(t), four_floats(q), four_floats(qd),
+                                              four_floats(q_ref), four_floats(qd_ref),
+                                              four_floats(qdd_ref)))
 
 
 class BsmcController:
@@ -305,12 +99,12 @@ class BsmcController:
 
         ``h`` is checked (> 0) but unused: the law is static.
         """
-        q, qd, q_ref, qd_ref, qdd_ref = _checked_inputs(t, h, q, qd, q_ref, qd_ref, qdd_ref)
+        q, qd, q_ref, qd_ref, qdd_ref = checked_inputs(t, h, q, qd, q_ref, qd_ref, qdd_ref)
         p = self.params
         model = self._model
-        tau, s = _law(q, qd, q_ref, qd_ref, qdd_ref,
-                      model.k_hat(float(t), q, qd, q_ref, qd_ref, qdd_ref), self._c1, self._c2,
-                      self._lam, p.sigma, model.mass_blocks(q),
-                      model.mass_derivative_blocks(q, qd) if p.mdot_term else None,
-                      p.switching, p.boundary_layer)
+        tau, s = sliding_mode_law(q, qd, q_ref, qd_ref, qdd_ref,
+                                  model.k_hat(float(t), q, qd, q_ref, qd_ref, qdd_ref), self._c1,
+                                  self._c2, self._lam, p.sigma, model.mass_blocks(q),
+                                  model.mass_derivative_blocks(q, qd) if p.mdot_term else None,
+                                  p.switching, p.boundary_layer)
         return ControllerOutput(np.array(tau), np.array(s), self._c1, self._c2)

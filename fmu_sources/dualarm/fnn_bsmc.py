@@ -1,6 +1,7 @@
 """FNN-BSMC: the BSMC law with an adaptive RBF estimate of K and fuzzy gains (the paper's eq. 26).
 
-Law, eq. (26) in the corrected form of ``bsmc`` (M-dot z2 included unless ``mdot_term`` is off)::
+Law, eq. (26): the sliding-mode law of ``sliding_mode`` (M-dot z2 included unless ``mdot_term``
+is off)::
 
     tau = -( s (z1' z2) / (s's + sigma) + c2 sw(s) + lam z1_dot + f_hat(Z) + M_dot z2
              - M alpha_dot )
@@ -29,8 +30,9 @@ Sampling of ``step(t, h, ...)``, with the inputs of the communication point t_k:
 
 The outputs are ControllerOutput(tau_k, s_k, c1, c2) with the gains used in tau_k.
 
-Implementation: the law, M and M-dot are those of ``bsmc`` on Python floats (``NominalModel``,
-the 2x2-block form of the nominal model); the network (25 x 12) and the weight update stay numpy.
+Implementation: the law, M and M-dot are those of ``sliding_mode`` on Python floats
+(``sliding_mode_law``, and ``NominalModel``, the 2x2-block form of the nominal model); the
+network (25 x 12) and the weight update stay numpy.
 """
 
 from __future__ import annotations
@@ -39,10 +41,10 @@ import math
 
 import numpy as np
 
-from .bsmc import ControllerOutput, NominalModel, _checked_inputs, _law
 from .errors import InputError
 from .fuzzy import FuzzyGainModifier
 from .rbf import input_normalisation, rbf_activations, rbf_centres, weight_derivative
+from .sliding_mode import ControllerOutput, NominalModel, checked_inputs, sliding_mode_law
 
 
 class FnnBsmcController:
@@ -99,7 +101,7 @@ class FnnBsmcController:
 
     def step(self, t: float, h: float, q, qd, q_ref, qd_ref, qdd_ref) -> ControllerOutput:
         """Torque at t_k from W_hat_k and the filtered gains, then W_hat_k -> W_hat_(k+1)."""
-        q, qd, q_ref, qd_ref, qdd_ref = _checked_inputs(t, h, q, qd, q_ref, qd_ref, qdd_ref)
+        q, qd, q_ref, qd_ref, qdd_ref = checked_inputs(t, h, q, qd, q_ref, qd_ref, qdd_ref)
         p = self.params
         self._update_gains(h, q[0] - q_ref[0], qd[0] - qd_ref[0])
         self._first = False
@@ -108,10 +110,10 @@ class FnnBsmcController:
         W = self.W
         K_hat = H.dot(W).tolist()                                    # W_hat' H, eq. (22)
         model = self._model
-        tau, s = _law(q, qd, q_ref, qd_ref, qdd_ref, K_hat, c1, c2, self._lam, p.sigma,
-                      model.mass_blocks(q),
-                      model.mass_derivative_blocks(q, qd) if p.mdot_term else None,
-                      p.switching, p.boundary_layer)
+        tau, s = sliding_mode_law(q, qd, q_ref, qd_ref, qdd_ref, K_hat, c1, c2, self._lam,
+                                  p.sigma, model.mass_blocks(q),
+                                  model.mass_derivative_blocks(q, qd) if p.mdot_term else None,
+                                  p.switching, p.boundary_layer)
         s = np.array(s)
         # Euler: W + h dW/dt, with the increment h dW/dt = h Gamma (H s' - delta W) formed as
         # weight_derivative with the gain h gamma (Gamma is scalar) and W added in place to
