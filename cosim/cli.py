@@ -55,7 +55,9 @@ def _case(text: str) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="python -m cosim",
-                     description="Co-simulate the dual-arm FMUs with the fmpy master.")
+                     description="Co-simulate the dual-arm FMUs with the fmpy master. "
+                                 "'python -m cosim host-env' prints what a non-Python FMI "
+                                 "tool needs to load the FMUs.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name, text in (("run", "run one controller"),
                        ("compare", "run both controllers and compare")):
@@ -127,6 +129,9 @@ def _execute(args) -> int:
 
 def main(argv: list | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["host-env"]:    # its own options and exit statuses (cosim.host_env)
+        from .host_env import main as host_env_main
+        return host_env_main(argv[1:])
     debug = "--debug" in argv
     logging.basicConfig(level=logging.DEBUG if debug else logging.CRITICAL + 1,
                         format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
