@@ -13,27 +13,27 @@ t_(k+1) = t_k + h, and ``--stopTime T`` stops when t + h > T (7999 steps for 8 s
 6 decimals.
 
 Oracles and tolerances:
-- The fmpy master running the same ``System`` with Jacobi. Before the grasp at t_grasp = 2 s
-  the clocks' last-bit differences in t do not reach the sampled outputs (measured: step-count,
-  libcosim and accumulated clocks agree with Ecos to the CSV's rounding), so rows with
-  t < t_grasp must agree within ``CSV_TOL`` = 5e-7 (half a unit of the 6th decimal: Ecos'
-  printing is the only difference). From the grasp on, the accumulated t_2000 = 1.9999999999998
-  < 2 s switches one step later than k h = 2 s, and the sliding-mode loop turns that into
-  ~1e-3 rad (FMI_NOTES); so the whole run is compared only with a master clock that also
-  accumulates (``clock="accumulate"``, when cosim.master has it): then every recorded column must
-  agree within ``CSV_TOL`` over the whole run, grasp included (measured 5.0e-7).
-- Each binding, left out of the master's system one at a time, moves q by more than ``FAR`` =
-  1e-4 rad before the grasp (measured: 2.1e-3 for plant.m[1], 1.1e-3 for controller.switching,
-  1.2e-2 for disturbance.scenario), 200 times ``CSV_TOL``: Ecos' run is near the run with all
+- The fmpy master running the same ``System`` with Jacobi on Ecos' clock
+  (``clock="accumulate"``): the same FMI calls with the same arguments, so every column Ecos
+  recorded must equal the master's to the CSV's rounding, ``CSV_TOL`` = 5e-7 (half a unit of
+  the 6th decimal: Ecos' printing is the only difference), over the whole run, grasp at 2 s
+  included (measured: 5.0e-7 on every column, 8 s runs of the four archives too). On the
+  master's step-count clock the FNN-BSMC runs drift apart by up to 9e-4 rad after 5 s (the
+  last bits of t, amplified by the sliding-mode loop; docs/other_tools.md), so that clock is no
+  oracle here.
+- Each binding, left out of the master's system one at a time, moves q by at least ``FAR`` =
+  1e-4 rad (measured over the 2.3 s: 2.1e-3 for plant.m[1], 1.7e-3 for controller.switching,
+  1.1e-2 for disturbance.scenario), 200 times ``CSV_TOL``: Ecos' run is near the run with all
   bindings and far from every run without one, so every binding was applied.
 - Ecos' CSV reads each bound parameter back from its FMU after initialisation.
 - case1.ssp, run the documented way, is Case 1: the disturbance torques are exactly zero and the
   load mass is constant on every row (Case 2, the disturbance FMU's start value, has
-  |tau_dist[2]| = 1.5 N m at t = 0), and q follows the master's Case 1 run, far from Case 2.
+  |tau_dist[2]| = 1.5 N m at t = 0), and every column follows the master's Case 1 run, while
+  q is at least ``FAR`` from its Case 2 run (measured 1.2e-2 rad in the 1 s).
 
 Where ecospy or libtbb12 (or a shared libpython) is missing the tests skip and say why; with
 ``CI=true`` in the environment the missing dependency fails them (CI must run them).
-Run time: ~5 s of Ecos for 2.3 s + 1 s simulated, plus the master's runs.
+Run time: ~4 s of Ecos for 2.3 s + 1 s simulated, plus 3 s of the master's runs.
 """
 
 from __future__ import annotations
@@ -55,15 +55,14 @@ import pytest
 
 from cosim.master import simulate
 from cosim.ssp import PARAMETER_SET, write_ssp
-from cosim.system import ConfigurationError
 from cosim.dualarm_system import default_system
 
 H = 1e-3
-T_GRASP = 2.0       # [s] the plant's and the trajectory's default t_grasp
-BOUND_STOP = 2.3    # [s] past the grasp: approach, grasp switch, carry
+CLOCK = "accumulate"   # Ecos' clock: t_(k+1) = t_k + h, doStep(t_k, h)
+BOUND_STOP = 2.3    # [s] past the grasp at 2 s: approach, grasp switch, carry
 CASE1_STOP = 1.0    # [s] Case 2's disturbance is 1.5 N m on joint 2 from t = 0
 CSV_TOL = 5e-7 * (1 + 1e-9)   # half a unit of Ecos' 6th decimal (+ the parse's round-off)
-FAR = 1e-4          # [rad] a binding left out moves q by >= 1.1e-3 before the grasp
+FAR = 1e-4          # [rad] a binding left out moves q by >= 1.7e-3 (measured)
 #: Non-default on three components; each changes q before the grasp by itself.
 BINDINGS = {"plant.m[1]": 1.2, "controller.switching": 1, "disturbance.scenario": 1}
 CONTROLLER = "fnn-bsmc"
@@ -177,11 +176,21 @@ def _q(columns) -> np.ndarray:
     return np.column_stack([columns[f"plant.q[{i}]"] for i in range(1, 5)])
 
 
-def _max_dq_before_grasp(result, theirs) -> float:
-    """max |q_master - q_ecos| over the rows both have with t < t_grasp."""
+def _max_dq(result, theirs) -> float:
+    """max |q_master - q_ecos| over the rows both have."""
     n = min(len(result), len(theirs["time"]))
-    pre = result.time[:n] < T_GRASP
-    return float(np.abs(result.vector("plant.q[{}]")[:n][pre] - _q(theirs)[:n][pre]).max())
+    return float(np.abs(result.vector("plant.q[{}]")[:n] - _q(theirs)[:n]).max())
+
+
+def assert_equal_to_csv_rounding(result, theirs) -> None:
+    """Every column Ecos logged (CSV_CONFIG) equals the master's, row by row, to CSV_TOL (the
+    master may have run one step more: Ecos stops when t + h > stopTime)."""
+    n = len(theirs["time"])
+    assert len(result) in (n, n + 1)
+    compared = [c for c in result.columns[1:] if c in theirs]
+    assert len(compared) == 4 * 4 + 1   # q, qd, tau, tau_dist, load_mass (CSV_CONFIG)
+    for c in ["time"] + compared:
+        np.testing.assert_allclose(result[c][:n], theirs[c], atol=CSV_TOL, rtol=0, err_msg=c)
 
 
 # --- an archive with bindings on three components --------------------------------------------
@@ -191,19 +200,17 @@ def bound(ecos, fmu_dir, tmp_path_factory) -> dict:
     work = tmp_path_factory.mktemp("ecos_bound")
     system = default_system(2, CONTROLLER, fmu_dir, BINDINGS)   # scenario=1 bound over case 2
     ssp = write_ssp(system, work / "bound.ssp", H, BOUND_STOP)
-    theirs = run_ecos(ecos, ssp, BOUND_STOP, work)
-    return {"system": system, "ecos": theirs, "n": len(theirs["time"]),
-            "ours": simulate(system, BOUND_STOP, H, "jacobi")}
+    return {"system": system, "ecos": run_ecos(ecos, ssp, BOUND_STOP, work)}
 
 
 def test_ecos_steps_as_documented(bound):
     """The initial row, then one row per step, t accumulated until t + h > stopTime: 2300
     steps for 2.3 s, but 999 for 1 s and 7999 for 8 s (the sum falls a hair short)."""
     expected = ecos_times(BOUND_STOP)
-    assert bound["n"] == len(expected) == 2301
+    assert len(bound["ecos"]["time"]) == len(expected) == 2301
     assert [len(ecos_times(T)) - 1 for T in (1.0, 3.0, 8.0)] == [999, 3000, 7999]
     np.testing.assert_allclose(bound["ecos"]["time"], expected, atol=CSV_TOL, rtol=0)
-    np.testing.assert_array_equal(bound["ecos"]["iterations"], np.arange(bound["n"]))
+    np.testing.assert_array_equal(bound["ecos"]["iterations"], np.arange(len(expected)))
 
 
 def test_ecos_reads_back_every_bound_value(bound):
@@ -212,38 +219,20 @@ def test_ecos_reads_back_every_bound_value(bound):
                                    err_msg=f"{key} in Ecos' CSV")
 
 
-def test_ecos_follows_the_run_with_every_binding(bound):
-    """Before the grasp, q equals the master's Jacobi run of the same system to the CSV's
-    rounding (the master's step-count clock is exact enough there)."""
-    assert _max_dq_before_grasp(bound["ours"], bound["ecos"]) <= CSV_TOL
+def test_ecos_equals_the_master_run_with_every_binding(bound):
+    """Every logged column, the whole run (grasp and carry included), on Ecos' clock."""
+    ours = simulate(bound["system"], BOUND_STOP, H, "jacobi", clock=CLOCK)
+    assert_equal_to_csv_rounding(ours, bound["ecos"])
 
 
 @pytest.mark.parametrize("left_out", sorted(BINDINGS))
 def test_ecos_is_far_from_the_run_without_each_binding(bound, fmu_dir, left_out):
     others = {k: v for k, v in BINDINGS.items() if k != left_out}
     system = default_system(2, CONTROLLER, fmu_dir, others)
-    assert system.instance(left_out.split(".")[0]).parameters.get(
-        left_out.split(".", 1)[1]) != BINDINGS[left_out]
-    without = simulate(system, T_GRASP, H, "jacobi")
-    assert _max_dq_before_grasp(without, bound["ecos"]) >= FAR
-
-
-def test_ecos_equals_the_accumulating_clock_over_the_whole_run(bound):
-    """Grasp and carry included: every column Ecos recorded, against the master run on Ecos'
-    clock (t_(k+1) = t_k + h)."""
-    try:
-        ours = simulate(bound["system"], BOUND_STOP, H, "jacobi", clock="accumulate")
-    except ConfigurationError as exc:
-        if "clock" not in str(exc):
-            raise
-        pytest.skip("the master has no clock='accumulate' (Ecos' clock); the rows before the "
-                    "grasp are compared on the step-count clock above")
-    n = bound["n"]
-    compared = [c for c in ours.columns[1:] if c in bound["ecos"]]
-    assert len(compared) == 4 * 4 + 1   # q, qd, tau, tau_dist, load_mass (CSV_CONFIG)
-    for c in ["time"] + compared:
-        np.testing.assert_allclose(ours[c][:n], bound["ecos"][c], atol=CSV_TOL, rtol=0,
-                                   err_msg=c)
+    instance, name = left_out.split(".", 1)
+    assert system.instance(instance).parameters.get(name) != BINDINGS[left_out]
+    without = simulate(system, BOUND_STOP, H, "jacobi", clock=CLOCK)
+    assert _max_dq(without, bound["ecos"]) >= FAR
 
 
 # --- the built case1.ssp, run the documented way ---------------------------------------------
@@ -259,12 +248,10 @@ def test_case1_ssp_runs_case_1(ecos, fmu_dir, tmp_path):
     for i in range(1, 5):
         assert np.all(theirs[f"disturbance.tau_dist[{i}]"] == 0.0), f"tau_dist[{i}]"
     assert np.all(theirs["disturbance.load_mass"] == theirs["disturbance.load_mass"][0])
-    case = {c: simulate(default_system(c, CONTROLLER, fmu_dir), CASE1_STOP, H, "jacobi")
-            for c in (1, 2)}
-    np.testing.assert_allclose(theirs["disturbance.load_mass"],
-                               case[1]["disturbance.load_mass"][:n], atol=CSV_TOL, rtol=0)
-    assert _max_dq_before_grasp(case[1], theirs) <= CSV_TOL
-    assert _max_dq_before_grasp(case[2], theirs) >= FAR
+    case = {c: simulate(default_system(c, CONTROLLER, fmu_dir), CASE1_STOP, H, "jacobi",
+                        clock=CLOCK) for c in (1, 2)}
+    assert_equal_to_csv_rounding(case[1], theirs)
+    assert _max_dq(case[2], theirs) >= FAR
 
 
 def test_docs_give_the_ecos_parameter_set():
