@@ -23,7 +23,9 @@ cosim.options) says ``pip install .[libcosim]``.
 from __future__ import annotations
 
 import logging
+import os
 import re
+import sys
 import tempfile
 import time as _time
 from pathlib import Path
@@ -103,9 +105,13 @@ def simulate(system: System, stop_time: float, step_size: float, ssp_path: str |
             execution = execution_mod.CosimExecution.from_ssp_file(str(ssp))
         except AssertionError:
             message = last_error() or "cannot load the SSP file"
-            raise CosimError(_instance_in(message, [i.name for i in system.instances]),
-                             "from_ssp_file", 0.0, last_line(message),
-                             phase="initialization") from None
+            error = CosimError(_instance_in(message, [i.name for i in system.instances]),
+                               "from_ssp_file", 0.0, last_line(message),
+                               phase="initialization")
+            error.result = Result(columns, np.empty((0, len(columns))), status=str(error),
+                                  wall_time_s=_time.perf_counter() - wall0)
+            _forget_vanished_modules()
+            raise error from None
         observer = observer_mod.CosimObserver.create_time_series()
         execution.add_observer(observer)
         refs = []
@@ -132,12 +138,28 @@ def simulate(system: System, stop_time: float, step_size: float, ssp_path: str |
         n_done = execution.status().current_time // h_ns
         data = _read_series(observer, refs, n_done, h_ns)
         del observer, execution   # free the instances before the temporary folder goes
+    _forget_vanished_modules()
     result = Result(columns, data, status="ok" if error is None else str(error),
                     wall_time_s=wall)
     if error is not None:
         error.result = result
         raise error
     return result
+
+
+def _forget_vanished_modules() -> None:
+    """Drop the modules whose source file is gone from ``sys.modules``.
+
+    libcosim extracts each FMU into a temporary folder of its own and deletes it with the
+    execution. pythonfmu imported the FMU's Python code from there into this interpreter; a
+    package whose folder is gone cannot import its remaining submodules, so a later run (or
+    another FMU bundling the same code) would fail with ModuleNotFoundError. Forgetting them
+    lets the next run import its own extracted copy.
+    """
+    for name, module in list(sys.modules.items()):
+        path = getattr(module, "__file__", None)
+        if path and not os.path.exists(path):
+            del sys.modules[name]
 
 
 def _read_series(observer, refs: list, n_done: int, h_ns: int) -> np.ndarray:

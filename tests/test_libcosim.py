@@ -215,3 +215,32 @@ def test_docs_libcosimpy_example_runs(fmu_dir, tmp_path, capsys):
     reference = cosim.run(case=2, stop_time=2.0, fmu_dir=fmu_dir, algorithm="jacobi",
                           clock="libcosim")
     assert namespace["q"] == reference.vector("plant.q[{}]")[-1].tolist()
+
+
+# --- a fresh process, as a user runs it ------------------------------------------------------
+
+
+@pytest.mark.parametrize("command", [
+    ["-m", "cosim", "run", "--engine", "libcosim", "--case", "2", "--stop-time", "0.2"],
+    ["-m", "cosim", "compare", "--engine", "libcosim", "--case", "2", "--stop-time", "0.2"],
+    ["-c", "import sys, cosim; r = cosim.run(engine='libcosim', stop_time=0.2, "
+           "fmu_dir=sys.argv[sys.argv.index('--fmu-dir') + 1]); "
+           "print('status', r.status, r.metrics['max_abs_error'])"]],
+    ids=["run", "compare", "api"])
+def test_libcosim_engine_in_a_fresh_process(fmu_dir, tmp_path, command):
+    """The README's libcosim commands in a new interpreter (a test process that has already
+    imported dualarm once hid a ModuleNotFoundError here: the FMUs' code was imported from
+    libcosim's temporary folder under the name that cosim then imported, after the folder was
+    gone). The FMUs now bundle their code under content-tagged names."""
+    import subprocess
+    import sys as _sys
+
+    args = [*command, "--fmu-dir", str(fmu_dir)]
+    if command[0] == "-m":
+        args += ["--out", str(tmp_path / "out"), "--quiet"]
+    p = subprocess.run([_sys.executable, *args], cwd=tmp_path, capture_output=True, text=True,
+                       timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert "Traceback" not in p.stderr
+    if command[0] == "-c":
+        assert p.stdout.startswith("status ok"), p.stdout
