@@ -54,19 +54,26 @@ def test_case2_matches_the_formulas(t):
 
 @pytest.mark.parametrize("joint, t_step", [(0, 3.0), (2, 5.0)])
 def test_torque_steps_switch_on_at_their_time(joint, t_step):
-    """1(t >= T): off at the float just before T, on at T; the sinusoid moves by 3 ulp(T) rad
-    times its amplitude meanwhile (below 1e-14 N m)."""
+    """1(t >= T) by the time-event rule (dualarm.timing): off at T - 2e-9 T (outside the
+    tolerance of 1e-9 T), on at T and already at the float just below T (an accumulated host
+    clock lands there). Between the two probes the sinusoid moves by at most
+    amplitude * omega * 2e-9 T, which is the tolerance of the comparison."""
     source = DisturbanceSource(CASE2)
-    before = source.evaluate(math.nextafter(t_step, 0.0))[0]
+    dt = 2e-9 * t_step
+    before = source.evaluate(t_step - dt)[0]
     at = source.evaluate(t_step)[0]
-    assert at[joint] - before[joint] == pytest.approx(1.0, abs=1e-14)
+    just_below = source.evaluate(math.nextafter(t_step, 0.0))[0]
+    drift = max(a * w for a, w in zip(CASE2.amplitude, CASE2.omega)) * dt * 1.01
+    assert at[joint] - before[joint] == pytest.approx(1.0, abs=drift)
+    assert just_below[joint] - before[joint] == pytest.approx(1.0, abs=drift)
     others = [j for j in range(4) if j != joint]
-    np.testing.assert_allclose(at[others], before[others], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(at[others], before[others], rtol=0, atol=drift)
 
 
 def test_load_mass_steps_at_its_time():
     source = DisturbanceSource(CASE2)
-    assert source.evaluate(math.nextafter(4.0, 0.0))[1] == 0.5
+    assert source.evaluate(4.0 - 8e-9)[1] == 0.5                 # outside 1e-9 * 4 s
+    assert source.evaluate(math.nextafter(4.0, 0.0))[1] == 1.0    # within: at the event
     assert source.evaluate(4.0)[1] == 1.0
     assert source.evaluate(100.0)[1] == 1.0
 

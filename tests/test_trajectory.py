@@ -206,8 +206,12 @@ def test_quintic_starts_and_stops_at_rest(t):
 
 def test_constant_scaling_jumps_by_r_phi_at_t_grasp():
     ref = Reference(P)
-    _, before, _ = ref.hand_reference(math.nextafter(P.t_grasp, 0.0))
+    # Before: outside the time-event tolerance (1e-9 t_g, dualarm.timing); the float just
+    # below t_g counts as at the grasp, as an accumulating host clock needs.
+    _, before, _ = ref.hand_reference(P.t_grasp * (1 - 2e-9))
     _, after, _ = ref.hand_reference(P.t_grasp)
+    _, just_below, _ = ref.hand_reference(math.nextafter(P.t_grasp, 0.0))
+    np.testing.assert_array_equal(just_below, after)
     np.testing.assert_allclose(before, 0.0, rtol=0, atol=1e-15)   # 2 a t_g e^{-40} ~ 1e-16
     # theta = -pi: the load moves straight down at r_m phi.
     np.testing.assert_allclose(after, [[0.0, -P.r_m * P.phi]] * 2, rtol=0, atol=1e-15)

@@ -23,6 +23,7 @@ from typing import Callable
 
 import numpy as np
 
+from . import interface
 from .bsmc import BsmcController
 from .disturbance import DisturbanceSource
 from .errors import DivergenceError, InputError, ParameterError
@@ -34,7 +35,8 @@ from .plant import RobotPlant
 from .timing import step_count
 from .trajectory import Reference
 
-CONTROLLERS = ("fnn-bsmc", "bsmc")
+#: The controller choices, as the FMUs' interface names them.
+CONTROLLERS = tuple(interface.CONTROLLERS)
 
 
 @dataclass
@@ -99,8 +101,7 @@ def simulate(controller: str = "fnn-bsmc", case: int = 2, stop_time: float = 8.0
     rows computed so far are kept and ``status`` names the component, the time and the reason.
     """
     n_steps = step_count(stop_time, step_size)
-    if case not in (1, 2):
-        raise ParameterError(f"case={case!r} is invalid: expected 1 or 2")
+    case = interface.check_case(case)
     robot = robot if robot is not None else RobotParams()
     disturbance = dataclasses.replace(disturbance if disturbance is not None
                                       else DisturbanceParams(), scenario=case)
