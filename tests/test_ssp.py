@@ -7,6 +7,8 @@ loading the file. No new dependency.
 
 from __future__ import annotations
 
+import os
+import sys
 import zipfile
 from pathlib import Path
 
@@ -183,7 +185,21 @@ def test_libcosim_takes_the_step_from_the_annotation(fmu_dir, tmp_path, step, st
     log_output_level(CosimLogLevel.WARNING)
     path = write_ssp(default_system(2, "bsmc", fmu_dir), tmp_path / "s.ssp", step)
     execution = execution_mod.CosimExecution.from_ssp_file(str(path))
-    assert sorted(s.name.decode() for s in execution.slave_infos()) == \
-        ["controller", "disturbance", "plant", "trajectory"]
-    assert execution.step(3)
-    assert execution.status().current_time == 3 * step_ns
+    try:
+        assert sorted(s.name.decode() for s in execution.slave_infos()) == \
+            ["controller", "disturbance", "plant", "trajectory"]
+        assert execution.step(3)
+        assert execution.status().current_time == 3 * step_ns
+    finally:
+        del execution
+        _forget_vanished_modules()
+
+
+def _forget_vanished_modules() -> None:
+    """libcosim deletes its extracted FMUs with the execution, but pythonfmu imported their
+    bundled packages into this interpreter: drop the modules whose file is gone, or a later
+    FMU bundling the same code (the FNN-BSMC controller) fails with ModuleNotFoundError."""
+    for name, module in list(sys.modules.items()):
+        path = getattr(module, "__file__", None)
+        if path and not os.path.exists(path):
+            del sys.modules[name]
