@@ -182,22 +182,27 @@ _CONTROLLER_OUTPUTS = (
     Port("c1", None, "gain c1 in force (c1_nominal until the first doStep)", "1/s"),
     Port("c2", None, "gain c2 in force (c2_nominal until the first doStep)", "N m"))
 
-BSMC = FmuDefinition(
-    model_identifier="BsmcController", instance="controller", script="bsmc_controller_fmu.py",
-    description=("Backstepping sliding-mode controller (BSMC) of the dual-arm robot, "
-                 "nominal-model compensation; parameters c1_nominal, c2_nominal are the "
-                 "gains c1, c2 (outputs c1, c2 report the gains in force)"),
-    inputs=_CONTROLLER_INPUTS, outputs=_CONTROLLER_OUTPUTS,
-    parameters=BsmcParams, exclude=UNUSED_ROBOT_PARAMETERS)
 
-FNN_BSMC = FmuDefinition(
-    model_identifier="FnnBsmcController", instance="controller",
-    script="fnn_bsmc_controller_fmu.py",
-    description=("Fuzzy-neural-network backstepping sliding-mode controller (FNN-BSMC) of "
-                 "the dual-arm robot; parameters c1_nominal, c2_nominal are the gains when "
-                 "the fuzzy modifier is off (outputs c1, c2 report the gains in force)"),
-    inputs=_CONTROLLER_INPUTS, outputs=_CONTROLLER_OUTPUTS,
-    parameters=FnnBsmcParams, exclude=UNUSED_ROBOT_PARAMETERS)
+def _controller(model_identifier: str, script: str, description: str,
+                parameters: type) -> FmuDefinition:
+    """A controller FMU: the controller interface, its own parameter set."""
+    return FmuDefinition(model_identifier=model_identifier, instance="controller",
+                         script=script, description=description, inputs=_CONTROLLER_INPUTS,
+                         outputs=_CONTROLLER_OUTPUTS, parameters=parameters,
+                         exclude=UNUSED_ROBOT_PARAMETERS)
+
+
+BSMC = _controller(
+    "BsmcController", "bsmc_controller_fmu.py",
+    "Backstepping sliding-mode controller (BSMC) of the dual-arm robot, nominal-model "
+    "compensation; parameters c1_nominal, c2_nominal are the gains c1, c2 (outputs c1, c2 "
+    "report the gains in force)", BsmcParams)
+
+FNN_BSMC = _controller(
+    "FnnBsmcController", "fnn_bsmc_controller_fmu.py",
+    "Fuzzy-neural-network backstepping sliding-mode controller (FNN-BSMC) of the dual-arm "
+    "robot; parameters c1_nominal, c2_nominal are the gains when the fuzzy modifier is off "
+    "(outputs c1, c2 report the gains in force)", FnnBsmcParams)
 
 DISTURBANCE = FmuDefinition(
     model_identifier="DisturbanceSource", instance="disturbance",
