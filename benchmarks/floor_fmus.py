@@ -16,7 +16,7 @@ Two flavours:
 Built FMUs keep the real file names (``DualArmRobot.fmu``, ...) in their own folder, so that
 ``cosim.system.default_system(fmu_dir=...)`` wires them exactly like the real ones; their model
 identifiers and script stems differ (``Floor...``), as two FMUs with the same script stem cannot
-share one interpreter (FMI_NOTES: PythonFMU issue #228).
+share one interpreter (docs/fmi_notes.md §4: PythonFMU issue #228).
 """
 
 from __future__ import annotations

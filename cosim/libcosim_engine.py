@@ -7,7 +7,7 @@ step in the OSP annotation) and loaded unchanged with ``CosimExecution.from_ssp_
 then instantiates, initializes, connects and steps the FMUs itself. Its fixed-step algorithm is
 Jacobi on an integer-nanosecond clock: t_k = k h_ns / 1e9, doStep(t_k, t_(k+1) - t_k), every input
 taken from the outputs at t_k (the fmpy master reproduces it with algorithm="jacobi",
-clock="libcosim"; docs/design.md, FMI_NOTES).
+clock="libcosim"; docs/design.md, docs/fmi_notes.md §2).
 
 Recording uses libcosim's own time-series observer, one series per output, read back after the
 run into the fmpy master's table: column ``time`` (the observer's time points / 1e9) then

@@ -2,7 +2,7 @@
 
 Each of the four runs (two controllers x two cases, 8 s at h = 1 ms) is computed once per session.
 The bounds are the paper's qualitative claims turned into numbers with margin: they are not the
-measured values (those are in the closing notes and docs/results.md) but limits that a broken
+measured values (those are in README.md, "Measured") but limits that a broken
 controller, plant or reference would cross.
 """
 

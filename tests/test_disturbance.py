@@ -22,7 +22,7 @@ NOISE_STD = 0.3  # N m
 
 
 def case2_formula(t):
-    """MODEL.md section 6, typed from the text: T_d [N m] and the load mass [kg]."""
+    """docs/model.md §6, typed from the text: T_d [N m] and the load mass [kg]."""
     step = lambda t0: 1.0 if t >= t0 else 0.0  # noqa: E731  (the unit step 1(t >= t0))
     tau = [2 * math.sin(3 * t) + step(3.0),
            1.5 * math.cos(3 * t),

@@ -2,8 +2,9 @@
 bundled code, failures reported to the host's log, instance independence, reset and FMU state.
 
 The FMUs are built once per session (``fmu_paths`` in conftest.py). "Bit for bit" below means
-exact float equality: the sliding-mode loop amplifies any last-bit difference (FMI_NOTES.md), so
-a looser tolerance would hide a state that is not fully saved or an instance leaking into another.
+exact float equality: the sliding-mode loop amplifies any last-bit difference
+(docs/fmi_notes.md §1), so a looser tolerance would hide a state that is not fully saved or an
+instance leaking into another.
 """
 
 from __future__ import annotations

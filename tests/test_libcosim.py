@@ -5,8 +5,8 @@ Oracles and tolerances:
 - libcosim is an independent FMI engine. Given the same SSP system, the fmpy master with
   ``algorithm="jacobi", clock="libcosim"`` performs the same FMI calls with the same arguments
   in the same order per FMU, so every recorded value must be *bit-identical* (tolerance 0; the
-  sliding-mode loop would amplify any last-bit difference to ~1e-3 rad, FMI_NOTES). The run goes
-  past t_grasp = 2 s so the grasp switch and the carry phase are covered.
+  sliding-mode loop would amplify any last-bit difference to ~1e-3 rad, docs/fmi_notes.md §1).
+  The run goes past t_grasp = 2 s so the grasp switch and the carry phase are covered.
 - The one-step torque delay of Jacobi is shown on the recorded rows with the pure math package
   (no FMI): the BSMC law applied to row k gives controller.tau of row k+1 in both algorithms,
   and the plant stepped from row k reproduces row k+1 bit for bit only with the torque of row k

@@ -1,7 +1,7 @@
 """Reliability of the master with the real FMUs: faults during a run, divergence, determinism.
 
 Faults run in subprocesses: a subprocess proves
-the exit status, the one stderr line and the files. What is checked (INTERFACE.md, "Errors"):
+the exit status, the one stderr line and the files. What is checked (docs/interface.md §8):
 the master stops at the failing step, frees every instance (the same FMUs then run again in the
 same process), writes the rows computed so far and a status naming the instance and the time,
 and the command line exits 1. A diverging plant is a failure of the plant at that time, never

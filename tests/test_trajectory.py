@@ -131,7 +131,7 @@ def test_angles_are_continuous(path):
 
 
 def test_elbow_branch_and_distance_from_singularity(path):
-    """MODEL.md: elbow branch of q(0) (q2 > 0, q4 < 0), |sin q2|, |sin q4| >= 0.75.
+    """docs/model.md §4: elbow branch of q(0) (q2 > 0, q4 < 0), |sin q2|, |sin q4| >= 0.75.
     Measured on the default path: min |sin q2| = 0.7564, min |sin q4| = 0.7947."""
     q, _ = path
     assert np.all(q[:, 1] > 0.0) and np.all(q[:, 3] < 0.0)
@@ -147,9 +147,9 @@ def _segment_distance(p, a, b):
 
 
 def test_load_keeps_its_distance_from_the_obstacle(default_ref):
-    """MODEL.md: the load keeps 0.2 m from the obstacle point (x0, y0). True for the load as a
-    segment of length d1 (equality at both ends of the semicircle, where it lies on y = y0);
-    its centre stays at r_m = 0.3 m."""
+    """docs/model.md §4: the load keeps 0.2 m from the obstacle point (x0, y0). True for the
+    load as a segment of length d1 (equality at both ends of the semicircle, where it lies on
+    y = y0); its centre stays at r_m = 0.3 m."""
     obstacle = np.array([P.x0, P.y0])
     times = GRID[GRID >= P.t_grasp]
     d = np.array([_segment_distance(obstacle, *fk(default_ref.evaluate(t).q_ref)[0][::-1])
@@ -159,8 +159,9 @@ def test_load_keeps_its_distance_from_the_obstacle(default_ref):
 
 
 def test_hand_1_passes_close_to_the_obstacle_during_the_approach(default_ref):
-    """Not in MODEL.md, measured: with dq_offset the reference starts hand 1 0.0415 m from the
-    obstacle point, and it comes to 0.0293 m at t = 0.118 s. (The load is not yet held.)"""
+    """Not a claim of the model (docs/model.md §4 only notes it), measured: with dq_offset the
+    reference starts hand 1 0.0415 m from the obstacle point, and it comes to 0.0293 m at
+    t = 0.118 s. (The load is not yet held.)"""
     obstacle = np.array([P.x0, P.y0])
     times = GRID[GRID < P.t_grasp]
     d = np.array([np.linalg.norm(fk(default_ref.evaluate(t).q_ref)[0][0] - obstacle)
@@ -170,8 +171,8 @@ def test_hand_1_passes_close_to_the_obstacle_during_the_approach(default_ref):
 
 
 def test_the_arms_never_cross(path):
-    """MODEL.md: the links never cross. Closest approach of the two arms' links: 0.2 m (= d1,
-    the hands at the ends of the load)."""
+    """docs/model.md §4: the links never cross. Closest approach of the two arms' links:
+    0.2 m (= d1, the hands at the ends of the load)."""
     def cross(o, a, b):
         return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
 
