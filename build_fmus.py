@@ -29,7 +29,6 @@ import contextlib
 import hashlib
 import io
 import re
-import shutil
 import sys
 import tempfile
 from pathlib import Path

@@ -10,8 +10,10 @@ instances keep their logs when tests of both kinds run in one session.
 from __future__ import annotations
 
 import ctypes
+import math
 import itertools
 
+import pytest
 from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE,
                        fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
                        fmi2CallbackLoggerTYPE, free)
@@ -85,3 +87,48 @@ class FmuInstance:
             self.slave.terminate()
         self.slave.freeInstance()
         _MESSAGES.pop(self.name, None)
+
+
+H = 1e-3  # [s], the step of the drivers below
+
+
+# --- drivers shared by the FMU test modules ------------------------------------------------
+
+
+def need(fmu_paths, *names):
+    missing = [n for n in names if n not in fmu_paths]
+    if missing:
+        pytest.skip(f"not built yet (math module missing): {', '.join(missing)}")
+
+
+def open_loop_plant_run(inst: "FmuInstance", n_steps: int) -> list:
+    """Drive the plant with a fixed torque pattern; return the outputs at every point."""
+    rows = [inst.outputs()]
+    for k in range(n_steps):
+        t = k * H
+        inst.set({f"tau[{j + 1}]": 0.4 * math.sin(3.0 * t + j) for j in range(4)})
+        inst.slave.doStep(t, H)
+        rows.append(inst.outputs())
+    return rows
+
+
+def controller_inputs(t: float) -> dict:
+    """A smooth synthetic measurement and reference (the controller's inputs at t)."""
+    values = {}
+    for j in range(4):
+        values[f"q[{j + 1}]"] = 0.5 + 0.1 * math.sin(2.0 * t + j)
+        values[f"qd[{j + 1}]"] = 0.2 * math.cos(2.0 * t + j)
+        values[f"q_ref[{j + 1}]"] = 0.5 + 0.1 * math.sin(2.0 * t + j + 0.3)
+        values[f"qd_ref[{j + 1}]"] = 0.2 * math.cos(2.0 * t + j + 0.3)
+        values[f"qdd_ref[{j + 1}]"] = -0.4 * math.sin(2.0 * t + j + 0.3)
+    return values
+
+
+def controller_run(inst: "FmuInstance", n_steps: int) -> list:
+    rows = []
+    for k in range(n_steps):
+        t = k * H
+        inst.set(controller_inputs(t))
+        inst.slave.doStep(t, H)
+        rows.append(inst.outputs())
+    return rows

@@ -8,6 +8,12 @@ what is left is the last-bit difference of the communication points themselves (
 integrates over h_k, which differs from h by ulps on the libcosim clock). Without the rule, the
 accumulating clock fired every event one step late and the runs differed by about 7e-4 rad from
 t = 2 s on.
+
+With the default sign(s) law the clocks' last-bit differences are amplified instead, and no
+tolerance is asserted. Measured (8 s of Case 2, 1 ms, max |dq| against step-count):
+FNN-BSMC 8.6e-4 (libcosim) and 1.0e-3 rad (accumulate) with Gauss-Seidel, 1.2e-3 and 8.8e-4 rad
+with Jacobi, while the carry-phase max |e| is the same to four digits (0.005978 and 0.006105
+rad); BSMC 3e-13 to 9e-13 rad (its sign pattern does not flip on these differences).
 """
 
 from __future__ import annotations

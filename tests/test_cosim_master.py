@@ -3,7 +3,6 @@ failures, CSV round trip. No robot physics involved."""
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np

@@ -4,8 +4,6 @@ Case 2 with both controllers at a short stop time, a swapped-in PD controller do
 from __future__ import annotations
 
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
