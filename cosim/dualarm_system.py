@@ -23,7 +23,7 @@ from dualarm.interface import check_case
 from dualarm.metrics import SETTLING_BAND
 from dualarm.metrics import tracking_metrics as _tracking_metrics
 
-from .errors import ConfigurationError, MissingFmuError
+from .errors import ConfigurationError, MissingFmuError, combined
 from .results import Result
 from .system import (Connection, Instance, System, check_system, coerce_value, model_info,
                      parameter_value, split_overrides, variable)
@@ -94,16 +94,14 @@ def _check_interface(infos: dict) -> None:
     needs += [(CONTROLLER, n, "output") for n in fmus.CONTROLLER_REQUIRED_OUTPUTS]
     needs += [(PLANT, n, "input") for n in fmus.PLANT.input_names()]
     needs += [(DISTURBANCE, n, "output") for n in fmus.DISTURBANCE.output_names()]
-    problems = []
+    errors = []
     for inst, name, causality in needs:
         try:
             variable(inst, infos[inst], name, causality)
         except ConfigurationError as exc:
-            problems.append(str(exc))
-    if len(problems) == 1:
-        raise ConfigurationError(problems[0])
-    if problems:
-        raise ConfigurationError(f"{len(problems)} problems: " + "; ".join(problems), problems)
+            errors.append(exc)
+    if errors:
+        raise combined(errors)
 
 
 def default_system(case: int = 2, controller: str | os.PathLike = "fnn-bsmc",

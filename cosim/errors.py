@@ -39,6 +39,15 @@ class ConfigurationError(ValueError):
         self.problems = list(problems) if problems else [message]
 
 
+def combined(errors: list) -> ConfigurationError:
+    """One ConfigurationError for several: a single error keeps its type (e.g. MissingFmuError),
+    several become "N problems: a; b; ..." with every problem in ``problems``."""
+    if len(errors) == 1:
+        return errors[0]
+    problems = [p for e in errors for p in e.problems]
+    return ConfigurationError(f"{len(problems)} problems: " + "; ".join(problems), problems)
+
+
 class MissingFmuError(ConfigurationError):
     """An FMU file does not exist; ``hint`` says how to make it (or None)."""
 

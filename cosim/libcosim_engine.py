@@ -110,7 +110,7 @@ def simulate(system: System, stop_time: float, step_size: float, ssp_path: str |
                                phase="initialization")
             error.result = Result(columns, np.empty((0, len(columns))), status=str(error),
                                   wall_time_s=_time.perf_counter() - wall0)
-            _forget_vanished_modules()
+            forget_vanished_modules()
             raise error from None
         observer = observer_mod.CosimObserver.create_time_series()
         execution.add_observer(observer)
@@ -138,7 +138,7 @@ def simulate(system: System, stop_time: float, step_size: float, ssp_path: str |
         n_done = execution.status().current_time // h_ns
         data = _read_series(observer, refs, n_done, h_ns)
         del observer, execution   # free the instances before the temporary folder goes
-    _forget_vanished_modules()
+    forget_vanished_modules()
     result = Result(columns, data, status="ok" if error is None else str(error),
                     wall_time_s=wall)
     if error is not None:
@@ -147,7 +147,7 @@ def simulate(system: System, stop_time: float, step_size: float, ssp_path: str |
     return result
 
 
-def _forget_vanished_modules() -> None:
+def forget_vanished_modules() -> None:
     """Drop the modules whose source file is gone from ``sys.modules``.
 
     libcosim extracts each FMU into a temporary folder of its own and deletes it with the

@@ -104,6 +104,7 @@ def check_libcosim() -> None:
 
 def time_grid(start: float, h: float, n_steps: int, clock: str) -> tuple:
     """(t_k for k = 0..n, h_k for k = 0..n-1) as Python floats, on ``clock``."""
+    _choice("clock", clock, CLOCKS)
     if clock == "libcosim":
         h_ns, t0_ns = round(h * _NS), round(start * _NS)
         t = [(t0_ns + k * h_ns) / _NS for k in range(n_steps + 1)]
@@ -113,5 +114,4 @@ def time_grid(start: float, h: float, n_steps: int, clock: str) -> tuple:
         for _ in range(n_steps):
             t.append(t[-1] + h)
         return t, [h] * n_steps
-    _choice("clock", clock, CLOCKS)
     return [start + k * h for k in range(n_steps + 1)], [h] * n_steps

@@ -23,7 +23,7 @@ from typing import Any, Mapping
 import fmpy
 from fmpy import read_model_description
 
-from .errors import ConfigurationError, MissingFmuError
+from .errors import ConfigurationError, MissingFmuError, combined
 
 #: The range of an FMI 2.0 Integer (fmi2Integer is a C int, 32 bits on every platform FMI names).
 INT32_MIN, INT32_MAX = -2**31, 2**31 - 1
@@ -169,19 +169,21 @@ def check_system(system: System) -> dict:
 
     Every problem is collected; one ConfigurationError then lists them all (``problems``).
     """
-    infos, problems, errors = {}, [], []
+    infos, errors = {}, []
+
+    def problem(message: str) -> None:
+        errors.append(ConfigurationError(message))
 
     def check(fn, *args):
         try:
             return fn(*args)
         except ConfigurationError as exc:
-            problems.extend(exc.problems)
             errors.append(exc)
             return None
 
     for inst in system.instances:
         if not inst.name or "." in inst.name or inst.name in infos:
-            problems.append(f"invalid or duplicate instance name {inst.name!r}")
+            problem(f"invalid or duplicate instance name {inst.name!r}")
             continue
         info = check(model_info, inst.fmu)
         infos[inst.name] = info
@@ -195,25 +197,24 @@ def check_system(system: System) -> dict:
     for c in system.connections:
         missing = [end for end in (c.src, c.dst) if end not in infos]
         if missing:
-            problems += [f"connection {c}: no instance named {end!r}" for end in missing]
+            for end in missing:
+                problem(f"connection {c}: no instance named {end!r}")
             continue
         if infos[c.src] is None or infos[c.dst] is None:
             continue
         src = check(variable, c.src, infos[c.src], c.src_var, "output")
         dst = check(variable, c.dst, infos[c.dst], c.dst_var, "input")
         if src is not None and dst is not None and (src.type != "Real" or dst.type != "Real"):
-            problems.append(f"connection {c}: only Real variables can be connected")
+            problem(f"connection {c}: only Real variables can be connected")
         key = (c.dst, c.dst_var)
         if key in fed:
-            problems.append(f"{c.dst}.{c.dst_var} is connected twice ({fed[key]} and {c})")
+            problem(f"{c.dst}.{c.dst_var} is connected twice ({fed[key]} and {c})")
         fed[key] = c
     if sorted(system.step_order) != sorted(i.name for i in system.instances):
-        problems.append(f"step order {list(system.step_order)} is not a permutation of the "
-                        f"instances {[i.name for i in system.instances]}")
-    if len(problems) == 1 and errors:
-        raise errors[0]             # one problem keeps its type (e.g. MissingFmuError)
-    if problems:
-        raise ConfigurationError(f"{len(problems)} problems: " + "; ".join(problems), problems)
+        problem(f"step order {list(system.step_order)} is not a permutation of the "
+                f"instances {[i.name for i in system.instances]}")
+    if errors:
+        raise combined(errors)
     return infos
 
 

@@ -7,8 +7,6 @@ loading the file. No new dependency.
 
 from __future__ import annotations
 
-import os
-import sys
 import zipfile
 from pathlib import Path
 
@@ -18,6 +16,7 @@ lxml_etree = pytest.importorskip("lxml.etree")
 
 from cosim.ssp import (NS_OSP, NS_SSC, NS_SSD, NS_SSV, OSP_ANNOTATION, PARAMETER_SET,
                        SSD_NAME, write_ssp)
+from cosim.libcosim_engine import forget_vanished_modules
 from cosim.system import ConfigurationError
 
 from cosim.dualarm_system import default_system
@@ -192,14 +191,6 @@ def test_libcosim_takes_the_step_from_the_annotation(fmu_dir, tmp_path, step, st
         assert execution.status().current_time == 3 * step_ns
     finally:
         del execution
-        _forget_vanished_modules()
+        # libcosim deleted its extracted FMUs: forget their modules (the engine does the same).
+        forget_vanished_modules()
 
-
-def _forget_vanished_modules() -> None:
-    """libcosim deletes its extracted FMUs with the execution, but pythonfmu imported their
-    bundled packages into this interpreter: drop the modules whose file is gone, or a later
-    FMU bundling the same code (the FNN-BSMC controller) fails with ModuleNotFoundError."""
-    for name, module in list(sys.modules.items()):
-        path = getattr(module, "__file__", None)
-        if path and not os.path.exists(path):
-            del sys.modules[name]
