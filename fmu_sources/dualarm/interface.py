@@ -72,6 +72,11 @@ class ExtraParameter(NamedTuple):
     description: str
     unit: str = "1"
 
+    @property
+    def text(self) -> str:
+        """The description with its unit, as FMI 2.0 variables carry it."""
+        return f"{self.description} [{self.unit}]"
+
 
 class FmuDefinition(NamedTuple):
     """One FMU: its model identifier (= file stem), instance name, wrapper script, variables."""

@@ -89,7 +89,7 @@ class DualArmSlave(Fmi2Slave):
             self.register_parameters(d.parameters(), exclude=d.exclude)
         for extra in d.extra:
             self.add_parameter(extra.name, _FMI_TYPE[extra.kind], extra.kind(extra.start),
-                               f"{extra.description} [{extra.unit}]")
+                               extra.text)
         for port in d.inputs:
             self._register_port(port, "inputs")
         for port in d.outputs:
