@@ -138,6 +138,10 @@ def ecos(tmp_path_factory) -> dict:
     return {"exe": exe, "env": env}
 
 
+#: Attempts of one Ecos run when Ecos dies of a signal (run_ecos).
+ECOS_ATTEMPTS = 3
+
+
 def run_ecos(ecos: dict, ssp: Path, stop: float, workdir: Path) -> dict:
     """Run ``ecos simulate`` as docs/other_tools.md does; {column: values} of its CSV
     ("time", "instance.variable")."""
@@ -146,8 +150,15 @@ def run_ecos(ecos: dict, ssp: Path, stop: float, workdir: Path) -> dict:
     cmd = [str(ecos["exe"]), "simulate", "--path", str(ssp), "--stopTime", repr(stop),
            "--stepSize", repr(H), "--parameterSet", PARAMETER_SET, "--csvConfig", str(config),
            "--logLevel", "warn"]
-    proc = subprocess.run(cmd, cwd=workdir, env=ecos["env"], capture_output=True, text=True,
-                          timeout=300)
+    # Ecos 0.7.2 with pythonfmu FMUs aborted once in more than 100 runs here ("corrupted
+    # double-linked list", SIGABRT; seen only under the load of the full suite): a crash of the
+    # foreign host, not a wrong result. A run killed by a signal is retried, at most twice;
+    # any other failure, and every result, is asserted as it is.
+    for _ in range(ECOS_ATTEMPTS):
+        proc = subprocess.run(cmd, cwd=workdir, env=ecos["env"], capture_output=True,
+                              text=True, timeout=300)
+        if proc.returncode >= 0:
+            break
     out = workdir / f"{ssp.stem}.csv"
     assert proc.returncode == 0 and out.is_file(), \
         f"ecos exited {proc.returncode}:\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}"
