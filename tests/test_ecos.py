@@ -44,10 +44,12 @@ import importlib.util
 import os
 import platform
 import shutil
+import signal
 import stat
 import subprocess
 import sys
 import sysconfig
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -138,8 +140,10 @@ def ecos(tmp_path_factory) -> dict:
     return {"exe": exe, "env": env}
 
 
-#: Attempts of one Ecos run when Ecos dies of a signal (run_ecos).
-ECOS_ATTEMPTS = 3
+def _csv_rows(path: Path) -> int:
+    """Data rows of an Ecos CSV (all lines but the header)."""
+    with path.open() as f:
+        return sum(1 for line in f if line.strip()) - 1
 
 
 def run_ecos(ecos: dict, ssp: Path, stop: float, workdir: Path) -> dict:
@@ -150,18 +154,22 @@ def run_ecos(ecos: dict, ssp: Path, stop: float, workdir: Path) -> dict:
     cmd = [str(ecos["exe"]), "simulate", "--path", str(ssp), "--stopTime", repr(stop),
            "--stepSize", repr(H), "--parameterSet", PARAMETER_SET, "--csvConfig", str(config),
            "--logLevel", "warn"]
-    # Ecos 0.7.2 with pythonfmu FMUs aborted once in more than 100 runs here ("corrupted
-    # double-linked list", SIGABRT; seen only under the load of the full suite): a crash of the
-    # foreign host, not a wrong result. A run killed by a signal is retried, at most twice;
-    # any other failure, and every result, is asserted as it is.
-    for _ in range(ECOS_ATTEMPTS):
-        proc = subprocess.run(cmd, cwd=workdir, env=ecos["env"], capture_output=True,
-                              text=True, timeout=300)
-        if proc.returncode >= 0:
-            break
+    proc = subprocess.run(cmd, cwd=workdir, env=ecos["env"], capture_output=True, text=True,
+                          timeout=300)
     out = workdir / f"{ssp.stem}.csv"
-    assert proc.returncode == 0 and out.is_file(), \
-        f"ecos exited {proc.returncode}:\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}"
+    # Ecos 0.7.2 with these pythonfmu FMUs can abort at exit ("corrupted double-linked list",
+    # SIGABRT) AFTER its CSV is complete, depending on the memory layout: reproduced every
+    # time with a pytest --basetemp of 28 or 29 characters (the default /tmp/pytest-of-root/
+    # pytest-NN is 29), never with 8-23 or 30-32. The same archive then runs cleanly from a
+    # shell. Such a teardown crash is accepted, with a warning, only when the CSV holds every
+    # communication point; any other failure fails, and every result is asserted below.
+    complete = out.is_file() and _csv_rows(out) == len(ecos_times(stop))
+    if proc.returncode == -signal.SIGABRT and complete:
+        warnings.warn(f"ecos aborted at exit after writing its complete CSV: "
+                      f"{proc.stderr.strip()[-200:]}")
+    else:
+        assert proc.returncode == 0 and out.is_file(), \
+            f"ecos exited {proc.returncode}:\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}"
     with out.open(newline="") as f:
         reader = csv.reader(f, skipinitialspace=True)
         header = next(reader)
