@@ -74,3 +74,90 @@ def test_window_max():
     e, q_ref, a, T = _signals()
     w = window_max_abs_error(TIME, e, q_ref, 1.0, 2.0)
     assert w[0] == pytest.approx(0.1 * math.exp(-10.0))
+
+
+# --- the carry window ----------------------------------------------------------------------------
+def _carry_oracle(time, e, tau, t_grasp):
+    """Plain loops over the samples with t >= t_grasp (minus the event tolerance, 1e-9 relative),
+    the rule written out here again rather than taken from dualarm.timing."""
+    threshold = t_grasp - 1e-9 * max(1.0, abs(t_grasp))
+    rows = [k for k in range(len(time)) if time[k] >= threshold]
+    out = {"rmse_carry": [], "max_abs_error_carry": [], "max_abs_error_carry_time": [],
+           "peak_torque_carry": []}
+    for i in range(e.shape[1]):
+        total, worst, worst_t, peak = 0.0, -1.0, None, 0.0
+        for k in rows:
+            total += e[k, i] ** 2
+            if abs(e[k, i]) > worst:
+                worst, worst_t = abs(e[k, i]), time[k]
+            peak = max(peak, abs(tau[k, i]))
+        out["rmse_carry"].append(math.sqrt(total / len(rows)))
+        out["max_abs_error_carry"].append(worst)
+        out["max_abs_error_carry_time"].append(worst_t)
+        out["peak_torque_carry"].append(peak)
+    return out
+
+
+def test_carry_window_against_loops_on_synthetic_signals():
+    """The approach's large error and torque (t < 2 s) stay out of the carry figures; a peak
+    placed at t = 3.217 s is found with its time; the whole-run figures still see everything."""
+    rng = np.random.default_rng(7)
+    e = rng.normal(0.0, 1e-3, (TIME.size, 4))
+    e[TIME < 2.0] += 0.3                        # approach: far larger than the carry
+    e[3217, 2] = -0.02                          # carry peak of joint 3 at t = 3.217 s
+    tau = rng.normal(0.0, 1.0, (TIME.size, 4))
+    tau[100, 0] = 50.0                          # approach torque peak
+    q_ref = rng.normal(0.0, 1.0, (TIME.size, 4))
+    m = tracking_metrics(TIME, q_ref + e, q_ref, tau, t_grasp=2.0)
+    expected = _carry_oracle(TIME, (q_ref + e) - q_ref, tau, 2.0)
+    for key, values in expected.items():
+        assert m[key] == pytest.approx(values, rel=1e-12, abs=1e-15), key
+    assert m["max_abs_error_carry"][2] == pytest.approx(0.02, rel=1e-9)
+    assert m["max_abs_error_carry_time"][2] == TIME[3217]
+    assert all(m["max_abs_error"][i] > 0.29 for i in range(4))
+    assert m["peak_torque"][0] == 50.0 and m["peak_torque_carry"][0] < 50.0
+    assert all(c < w for c, w in zip(m["rmse_carry"], m["rmse"]))
+
+
+def test_carry_starts_at_a_sample_just_below_t_grasp():
+    """A clock that accumulates its time lands a hair below 2.0: that sample is the grasp's."""
+    time = TIME.copy()
+    time[2000] = 2.0 - 1e-12
+    e = np.zeros((time.size, 4))
+    e[2000, 0] = 0.5
+    e[1999, 1] = 0.5                            # the last approach sample: not in the carry
+    m = tracking_metrics(time, e, np.zeros_like(e), np.zeros_like(e), t_grasp=2.0)
+    assert m["max_abs_error_carry"][:2] == [0.5, 0.0]
+    assert m["max_abs_error_carry_time"][0] == 2.0 - 1e-12
+
+
+def test_no_carry_samples_gives_none():
+    time = TIME[:1500]
+    e = np.ones((time.size, 4))
+    m = tracking_metrics(time, e, np.zeros_like(e), np.zeros_like(e), t_grasp=2.0)
+    for key in ("rmse_carry", "max_abs_error_carry", "max_abs_error_carry_time",
+                "peak_torque_carry"):
+        assert m[key] == [None] * 4, key
+    assert m["max_abs_error"] == [1.0] * 4
+
+
+@pytest.mark.slow
+def test_carry_metrics_of_a_cosimulation_from_its_csv(fmu_dir, tmp_path):
+    """A Case 2 co-simulation past the grasp: the carry figures in metrics.json equal loops over
+    the rows of result.csv read back (column names spelled out here)."""
+    import json
+
+    import cosim
+    from cosim import Result
+
+    cosim.run(case=2, controller="bsmc", stop_time=2.5, fmu_dir=fmu_dir, out=tmp_path)
+    r = Result.read_csv(tmp_path / "result.csv")
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    e = np.column_stack([r[f"plant.q[{i}]"] - r[f"trajectory.q_ref[{i}]"] for i in range(1, 5)])
+    tau = np.column_stack([r[f"controller.tau[{i}]"] for i in range(1, 5)])
+    expected = _carry_oracle(r.time, e, tau, 2.0)
+    for key, values in expected.items():
+        assert m[key] == pytest.approx(values, rel=1e-12, abs=1e-15), key
+    assert all(2.0 <= t <= 2.5 for t in m["max_abs_error_carry_time"])
+    whole = [max(abs(v) for v in e[:, i]) for i in range(4)]
+    assert m["max_abs_error"] == pytest.approx(whole, rel=1e-12)

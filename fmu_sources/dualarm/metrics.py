@@ -5,7 +5,7 @@ same numbers for the same samples. All inputs are sampled at the communication p
 t_k = k h; ``tau`` row k is the torque the plant received over the interval ending at t_k
 (the recording convention of the co-simulation: a row holds the outputs after the step).
 
-With e = q - q_ref, per joint i:
+With e = q - q_ref, per joint i, over every sample k of the run (the whole-run window):
 
     rmse_i          = sqrt(mean_k e_i(t_k)^2)                       [rad]
     max_abs_error_i = max_k |e_i(t_k)|                              [rad]
@@ -13,6 +13,17 @@ With e = q - q_ref, per joint i:
     settling_time_i = first sample time after which |e_i| < band until t_grasp  [s]
                       (approach phase only; None if |e_i| >= band at the last approach sample)
     peak_torque_i   = max_k |tau_i(t_k)|                            [N m]
+
+and over the carry window C = {k : t_k >= t_grasp} (from the grasp to the last sample, i.e.
+t_grasp <= t <= stop; the approach's exponential transient is left out, the velocity jump of
+the reference at t_grasp is in):
+
+    rmse_carry_i               = sqrt(mean_(k in C) e_i(t_k)^2)      [rad]
+    max_abs_error_carry_i      = max_(k in C) |e_i(t_k)|             [rad]
+    max_abs_error_carry_time_i = the first t_k, k in C, where that maximum is reached  [s]
+    peak_torque_carry_i        = max_(k in C) |tau_i(t_k)|           [N m]
+
+each None when C is empty (the run stopped before t_grasp);
 
 and for the whole robot:
 
@@ -70,6 +81,30 @@ def window_max_abs_error(time: np.ndarray, q: np.ndarray, q_ref: np.ndarray,
     return [float(v) for v in np.max(np.abs(q[mask] - q_ref[mask]), axis=0)]
 
 
+def carry_metrics(time: np.ndarray, e: np.ndarray, tau: np.ndarray, t_grasp: float) -> dict:
+    """The carry-window metrics of the module docstring (lists of None without carry samples).
+
+    Parameters
+    ----------
+    time : (N,) [s]; e : (N, n) joint errors [rad]; tau : (N, n) [N m]; t_grasp : [s].
+    """
+    carry = time >= event_threshold(t_grasp)
+    n_joints = e.shape[1]
+    if not carry.any():
+        return {key: [None] * n_joints for key in ("rmse_carry", "max_abs_error_carry",
+                                                    "max_abs_error_carry_time",
+                                                    "peak_torque_carry")}
+    t, e, tau = time[carry], e[carry], tau[carry]
+    abs_e = np.abs(e)
+    worst = np.argmax(abs_e, axis=0)
+    return {
+        "rmse_carry": [float(v) for v in np.sqrt(np.mean(e * e, axis=0))],
+        "max_abs_error_carry": [float(abs_e[k, i]) for i, k in enumerate(worst)],
+        "max_abs_error_carry_time": [float(t[k]) for k in worst],
+        "peak_torque_carry": [float(v) for v in np.abs(tau).max(axis=0)],
+    }
+
+
 def tracking_metrics(time: np.ndarray, q: np.ndarray, q_ref: np.ndarray, tau: np.ndarray,
                      slip_margin: np.ndarray | None = None, t_grasp: float = 2.0,
                      band: float = SETTLING_BAND) -> dict:
@@ -106,6 +141,7 @@ def tracking_metrics(time: np.ndarray, q: np.ndarray, q_ref: np.ndarray, tau: np
         "settling_time": [settling_time(time, e[:, i], t_grasp, band) for i in range(n_joints)],
         "iae": [float(v) for v in iae],
         "peak_torque": [float(v) for v in np.abs(tau).max(axis=0)],
+        **carry_metrics(time, e, tau, t_grasp),
         "control_effort": float(np.sum(tau[1:] ** 2) * h),
         "chattering": float(np.sum(chattering)),
         "chattering_per_joint": [float(v) for v in chattering],
