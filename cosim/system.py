@@ -93,8 +93,8 @@ class ModelInfo:
         return [v.name for v in self.description.modelVariables if v.causality == causality]
 
 
-@lru_cache(maxsize=64)
-def _read(path: str, mtime_ns: int, size: int) -> ModelInfo:
+def _archive_files(path: str) -> set:
+    """The member names of an FMU archive, after its CRC check."""
     name = Path(path).name
     try:
         with zipfile.ZipFile(path) as zf:
@@ -107,6 +107,23 @@ def _read(path: str, mtime_ns: int, size: int) -> ModelInfo:
     if "modelDescription.xml" not in files:
         raise ConfigurationError(f"cannot read {path}: there is no item named "
                                  f"'modelDescription.xml' in the archive")
+    return files
+
+
+def _folder_files(path: str) -> set:
+    """The files of an unzipped FMU's folder that the checks read (relative, with '/')."""
+    root = Path(path)
+    if not (root / "modelDescription.xml").is_file():
+        raise ConfigurationError(f"{path} is a folder without modelDescription.xml (an "
+                                 f"unzipped FMU has it at its top)")
+    return {"modelDescription.xml"} | {f.relative_to(root).as_posix()
+                                       for f in root.glob("binaries/*/*") if f.is_file()}
+
+
+@lru_cache(maxsize=64)
+def _read(path: str, mtime_ns: int, size: int) -> ModelInfo:
+    name = Path(path).name
+    files = _folder_files(path) if Path(path).is_dir() else _archive_files(path)
     md = read_model_description(path)
     if md.fmiVersion != "2.0" or md.coSimulation is None:
         raise ConfigurationError(f"{name} is not an FMI 2.0 co-simulation FMU")
@@ -122,14 +139,16 @@ def _read(path: str, mtime_ns: int, size: int) -> ModelInfo:
 def model_info(fmu: Path | str) -> ModelInfo:
     """The parsed model description of an FMU (cached while the file is unchanged).
 
-    The archive is checked first, each problem one ConfigurationError naming the file: not a
-    zip, a member that fails its CRC, no modelDescription.xml, not FMI 2.0 co-simulation, no
-    binary of this platform for the model identifier.
+    ``fmu`` is an FMU file or the folder of an unzipped FMU (modelDescription.xml at its top,
+    as fmpy extracts it). The FMU is checked first, each problem one ConfigurationError naming
+    it: not a zip, a member that fails its CRC, no modelDescription.xml, not FMI 2.0
+    co-simulation, no binary of this platform for the model identifier.
     """
     path = Path(fmu)
-    if not path.is_file():
+    if not path.exists():
         raise MissingFmuError(f"FMU not found: {path}")
-    st = path.stat()
+    description = path / "modelDescription.xml"
+    st = description.stat() if path.is_dir() and description.is_file() else path.stat()
     try:
         return _read(str(path.resolve()), st.st_mtime_ns, st.st_size)
     except ConfigurationError:
@@ -250,4 +269,41 @@ def split_overrides(overrides: Mapping[str, Any] | None) -> dict:
         if not dot or not inst or not var:
             raise ConfigurationError(f"parameter {key!r} is not of the form INSTANCE.VARIABLE")
         out.setdefault(inst, {})[var] = value
+    return out
+
+
+#: The instance of an override that stands for every instance having the variable.
+WILDCARD = "*"
+
+
+def parameter_holders(infos: Mapping[str, ModelInfo], instance: str, name: str) -> list:
+    """The instances of ``infos`` ({instance: ModelInfo}) that have ``name`` as a parameter,
+    among all of them when ``instance`` is ``WILDCARD``, else among ``instance`` alone."""
+    names = list(infos) if instance == WILDCARD else [instance] if instance in infos else []
+    return [n for n in names if getattr(infos[n].variables.get(name), "causality", None)
+            == "parameter"]
+
+
+def expand_wildcards(overrides: Mapping[str, Any] | None,
+                     infos: Mapping[str, ModelInfo]) -> dict:
+    """``overrides`` with every ``*.VARIABLE`` key replaced by ``INSTANCE.VARIABLE`` for each
+    instance of ``infos`` ({instance: ModelInfo}, in system order) that has VARIABLE as a
+    parameter. An explicit ``INSTANCE.VARIABLE`` wins over ``*.VARIABLE`` for that instance,
+    whatever their order; other keys pass unchanged. ConfigurationError (one line) when no
+    instance has the parameter.
+    """
+    items = [(str(k), v) for k, v in (overrides or {}).items()]
+    out = {k: v for k, v in items if not k.startswith(WILDCARD + ".")}
+    for key, value in items:
+        if not key.startswith(WILDCARD + "."):
+            continue
+        name = key[len(WILDCARD) + 1:]
+        if not name:
+            raise ConfigurationError(f"parameter {key!r} is not of the form INSTANCE.VARIABLE")
+        holders = parameter_holders(infos, WILDCARD, name)
+        if not holders:
+            raise ConfigurationError(f"no instance has a parameter {name!r} ({key}; "
+                                     f"instances: {', '.join(infos)})")
+        for inst in holders:
+            out.setdefault(f"{inst}.{name}", value)
     return out
