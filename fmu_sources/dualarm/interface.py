@@ -232,6 +232,26 @@ CONTROLLER_REQUIRED_OUTPUTS = _CONTROLLER_OUTPUTS[0].fmi_names
 #: The parameter that selects the scenario (case 1 or 2).
 CASE_PARAMETER = (DISTURBANCE.instance, "scenario")
 
+#: Scenario parameters: one fact of the simulated world of which several instances hold a
+#: copy, so every listed instance that has the parameter must hold the same value (cosim
+#: warns otherwise; docs/interface.md §2). A vector's name stands for each of its elements.
+#: Every other parameter is the instance's own, and so is the controllers' nominal model
+#: (m, l, k, I, b, mu, d1, d2, g, load_mass, paper_literal): it may differ from the plant on
+#: purpose, since robustness to model mismatch is what the controllers are tested for.
+SCENARIO_PARAMETERS = {
+    # the grasp, one event: the reference ends its approach and starts the carry, the plant's
+    # load forces start acting and the controllers' nominal model adds the load
+    "t_grasp": (PLANT.instance, TRAJECTORY.instance, FNN_BSMC.instance),
+    # the robot's start posture: the reference starts at the hands of q0 + dq_offset, so the
+    # initial error is dq_offset only if the trajectory's q0 is the plant's
+    "q0": (PLANT.instance, TRAJECTORY.instance),
+    # the arms' kinematics: the reference's inverse kinematics must be the plant's, or its
+    # joint angles put the plant's hands off the path and not d1 apart on the load
+    "l": (PLANT.instance, TRAJECTORY.instance),
+    "d1": (PLANT.instance, TRAJECTORY.instance),
+    "d2": (PLANT.instance, TRAJECTORY.instance),
+}
+
 
 def by_model_identifier(name: str) -> FmuDefinition:
     for fmu in FMUS:
