@@ -4,7 +4,11 @@
 (docs/interface.md): plant, trajectory, controller, disturbance, from the FMU files and
 instance names of ``dualarm.interface``, each input wired to the same-named output of its
 sources (first match wins), checked against the FMUs. Any controller FMU with the controller
-interface (the inputs of ``CONTROLLER_REQUIRED_INPUTS`` and ``tau[1..4]``) can be swapped in.
+interface (the inputs of ``CONTROLLER_REQUIRED_INPUTS`` and ``tau[1..4]``) can be swapped in,
+as an .fmu file or an unzipped FMU's folder. Overrides may name instance ``*`` (every instance
+having the parameter); ``scenario_disagreements`` lists the scenario parameters
+(``SCENARIO_PARAMETERS``) the instances disagree on, and ``controller_overrides`` splits a
+compare's overrides per controller (``NAME:`` keys).
 
 The result columns the robot's metrics and plots read (``Q``, ``Q_REF``, ``TAU``, ...) are
 built from the same definitions, and ``tracking_metrics`` adds dualarm.metrics to a run's
@@ -14,6 +18,9 @@ metrics when the columns are there (a test-double system lacks them).
 from __future__ import annotations
 
 import os
+import re
+import shlex
+import sys
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -25,12 +32,32 @@ from dualarm.metrics import tracking_metrics as _tracking_metrics
 
 from .errors import ConfigurationError, MissingFmuError, combined
 from .results import Result
-from .system import (Connection, Instance, System, check_system, coerce_value, model_info,
-                     parameter_value, split_overrides, variable)
+from .system import (WILDCARD, Connection, Instance, System, check_system, coerce_value,
+                     expand_wildcards, model_info, parameter_holders, parameter_value,
+                     split_overrides, variable)
+
+#: build_fmus.py of the repository this package runs from (absent when installed without it).
+_BUILD_SCRIPT = Path(__file__).resolve().parents[1] / "build_fmus.py"
+
+
+def build_hint(fmu_dir: Path | str | None = None) -> str:
+    """How to make the FMUs: "run python build_fmus.py", then a command that works from any
+    working directory (this Python and the repository's build_fmus.py by absolute path,
+    ``--dest`` the absolute ``fmu_dir`` where they are looked for); a generic text when the
+    package runs without its repository.
+    """
+    dest = "DIR" if fmu_dir is None else shlex.quote(str(Path(fmu_dir).resolve()))
+    tail = (", then pass --fmu-dir DIR (fmu_dir=DIR in the API)" if fmu_dir is None else
+            "; or pass --fmu-dir / fmu_dir= with the folder of the built FMUs")
+    if not _BUILD_SCRIPT.is_file():
+        return f"run python build_fmus.py --dest {dest} in the project's source " \
+               f"repository{tail}"
+    return f"run python build_fmus.py, from any folder: {shlex.quote(sys.executable)} " \
+           f"{shlex.quote(str(_BUILD_SCRIPT))} --dest {dest}{tail}"
+
 
 #: How to make the FMUs, from any working directory (a MissingFmuError's hint).
-BUILD_HINT = ("run python build_fmus.py in the repository (it writes build/fmus), or pass "
-              "--fmu-dir / fmu_dir= with the folder of the built FMUs")
+BUILD_HINT = build_hint()
 
 #: Default folder of the built FMUs (``python build_fmus.py`` writes there), relative to the
 #: working directory.
@@ -76,16 +103,40 @@ def check_case_option(case: Any) -> int:
 
 
 def resolve_controller(controller: str | os.PathLike, fmu_dir: Path) -> Path:
-    """The FMU file of a controller choice: 'fnn-bsmc', 'bsmc' or a path to an .fmu."""
+    """The FMU of a controller choice: 'fnn-bsmc', 'bsmc', a path to an .fmu file or the
+    folder of an unzipped FMU (holding modelDescription.xml)."""
     if str(controller) in CONTROLLERS:
-        return fmu_dir / CONTROLLERS[str(controller)]
+        return Path(fmu_dir) / CONTROLLERS[str(controller)]
     path = Path(controller)
+    if path.is_dir():
+        if not (path / "modelDescription.xml").is_file():
+            raise ConfigurationError(f"controller folder {path} has no modelDescription.xml "
+                                     f"(give an .fmu file or the folder of an unzipped FMU)")
+        return path
     if path.suffix.lower() != ".fmu":
         raise ConfigurationError(f"controller {str(controller)!r} is not one of "
-                                 f"{', '.join(CONTROLLERS)} or a path to an .fmu file")
+                                 f"{', '.join(CONTROLLERS)} or a path to an .fmu file (or to "
+                                 f"the folder of an unzipped FMU)")
     if not path.is_file():
         raise ConfigurationError(f"controller FMU not found: {path}")
     return path
+
+
+def controller_name(controller: str | os.PathLike) -> str:
+    """A controller choice's short name: 'fnn-bsmc', 'bsmc', or its FMU's (folder's) stem."""
+    return str(controller) if str(controller) in CONTROLLERS else Path(controller).stem
+
+
+def _fmu_infos(controller: str | os.PathLike, fmu_dir: Path) -> tuple:
+    """({instance: FMU path}, {instance: ModelInfo}) of the default system, instance order."""
+    paths = {name: fmu_dir / FMU_FILES[name] for name in DEFAULT_INSTANCES if name in FMU_FILES}
+    paths[CONTROLLER] = resolve_controller(controller, fmu_dir)
+    paths = {name: paths[name] for name in DEFAULT_INSTANCES}
+    for name, path in paths.items():
+        if not path.exists():
+            hint = build_hint(fmu_dir)
+            raise MissingFmuError(f"{name} FMU not found: {path} ({hint})", hint)
+    return paths, {name: model_info(path) for name, path in paths.items()}
 
 
 def _check_interface(infos: dict) -> None:
@@ -115,17 +166,19 @@ def default_system(case: int = 2, controller: str | os.PathLike = "fnn-bsmc",
     controller : 'fnn-bsmc', 'bsmc' or the path of an FMU with the controller interface.
     fmu_dir : folder holding the built FMUs (default build/fmus).
     overrides : {"instance.variable": value} parameter bindings; strings are parsed by the
-        variable's type.
+        variable's type. ``*.variable`` sets every instance that has the parameter (an
+        explicit ``instance.variable`` wins for its instance; ConfigurationError if none
+        has it). ``NAME:`` prefixes are compare's (``controller_overrides``).
     """
     case = check_case_option(case)
     fmu_dir = Path(DEFAULT_FMU_DIR if fmu_dir is None else fmu_dir)
-    paths = {name: fmu_dir / f for name, f in FMU_FILES.items()}
-    paths[CONTROLLER] = resolve_controller(controller, fmu_dir)
-    for name, path in paths.items():
-        if not path.is_file():
-            raise MissingFmuError(f"{name} FMU not found: {path} ({BUILD_HINT})", BUILD_HINT)
-    infos = {name: model_info(path) for name, path in paths.items()}
+    paths, infos = _fmu_infos(controller, fmu_dir)
     _check_interface(infos)
+    for key in overrides or {}:
+        if ":" in str(key).partition(".")[0]:
+            raise ConfigurationError(f"{key}: a NAME: prefix picks one controller of a "
+                                     f"compare; here write {str(key).partition(':')[2]}")
+    overrides = expand_wildcards(overrides, infos)
 
     params = {name: {} for name in DEFAULT_STEP_ORDER}
     case_instance, case_variable = fmus.CASE_PARAMETER
@@ -152,6 +205,109 @@ def default_system(case: int = 2, controller: str | os.PathLike = "fnn-bsmc",
                     connections=tuple(connections), step_order=DEFAULT_STEP_ORDER)
     check_system(system)
     return system
+
+
+def _text(value: Any) -> str:
+    """A parameter value as it would be typed: 3 for 3.0, the shortest repr otherwise."""
+    text = repr(value) if isinstance(value, float) else str(value)
+    return text[:-2] if text.endswith(".0") else text
+
+
+def scenario_disagreements(system: System) -> list:
+    """One line per scenario parameter (``dualarm.interface.SCENARIO_PARAMETERS``) on which
+    the instances of ``system`` that have it disagree, [] when they all agree.
+
+    A vector is compared elementwise (``l[2]`` is its own line). The values are the bindings,
+    else the FMU's start values (``parameter_value``), compared exactly; bound instances are
+    named first and the first one's value is the one the hint proposes: ``*.NAME`` when every
+    instance holding the parameter is one that must agree, else the explicit settings.
+    Instances or parameters the system lacks are skipped.
+    """
+    infos = {inst.name: model_info(inst.fmu) for inst in system.instances}
+    lines = []
+    for base, group in fmus.SCENARIO_PARAMETERS.items():
+        pattern = re.compile(rf"{re.escape(base)}(\[\d+\])?")
+        names = dict.fromkeys(v.name for inst in group if inst in infos
+                              for v in infos[inst].description.modelVariables
+                              if v.causality == "parameter" and pattern.fullmatch(v.name))
+        for name in names:
+            holders = parameter_holders(infos, WILDCARD, name)
+            members = [i for i in holders if i in group]
+            members.sort(key=lambda i: name not in system.instance(i).parameters)
+            values = {i: parameter_value(system, i, name) for i in members}
+            if len(set(values.values())) < 2:
+                continue
+            target = _text(values[members[0]])
+            if set(members) == set(holders):
+                hint = f"set '*.{name}={target}' to move all"
+            else:
+                hint = "set " + " and ".join(f"'{i}.{name}={target}'" for i in members
+                                            if values[i] != values[members[0]]) + " to match"
+            lines.append(f"{name} differs: " + ", ".join(f"{i} {_text(v)}" for i, v in
+                                                         values.items()) + f" ({hint})")
+    return lines
+
+
+def controller_overrides(controllers, overrides: Mapping[str, Any] | None,
+                         fmu_dir: Path | str | None = None) -> tuple:
+    """Split a compare's ``overrides`` into one override dict per controller.
+
+    ``controllers`` are compare's choices ('fnn-bsmc', 'bsmc', FMU paths or unzipped FMU
+    folders). Returns ``({str(choice): overrides for default_system}, notes)``. The rules:
+
+    1. ``NAME:INSTANCE.VARIABLE`` (INSTANCE may be ``*``) applies to the controller NAME
+       only: its choice as given, its short name (``controller_name``) or its FMU's stem
+       ('FnnBsmcController'). ConfigurationError if NAME is none of the compared controllers
+       or more than one, or if its system has no such parameter.
+    2. ``controller.VARIABLE`` and ``*.VARIABLE`` without a prefix apply to every compared
+       controller's system that has the parameter (for ``*``: on any instance); a note names
+       the controllers that got it when some lack it ("controller.gamma is set on fnn-bsmc
+       only (bsmc has no gamma)"); ConfigurationError if none has it.
+    3. Any other ``INSTANCE.VARIABLE`` applies to every controller (plant, trajectory and
+       disturbance are the same FMUs in each system; default_system checks them).
+    4. For one controller, a ``NAME:`` key wins over the same key without a prefix; within a
+       system an explicit ``INSTANCE.VARIABLE`` wins over ``*.VARIABLE`` (default_system).
+    """
+    fmu_dir = Path(DEFAULT_FMU_DIR if fmu_dir is None else fmu_dir)
+    choices = [str(c) for c in controllers]
+    infos = {c: _fmu_infos(c, fmu_dir)[1] for c in choices}
+    aliases = {c: {c, controller_name(c), Path(infos[c][CONTROLLER].path).stem}
+               for c in choices}
+    plain, named, notes = {c: {} for c in choices}, {c: {} for c in choices}, []
+    compared = ", ".join(map(controller_name, choices))
+    for key, value in (overrides or {}).items():
+        prefix, colon, rest = str(key).partition(":")
+        if colon and ("." not in prefix or any(prefix in a for a in aliases.values())):
+            chosen = [c for c in choices if prefix in aliases[c]]
+            if len(chosen) != 1:
+                raise ConfigurationError(
+                    f"{key}: {prefix!r} is {'none' if not chosen else 'more than one'} of the "
+                    f"compared controllers ({compared})")
+            inst, _, var = rest.partition(".")
+            if inst in (CONTROLLER, WILDCARD) and not parameter_holders(infos[chosen[0]],
+                                                                         inst, var):
+                raise ConfigurationError(
+                    f"{key}: {prefix}'s controller has no parameter {var!r}"
+                    if inst == CONTROLLER else
+                    f"{key}: no instance of {prefix}'s system has a parameter {var!r}")
+            named[chosen[0]][rest] = value
+            continue
+        inst, _, var = str(key).partition(".")
+        having = [c for c in choices if inst not in (CONTROLLER, WILDCARD)
+                  or parameter_holders(infos[c], inst, var)]
+        if not having:
+            where = "no instance of any compared controller's system has" \
+                if inst == WILDCARD else "no compared controller has"
+            raise ConfigurationError(f"{key}: {where} a parameter {var!r} (compared: "
+                                     f"{compared})")
+        if len(having) < len(choices):
+            lacking = [controller_name(c) for c in choices if c not in having]
+            notes.append(f"{key} is set on {', '.join(map(controller_name, having))} only "
+                         f"({', '.join(lacking)} {'has' if len(lacking) == 1 else 'have'} "
+                         f"no {var})")
+        for c in having:
+            plain[c][str(key)] = value
+    return {c: {**plain[c], **named[c]} for c in choices}, notes
 
 
 def scenario_case(system: System) -> int | None:
