@@ -19,10 +19,15 @@
   ``result`` holds the rows computed before the failure. The command line maps the types and
   phases to exit statuses (``exit_status``): a bad option or parameter value is 2, a failure
   of the run is 1.
+- ``Interrupted`` (a KeyboardInterrupt): SIGINT or SIGTERM stopped the run at a step; it
+  carries the signal and the rows so far. Exit status 128 + the signal number (130, 143).
+- ``OutputError`` (a RuntimeError): the run finished but its files could not be
+  written or put in place; the message says where what was written is kept. Exit status 1.
 """
 
 from __future__ import annotations
 
+import signal
 from typing import Any
 
 PHASES = ("parameter", "initialization", "step")
@@ -72,12 +77,45 @@ class CosimError(RuntimeError):
         super().__init__(f"{instance}.{call} failed at t={time:.9g} s: {reason}")
 
 
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM stopped the run at the step that starts at ``time`` [s].
+
+    ``signum`` is the signal; ``result`` holds the rows computed before it (set by the API).
+    A KeyboardInterrupt, so that a script's Ctrl-C still ends the script unless it asks for
+    this type.
+    """
+
+    def __init__(self, signum: int, time: float | None):
+        self.signum, self.time = signum, time
+        self.result: Any = None
+        try:
+            name = signal.Signals(signum).name
+        except ValueError:
+            name = f"signal {signum}"
+        where = "before the first step" if time is None else f"at t={time:.9g} s"
+        super().__init__(f"interrupted {where} ({name})")
+
+    def __str__(self) -> str:
+        return self.args[0]
+
+
+class OutputError(RuntimeError):
+    """The run's files could not be written or put in place; the message says where the
+    result is kept (or that it could not be kept)."""
+
+
 def exit_status(error: BaseException) -> int:
     """The command line's exit status for ``error``: 2 for a bad option, system or parameter
-    value (including a value an FMU rejects before the first step), 1 for a failure of the run.
+    value (including a value an FMU rejects before the first step), 1 for a failure of the run
+    or of writing its files, 128 + the signal number for an interrupted run (130 SIGINT, 143
+    SIGTERM).
     """
     if isinstance(error, ConfigurationError):
         return 2
     if isinstance(error, CosimError):
         return 1 if error.phase == "step" else 2
+    if isinstance(error, Interrupted):
+        return 128 + error.signum
+    if isinstance(error, OutputError):
+        return 1
     raise TypeError(f"no exit status for {type(error).__name__}")

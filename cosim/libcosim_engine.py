@@ -33,15 +33,19 @@ from typing import Callable
 
 import numpy as np
 
-from .errors import ConfigurationError, CosimError
+from .errors import ConfigurationError, CosimError, Interrupted
 from .fmu_instance import last_line
 from .options import (LIBCOSIM_ALGORITHM, LIBCOSIM_CLOCK, LibcosimUnavailable,
                       check_run_options)
-from .results import Result
+from .results import Result, check_table_fits
 from .ssp import write_ssp
+from .supervisor import (ISOLATIONS, Monitor, StopRequest, outcome_error, run_here,
+                         run_in_child)
 from .system import System, check_system
 
 _NS = 1_000_000_000
+#: The most steps one simulate_until covers: the stop request is read between calls.
+_CHUNK_STEPS = 500
 
 
 def _libcosim():
@@ -63,7 +67,8 @@ def _instance_in(message: str, names: list) -> str:
 
 
 def simulate(system: System, stop_time: float, step_size: float, ssp_path: str | Path | None = None,
-             progress: Callable[[float, float, float], None] | None = None) -> Result:
+             progress: Callable[[float, float, float], None] | None = None,
+             isolation: str = "process", stop: StopRequest | None = None) -> Result:
     """Run ``system`` for ``stop_time`` seconds in libcosim with the fixed step ``step_size``.
 
     Parameters
@@ -72,16 +77,22 @@ def simulate(system: System, stop_time: float, step_size: float, ssp_path: str |
         libcosim is Jacobi).
     stop_time, step_size : [s]; a whole number of steps, the step a whole number of ns.
     ssp_path : where to write the SSP file that libcosim loads (default: a temporary file).
-    progress : ``progress(fraction, t, wall_s)`` at every tenth of the run.
+    progress : ``progress(fraction, t, wall_s)`` about every tenth of the run and at least
+        every second of wall time.
+    isolation, stop : as for cosim.master.simulate. In a child (the default) the table comes
+        back at the end (libcosim records it itself), so a crash of the child keeps no rows.
 
     Returns a ``Result`` with rows 0..n as the fmpy master's. Raises ``ConfigurationError`` for
     invalid options, ``LibcosimUnavailable`` without libcosimpy, ``CosimError`` (with
-    ``.result``, the rows up to the failure) when libcosim fails to load or to step.
+    ``.result``, the rows up to the failure) when libcosim fails to load or to step or crashes,
+    ``Interrupted`` (with the rows so far) on a stop request.
     """
+    if isolation not in ISOLATIONS:
+        raise ConfigurationError(f"isolation={isolation!r} is invalid: expected one of "
+                                 f"{', '.join(ISOLATIONS)}")
     n_steps = check_run_options(stop_time, step_size, LIBCOSIM_ALGORITHM, LIBCOSIM_CLOCK)
-    enums, execution_mod, logging_mod, observer_mod, last_error = _libcosim()
+    _libcosim()
     infos = check_system(system)
-    h_ns = round(step_size * 1e9)
     columns, series = ["time"], []
     for inst in system.instances:
         info = infos[inst.name]
@@ -91,6 +102,47 @@ def simulate(system: System, stop_time: float, step_size: float, ssp_path: str |
                                          f"Real and Integer outputs only")
             columns.append(f"{inst.name}.{name}")
             series.append((inst.name, name, info.variables[name].type))
+    # The table, and libcosim's own time series of every output: two copies.
+    check_table_fits(n_steps + 1, len(columns), runs=2)
+    if stop is not None:
+        stop.check()
+    h_ns = round(step_size * 1e9)
+    wall0 = _time.perf_counter()
+
+    def report(monitor: Monitor) -> None:
+        if progress is not None and monitor.rows > 1:
+            done = monitor.rows - 1
+            progress(done / n_steps, done * h_ns / _NS, _time.perf_counter() - wall0)
+
+    def work(monitor: Monitor) -> Result:
+        return _run(system, columns, series, n_steps, h_ns, stop_time, step_size, ssp_path,
+                    monitor, report if isolation == "none" else None)
+
+    if isolation == "none":
+        monitor = Monitor(shared=False)
+        outcome = run_here(work, monitor, stop)
+    else:
+        monitor = Monitor(shared=True)
+        outcome = run_in_child(work, monitor, on_poll=report, stop=stop)
+    forget_vanished_modules()
+    if outcome[0] == "ok":
+        return outcome[1]
+    # A crash names libcosim's call: which FMU it was in is not known outside libcosim.
+    err = outcome_error(outcome, monitor, ["libcosim"],
+                        lambda rows: max(rows - 1, 0) * h_ns / _NS)
+    if err.result is None:
+        err.result = Result(columns, np.empty((0, len(columns))), status=str(err),
+                            wall_time_s=_time.perf_counter() - wall0)
+    raise err
+
+
+def _run(system: System, columns: list, series: list, n_steps: int, h_ns: int,
+         stop_time: float, step_size: float, ssp_path, monitor: Monitor,
+         report: Callable[[Monitor], None] | None) -> Result:
+    """Load the SSP in libcosim and step it in chunks; the stop request is read between
+    chunks, the rows done are counted in ``monitor``."""
+    enums, execution_mod, logging_mod, observer_mod, last_error = _libcosim()
+    names = [i.name for i in system.instances]
 
     # libcosim prints to stderr itself: only with debug logging on (python -m cosim --debug),
     # else the failure reaches the user once, as the CosimError's one line.
@@ -105,12 +157,10 @@ def simulate(system: System, stop_time: float, step_size: float, ssp_path: str |
             execution = execution_mod.CosimExecution.from_ssp_file(str(ssp))
         except AssertionError:
             message = last_error() or "cannot load the SSP file"
-            error = CosimError(_instance_in(message, [i.name for i in system.instances]),
-                               "from_ssp_file", 0.0, last_line(message),
-                               phase="initialization")
+            error = CosimError(_instance_in(message, names), "from_ssp_file", 0.0,
+                               last_line(message), phase="initialization")
             error.result = Result(columns, np.empty((0, len(columns))), status=str(error),
                                   wall_time_s=_time.perf_counter() - wall0)
-            forget_vanished_modules()
             raise error from None
         observer = observer_mod.CosimObserver.create_time_series()
         execution.add_observer(observer)
@@ -124,21 +174,28 @@ def simulate(system: System, stop_time: float, step_size: float, ssp_path: str |
             refs.append((index, variables[var_name], vtype))
 
         error = None
-        chunks = [max(1, round(n_steps * j / 10)) for j in range(1, 11)]
-        for j, k in enumerate(dict.fromkeys(chunks)):
+        cells = monitor.cells
+        cells[0], cells[1] = 1, Monitor.code(0, "simulate_until")
+        chunk = max(1, min(round(n_steps / 10), _CHUNK_STEPS))
+        for k in list(range(chunk, n_steps, chunk)) + [n_steps]:
+            if monitor.stop:
+                done = execution.status().current_time // h_ns
+                error = Interrupted(monitor.stop, done * h_ns / _NS)
+                break
             if not execution.simulate_until(k * h_ns):
                 message = last_error() or "simulate_until failed"
                 t_fail = execution.status().current_time / _NS
-                error = CosimError(_instance_in(message, [i.name for i in system.instances]),
-                                   "doStep", t_fail, last_line(message))
+                error = CosimError(_instance_in(message, names), "doStep", t_fail,
+                                   last_line(message))
                 break
-            if progress is not None:
-                progress(k / n_steps, k * h_ns / _NS, _time.perf_counter() - wall0)
+            cells[0] = k + 1
+            if report is not None:
+                report(monitor)
         wall = _time.perf_counter() - wall0
         n_done = execution.status().current_time // h_ns
         data = _read_series(observer, refs, n_done, h_ns)
         del observer, execution   # free the instances before the temporary folder goes
-    forget_vanished_modules()
+        cells[1] = 0
     result = Result(columns, data, status="ok" if error is None else str(error),
                     wall_time_s=wall)
     if error is not None:

@@ -14,6 +14,67 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from .errors import ConfigurationError
+
+#: Bytes one communication point costs beyond its row of float64: the time grid's two Python
+#: float lists (t_k and h_k, 8-byte slot + 24-byte float each).
+GRID_BYTES_PER_ROW = 64
+#: Rows converted to text at once by ``write_csv``.
+_CSV_CHUNK = 4096
+#: The share of the available memory a run's tables may take.
+MEMORY_SHARE = 0.8
+
+
+def available_memory() -> int | None:
+    """Bytes this process can still allocate: MemAvailable, capped by a cgroup v2 limit
+    (a container's); None where neither can be read."""
+    avail = None
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    avail = int(line.split()[1]) * 1024
+                    break
+    except OSError:
+        pass
+    try:
+        limit = open("/sys/fs/cgroup/memory.max").read().strip()
+        used = int(open("/sys/fs/cgroup/memory.current").read())
+        if limit != "max":
+            room = int(limit) - used
+            avail = room if avail is None else min(avail, room)
+    except (OSError, ValueError):
+        pass
+    return avail
+
+
+def _size(n: float) -> str:
+    for unit, scale in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6)):
+        if n >= scale:
+            return f"{n / scale:.3g} {unit}"
+    return f"{n / 1e3:.3g} kB"
+
+
+def check_table_fits(rows: int, columns: int, runs: int = 1) -> int:
+    """Refuse up front (ConfigurationError, with the figures) a run whose recorded tables
+    would not fit in memory; return the bytes they need.
+
+    The table is float64, (rows, columns) per run; ``runs`` tables stay in memory at once (a
+    compare keeps each controller's). Decision: refuse rather than stream to disk, because the
+    metrics and plots need the whole table and a table this large is almost always a wrong
+    stop time or step size.
+    """
+    need = runs * rows * (8 * columns + GRID_BYTES_PER_ROW)
+    avail = available_memory()
+    if avail is not None and need > MEMORY_SHARE * avail:
+        what = f"{runs} tables need" if runs > 1 else "the table needs"
+        raise ConfigurationError(
+            f"the run would record {rows:,} rows x {columns} columns: {what} "
+            f"{_size(need)}, more than {MEMORY_SHARE:.0%} of the {_size(avail)} available; "
+            f"shorten the stop time or lengthen the step size")
+    return need
+
+
 class Result:
     """Recorded rows of a run.
 
@@ -91,8 +152,9 @@ class Result:
         path = Path(path)
         with open(path, "w", newline="\n") as f:
             f.write(",".join(self.columns) + "\n")
-            for row in self.data.tolist():
-                f.write(",".join(map(repr, row)) + "\n")
+            for start in range(0, len(self), _CSV_CHUNK):   # bounded memory for long runs
+                f.write("".join(",".join(map(repr, row)) + "\n"
+                                for row in self.data[start:start + _CSV_CHUNK].tolist()))
         return path
 
     @classmethod
