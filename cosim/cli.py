@@ -4,7 +4,9 @@ Exit status (cosim.errors.exit_status, by the error's type and phase, never by i
 1 a failure during the run (one line naming instance, time and reason; the rows so far and
 metrics.json are still written); 2 a bad option, value, variable name, output folder or missing
 FMUs, or a parameter value an FMU rejects before the first step (one line naming it); 130 on
-Ctrl-C. No traceback unless --debug.
+SIGINT (Ctrl-C) and 143 on SIGTERM, after writing the rows so far with status "interrupted at
+t=..."; 1 also when the files could not be written (the line says where they are kept). No
+traceback unless --debug.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import sys
 from pathlib import Path
 
 from .dualarm_system import CONTROLLER_CHOICES, DEFAULT_FMU_DIR
-from .errors import ConfigurationError, CosimError, exit_status
+from .errors import ConfigurationError, CosimError, Interrupted, OutputError, exit_status
 from .options import ALGORITHMS, CLOCKS, ENGINES
 
 
@@ -43,7 +45,8 @@ def _positive(text: str) -> float:
 def _assignment(text: str) -> tuple:
     name, eq, value = text.partition("=")
     if not eq or "." not in name or not value.strip():
-        raise argparse.ArgumentTypeError(f"{text!r} is not of the form INSTANCE.VARIABLE=VALUE")
+        raise argparse.ArgumentTypeError(f"{text!r} is not of the form INSTANCE.VARIABLE=VALUE "
+                                         f"(or *.VARIABLE=VALUE, NAME:INSTANCE.VARIABLE=VALUE)")
     return name.strip(), value.strip()
 
 
@@ -65,8 +68,14 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--case", type=_case, default=2, help="scenario 1 or 2 (default 2)")
         if name == "run":
             p.add_argument("--controller", default=CONTROLLER_CHOICES[0],
-                           help=f"{', '.join(CONTROLLER_CHOICES)} or PATH.fmu "
-                                f"(default {CONTROLLER_CHOICES[0]})")
+                           help=f"{', '.join(CONTROLLER_CHOICES)}, PATH.fmu or the folder of "
+                                f"an unzipped FMU (default {CONTROLLER_CHOICES[0]})")
+        else:
+            p.add_argument("--controller", action="append", default=None,
+                           metavar="CONTROLLER[,CONTROLLER...]",
+                           help=f"the controllers to compare, repeatable or comma-separated: "
+                                f"names ({', '.join(CONTROLLER_CHOICES)}) or FMU paths "
+                                f"(default {','.join(CONTROLLER_CHOICES)})")
         p.add_argument("--stop-time", type=_positive, default=8.0, help="[s] (default 8)")
         p.add_argument("--step-size", type=_positive, default=1e-3, help="[s] (default 1e-3)")
         p.add_argument("--engine", choices=ENGINES, default="fmpy",
@@ -80,11 +89,21 @@ def build_parser() -> argparse.ArgumentParser:
                             "accumulate (t_(k+1) = t_k + h, as Ecos and CoFmuPy); fmpy "
                             "engine, libcosim always uses its own")
         p.add_argument("--set", type=_assignment, action="append", default=[],
-                       metavar="INSTANCE.VARIABLE=VALUE", help="parameter value (repeatable)")
+                       metavar="INSTANCE.VARIABLE=VALUE",
+                       help="parameter value (repeatable); INSTANCE '*' sets every instance "
+                            "that has the parameter" + (
+                                "" if name == "run" else
+                                "; NAME:INSTANCE.VARIABLE=VALUE only controller NAME's; "
+                                "a controller setting goes to the controllers that have it"))
         p.add_argument("--out", type=Path, default=Path("results"),
                        help="output folder (default results/)")
         p.add_argument("--fmu-dir", type=Path, default=DEFAULT_FMU_DIR,
                        help=f"folder of the built FMUs (default {DEFAULT_FMU_DIR})")
+        p.add_argument("--no-plots", action="store_true",
+                       help="skip the PNG plots (result.csv, metrics.json, report.html only)")
+        p.add_argument("--in-process", action="store_true",
+                       help="run the FMUs in this process instead of a supervised child "
+                            "(for a debugger; a crashing FMU then ends this process)")
         p.add_argument("--debug", action="store_true", help="FMU logs and tracebacks")
         p.add_argument("--quiet", action="store_true", help="no progress or summary")
     return parser
@@ -100,23 +119,30 @@ def _summary(result, out: Path) -> str:
     return f"{out}: " + ", ".join(parts)
 
 
+def _command_line(argv: list) -> str:
+    """The command as a user would type it again (for report.html)."""
+    import shlex
+    return " ".join(["python -m cosim", *map(shlex.quote, argv)])
+
+
 def _execute(args) -> int:
     import cosim
 
     overrides = dict(args.set)
+    common = dict(case=args.case, stop_time=args.stop_time, step_size=args.step_size,
+                  algorithm=args.algorithm, overrides=overrides, out=args.out,
+                  fmu_dir=args.fmu_dir, quiet=args.quiet, clock=args.clock,
+                  engine=args.engine, plots=not args.no_plots,
+                  isolation="none" if args.in_process else "process",
+                  command=_command_line(args.argv))
     if args.command == "run":
-        result = cosim.run(case=args.case, controller=args.controller,
-                           stop_time=args.stop_time, step_size=args.step_size,
-                           algorithm=args.algorithm, overrides=overrides, out=args.out,
-                           fmu_dir=args.fmu_dir, quiet=args.quiet, clock=args.clock,
-                           engine=args.engine)
+        result = cosim.run(controller=args.controller, **common)
         if not args.quiet:
             print(_summary(result, args.out))
         return 0
-    results = cosim.compare(case=args.case, stop_time=args.stop_time,
-                            step_size=args.step_size, algorithm=args.algorithm,
-                            overrides=overrides, out=args.out, fmu_dir=args.fmu_dir,
-                            quiet=args.quiet, engine=args.engine, clock=args.clock)
+    chosen = [c.strip() for arg in (args.controller or [",".join(CONTROLLER_CHOICES)])
+              for c in arg.split(",") if c.strip()]
+    results = cosim.compare(controllers=tuple(chosen), **common)
     failed = [r for r in results.values() if not r.ok]
     if not args.quiet:
         for name, r in results.items():
@@ -137,13 +163,18 @@ def main(argv: list | None = None) -> int:
                         format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
     try:
         args = build_parser().parse_args(argv)
+        args.argv = list(argv)
         return _execute(args)
     except UsageError as exc:
         return _fail(2, f"error: {exc}", debug)
-    except (ConfigurationError, CosimError) as exc:
+    except (ConfigurationError, CosimError, OutputError) as exc:
         code = exit_status(exc)
         return _fail(code, f"{'error' if code == 2 else 'failed'}: {exc}", debug)
-    except KeyboardInterrupt:
+    except Interrupted as exc:
+        kept = "" if exc.result is None or not len(exc.result) else \
+            f"; the {len(exc.result)} rows so far are written"
+        return _fail(exit_status(exc), f"{exc}{kept}", debug)
+    except KeyboardInterrupt:       # before or after a run (imports, argument parsing)
         return _fail(130, "interrupted", debug)
 
 
