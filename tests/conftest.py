@@ -11,6 +11,7 @@ without the real FMUs.
 from __future__ import annotations
 
 import importlib.util
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -75,3 +76,12 @@ def toy_dir(doubles, tmp_path_factory) -> Path:
                      ("pd", BSMC), ("pd", FNN_BSMC)):
         shutil.copy(doubles[src], dest / fmu.file)
     return dest
+
+
+#: A progress line of ``python -m cosim`` on stderr (cosim.api._progress_printer, no terminal).
+PROGRESS_LINE = re.compile(r"^.+: \d+% \(t=[-0-9.e+]+ s, [0-9.]+ s wall, .*\)$")
+
+
+def message_lines(stderr: str) -> list:
+    """The lines of ``stderr`` that are not progress lines (the error, when a run fails)."""
+    return [ln for ln in stderr.strip().splitlines() if not PROGRESS_LINE.match(ln)]

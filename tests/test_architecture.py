@@ -15,12 +15,13 @@ from pathlib import Path
 
 import pytest
 
-from cosim.errors import ConfigurationError, CosimError, MissingFmuError, exit_status
+from cosim.errors import (ConfigurationError, CosimError, Interrupted, MissingFmuError,
+                          OutputError, exit_status)
 
 REPO = Path(__file__).resolve().parents[1]
-GENERIC = ("errors", "options", "system", "fmu_instance", "master", "libcosim_engine", "ssp",
-           "results", "host_env")
-ROBOT = ("dualarm_system", "api", "plots", "report", "cli")
+GENERIC = ("errors", "options", "system", "fmu_instance", "supervisor", "master",
+           "libcosim_engine", "ssp", "results", "outputs", "host_env")
+ROBOT = ("dualarm_system", "api", "plots", "report", "report_html", "cli", "testing")
 ALLOWED_MATH = ("dualarm.timing", "dualarm.errors")
 SHIPPED = sorted((REPO / "fmu_sources").rglob("*.py")) + sorted((REPO / "cosim").glob("*.py"))
 
@@ -68,7 +69,8 @@ def test_no_assert_in_shipped_code(path):
     (CosimError("plant", "setReal(m[1])", 0.0, "bad", phase="parameter"), 2),
     (CosimError("plant", "instantiate", 0.0, "bad", phase="initialization"), 2),
     (CosimError("plant", "doStep", 0.5, "bad", phase="step"), 1),
-    (CosimError("plant", "doStep", 0.5, "bad"), 1)])
+    (CosimError("plant", "doStep", 0.5, "bad"), 1),
+    (OutputError("disk full"), 1), (Interrupted(2, 0.5), 130), (Interrupted(15, None), 143)])
 def test_exit_status_by_type_and_phase(error, status):
     assert exit_status(error) == status
 

@@ -13,6 +13,7 @@ import pytest
 
 
 import cosim  # noqa: E402
+from conftest import message_lines  # noqa: E402
 from cosim import ConfigurationError, MissingFmuError, Result  # noqa: E402
 from cosim.dualarm_system import default_system  # noqa: E402
 from cosim.system import parameter_value  # noqa: E402
@@ -107,14 +108,14 @@ def test_run_writes_files(toy_dir, tmp_path):
 def test_bad_option_exits_2_with_one_line(toy_dir, tmp_path, args, word):
     p = cli(*args, "--fmu-dir", toy_dir, "--out", "o", cwd=tmp_path)
     assert p.returncode == 2
-    lines = p.stderr.strip().splitlines()
+    lines = message_lines(p.stderr)
     assert len(lines) == 1 and word in lines[0] and "Traceback" not in p.stderr, p.stderr
 
 
 def test_missing_fmus_exit_2(tmp_path):
     p = cli("run", "--fmu-dir", tmp_path / "nowhere", cwd=tmp_path)
     assert p.returncode == 2 and "run python build_fmus.py" in p.stderr
-    assert len(p.stderr.strip().splitlines()) == 1
+    assert len(message_lines(p.stderr)) == 1
 
 
 def test_unwritable_out_exit_2(toy_dir, tmp_path):
@@ -123,7 +124,7 @@ def test_unwritable_out_exit_2(toy_dir, tmp_path):
     p = cli("run", "--fmu-dir", toy_dir, "--out", blocker / "sub", "--stop-time", "0.1",
             cwd=tmp_path)
     assert p.returncode == 2 and "cannot write" in p.stderr
-    assert len(p.stderr.strip().splitlines()) == 1
+    assert len(message_lines(p.stderr)) == 1
 
 
 def test_failing_controller_exits_1_with_partial_rows(toy_dir, tmp_path):
@@ -131,7 +132,7 @@ def test_failing_controller_exits_1_with_partial_rows(toy_dir, tmp_path):
     p = cli("run", "--fmu-dir", toy_dir, "--set", "controller.fail_time=0.25",
             "--stop-time", "1", "--out", "res", cwd=tmp_path)
     assert p.returncode == 1, p.stderr
-    lines = p.stderr.strip().splitlines()
+    lines = message_lines(p.stderr)
     assert len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
     assert lines[0].startswith("python -m cosim: failed: controller.doStep failed at t=0.25 s: ")
     assert "deliberate failure of the PD double at t=0.250" in lines[0]
@@ -145,5 +146,5 @@ def test_diverging_plant_exits_1(toy_dir, tmp_path):
     p = cli("run", "--fmu-dir", toy_dir, "--set", "plant.m[1]=1e-300", "--stop-time", "1",
             "--out", "res", "--quiet", cwd=tmp_path)
     assert p.returncode == 1, p.stderr
-    lines = p.stderr.strip().splitlines()
+    lines = message_lines(p.stderr)
     assert len(lines) == 1 and "plant.doStep failed at t=" in lines[0], p.stderr

@@ -23,6 +23,7 @@ import textwrap
 import numpy as np
 import pytest
 
+from conftest import message_lines
 from cosim import Result
 
 
@@ -121,7 +122,7 @@ def test_fault_stops_cleanly_and_frees_every_instance(fmu_dir, doubles, tmp_path
 def test_divergence_is_a_failure_of_the_plant_at_that_time(fmu_dir, tmp_path, args, t_fail,
                                                           reason):
     p = cli([*args, "--stop-time", "1", "--out", "res"], tmp_path, fmu_dir)
-    lines = p.stderr.strip().splitlines()
+    lines = message_lines(p.stderr)
     assert p.returncode == 1, p.stderr
     assert len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
     head = f"plant.doStep failed at t={t_fail:.9g} s: DivergenceError("

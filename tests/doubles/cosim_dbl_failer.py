@@ -1,6 +1,10 @@
-"""Test double that fails at a chosen time: mode 0 raises, 1 outputs NaN, 2 discards."""
+"""Test double that fails at a chosen time: mode 0 raises, 1 outputs NaN, 2 discards,
+3 crashes (a null read: SIGSEGV), 4 aborts (SIGABRT), 5 leaves with os._exit(3), 6 hangs
+(sleeps 60 s in doStep). ``delay`` [s] is slept in every doStep (a slow FMU, for signals)."""
 
 import ctypes
+import os
+import time
 
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
 
@@ -27,6 +31,7 @@ class DblFailer(Fmi2Slave):
         self.y = 0.0
         self.fail_time = 0.5
         self.mode = 0
+        self.delay = 0.0
         self.register_variable(Real("u", causality=Fmi2Causality.input, description="input [1]"))
         self.register_variable(Real("y", causality=Fmi2Causality.output,
                                     initial=Fmi2Initial.exact, description="time [s]"))
@@ -35,10 +40,24 @@ class DblFailer(Fmi2Slave):
                                     description="time of the failure [s]"))
         self.register_variable(Integer("mode", causality=Fmi2Causality.parameter,
                                        variability=Fmi2Variability.tunable,
-                                       description="0 raise, 1 NaN output, 2 discard"))
+                                       description="0 raise, 1 NaN output, 2 discard, "
+                                                   "3 segfault, 4 abort, 5 os._exit, 6 hang"))
+        self.register_variable(Real("delay", causality=Fmi2Causality.parameter,
+                                    variability=Fmi2Variability.tunable,
+                                    description="sleep in every doStep [s]"))
 
     def do_step(self, current_time, step_size):
+        if self.delay > 0:
+            time.sleep(self.delay)
         if current_time >= self.fail_time - 1e-12:
+            if self.mode == 3:
+                ctypes.string_at(0)
+            if self.mode == 4:
+                os.abort()
+            if self.mode == 5:
+                os._exit(3)
+            if self.mode == 6:
+                time.sleep(60.0)
             if self.mode == 0:
                 _before_raising(self)
                 raise RuntimeError(f"deliberate failure at {current_time:.3f}")
