@@ -165,7 +165,8 @@ def _write_files(result: Result, system: System, folder: OutputFolder, dest: Pat
         # Keep what matters (the metrics) beside, and say where everything is.
         with contextlib.suppress(OSError):
             result.write_metrics(dest / "metrics.json")
-        raise folder.fail(f"writing {dest / 'result.csv'}", exc) from None
+        raise folder.fail(f"writing {dest / 'result.csv'}", exc,
+                          " (result.csv there is incomplete, metrics.json is whole)") from None
     try:
         if plots and len(result) >= 2:
             from .plots import write_run_plots

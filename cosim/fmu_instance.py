@@ -33,7 +33,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2True)
 
-from .errors import CosimError
+from .errors import ConfigurationError, CosimError
 from .system import ModelInfo, coerce_value
 
 _log = logging.getLogger(__name__)
@@ -58,7 +58,11 @@ def extract_fmu(path: Path) -> str:
             root = tempfile.mkdtemp(prefix="cosim_fmus_")
             _EXTRACT_ROOT.append(root)
             atexit.register(shutil.rmtree, root, True)
-        _EXTRACTED[key] = str(extract(path, tempfile.mkdtemp(dir=_EXTRACT_ROOT[0])))
+        try:
+            _EXTRACTED[key] = str(extract(path, tempfile.mkdtemp(dir=_EXTRACT_ROOT[0])))
+        except OSError as exc:      # a full disk, a file-size limit: before anything ran
+            raise ConfigurationError(f"cannot extract {path} into {_EXTRACT_ROOT[0]}: "
+                                     f"{exc.strerror or exc}") from None
     return _EXTRACTED[key]
 
 

@@ -94,12 +94,12 @@ class OutputFolder:
             self._lock.close()
             self._lock = None
 
-    def fail(self, what: str, exc: OSError) -> OutputError:
+    def fail(self, what: str, exc: OSError, note: str = "") -> OutputError:
         """An OutputError for a failed write; the staging folder is kept and named."""
         self._keep = True
         reason = exc.strerror or str(exc)
         return OutputError(f"{what} failed ({reason}); the files written so far are kept in "
-                           f"{self.staging}")
+                           f"{self.staging}{note}")
 
     def publish(self) -> list:
         """Replace the previous run's files with the staged ones; return the new paths."""

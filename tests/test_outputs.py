@@ -1,0 +1,165 @@
+"""Output folders (cosim.outputs): exclusive, never a mix of two runs, nothing lost on a
+write failure. The unit tests use OutputFolder directly; the end-to-end ones run
+``python -m cosim`` as a user does."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+from conftest import message_lines
+from cosim.errors import ConfigurationError, OutputError
+from cosim.outputs import LOCK_NAME, MANIFEST_NAME, OutputFolder
+
+PYTHON = sys.executable
+
+
+def _visible(folder) -> list:
+    return sorted(p.name for p in folder.iterdir() if not p.name.startswith("."))
+
+
+def test_publish_replaces_the_previous_runs_files_and_only_those(tmp_path):
+    out = tmp_path / "res"
+    with OutputFolder(out) as f:
+        for name in ("result.csv", "metrics.json", "errors.png"):
+            (f.staging / name).write_text("old")
+        f.publish()
+    (out / "notes.txt").write_text("the user's")          # not ours: kept
+    with OutputFolder(out) as f:
+        for name in ("result.csv", "metrics.json"):
+            (f.staging / name).write_text("new")
+        published = f.publish()
+    assert _visible(out) == ["metrics.json", "notes.txt", "result.csv"]  # old plot gone
+    assert (out / "result.csv").read_text() == "new"
+    assert [p.name for p in published][-1] == "metrics.json"           # written last
+    assert json.loads((out / MANIFEST_NAME).read_text()) == ["result.csv", "metrics.json"]
+    assert sorted(p.name for p in out.iterdir() if p.name.startswith(".")) == \
+        [MANIFEST_NAME, LOCK_NAME]                                     # no staging left
+
+
+def test_an_unpublished_run_leaves_the_folder_as_it_was(tmp_path):
+    out = tmp_path / "res"
+    with OutputFolder(out) as f:
+        (f.staging / "result.csv").write_text("good")
+        f.publish()
+    with OutputFolder(out) as f:
+        (f.staging / "result.csv").write_text("rejected")
+    assert (out / "result.csv").read_text() == "good"
+    assert not [p for p in out.iterdir() if p.name.startswith(".cosim-partial")]
+
+
+def test_a_second_run_into_a_locked_folder_fails_at_once(tmp_path):
+    with OutputFolder(tmp_path / "res"):
+        with pytest.raises(ConfigurationError, match="is in use by another run"):
+            OutputFolder(tmp_path / "res").open()
+    with OutputFolder(tmp_path / "res"):      # released: usable again
+        pass
+
+
+def test_result_csv_that_is_a_folder_is_refused_before_the_run(tmp_path):
+    (tmp_path / "res" / "result.csv").mkdir(parents=True)
+    with pytest.raises(ConfigurationError, match="result.csv': it is a folder"):
+        OutputFolder(tmp_path / "res").open()
+    (tmp_path / "res" / "result.csv").rmdir()
+    with OutputFolder(tmp_path / "res"):      # the refusal released the lock
+        pass
+
+
+def test_a_dangling_link_is_replaced(tmp_path):
+    out = tmp_path / "res"
+    out.mkdir()
+    (out / "result.csv").symlink_to(tmp_path / "nowhere")
+    with OutputFolder(out) as f:
+        (f.staging / "result.csv").write_text("new")
+        f.publish()
+    assert not (out / "result.csv").is_symlink() and (out / "result.csv").read_text() == "new"
+
+
+def test_a_failed_move_keeps_the_files_and_says_where(tmp_path, monkeypatch):
+    out = tmp_path / "res"
+    with OutputFolder(out) as f:
+        (f.staging / "result.csv").write_text("new")
+        staging = f.staging
+
+        def refuse(src, dst):
+            raise PermissionError(1, "Operation not permitted", str(dst))
+        monkeypatch.setattr(os, "replace", refuse)
+        with pytest.raises(OutputError, match="Operation not permitted.*kept in"):
+            f.publish()
+        monkeypatch.undo()
+    assert (staging / "result.csv").read_text() == "new"    # kept after close
+
+
+# --- end to end ----------------------------------------------------------------------------------
+def _cosim(*args, cwd, prefix=""):
+    command = " ".join([prefix, PYTHON, "-m", "cosim", *map(str, args)])
+    return subprocess.run(["bash", "-c", command], cwd=cwd, capture_output=True, text=True,
+                          timeout=180)
+
+
+def test_two_runs_into_one_folder_the_second_exits_2_at_once(fmu_dir, tmp_path):
+    first = subprocess.Popen([PYTHON, "-m", "cosim", "run", "--fmu-dir", str(fmu_dir),
+                              "--stop-time", "30", "--no-plots", "--out", "res"],
+                             cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True)
+    try:
+        while not (tmp_path / "res" / LOCK_NAME).exists():
+            time.sleep(0.05)
+        time.sleep(0.5)
+        second = _cosim("run", "--fmu-dir", fmu_dir, "--stop-time", "0.1", "--out", "res",
+                        cwd=tmp_path)
+    finally:
+        first.terminate()
+        first.communicate(timeout=60)
+    assert second.returncode == 2, second.stderr
+    assert second.stderr.strip() == ("python -m cosim: error: output folder 'res' is in use by "
+                                     "another run (wait for it, or choose another --out)")
+    metrics = json.loads((tmp_path / "res" / "metrics.json").read_text())
+    assert metrics["status"].startswith("interrupted at t=")      # the first run's own
+
+
+def test_a_rejected_run_leaves_a_good_runs_folder_untouched(fmu_dir, tmp_path):
+    good = _cosim("run", "--fmu-dir", fmu_dir, "--stop-time", "0.2", "--out", "res",
+                  cwd=tmp_path)
+    assert good.returncode == 0, good.stderr
+    before = {p.name: p.read_bytes() for p in (tmp_path / "res").iterdir() if p.is_file()}
+    assert "errors.png" in before
+    bad = _cosim("run", "--fmu-dir", fmu_dir, "--stop-time", "0.2", "--out", "res",
+                 "--set", "plant.m[1]=-1", cwd=tmp_path)
+    assert bad.returncode == 2, bad.stderr
+    after = {p.name: p.read_bytes() for p in (tmp_path / "res").iterdir() if p.is_file()}
+    assert after == before
+
+
+def test_a_failed_run_replaces_every_file_of_the_previous_one(toy_dir, tmp_path):
+    good = _cosim("run", "--fmu-dir", toy_dir, "--stop-time", "0.5", "--out", "res",
+                  cwd=tmp_path)
+    assert good.returncode == 0, good.stderr
+    assert "errors.png" in _visible(tmp_path / "res")
+    failed = _cosim("run", "--fmu-dir", toy_dir, "--stop-time", "1", "--out", "res",
+                    "--no-plots", "--set", "controller.fail_time=0.25", cwd=tmp_path)
+    assert failed.returncode == 1, failed.stderr
+    assert _visible(tmp_path / "res") == ["metrics.json", "result.csv"]
+    assert json.loads((tmp_path / "res" / "metrics.json").read_text())["status"].startswith(
+        "controller.doStep failed at t=0.25 s")
+
+
+def test_a_write_failure_after_the_run_keeps_the_result_and_says_where(toy_dir, tmp_path):
+    """A file-size limit (ulimit -f, 512 KiB: above the FMU binaries, ~350 kB, that are
+    extracted first; below result.csv, ~1.5 MB for 2 s of the toy system)."""
+    p = _cosim("run", "--fmu-dir", toy_dir, "--stop-time", "2", "--out", "res",
+               cwd=tmp_path, prefix="ulimit -f 512;")
+    assert p.returncode == 1, p.stderr
+    lines = message_lines(p.stderr)
+    assert len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
+    assert "result.csv failed (File too large); the files written so far are kept in " in \
+        lines[0], lines[0]
+    assert lines[0].endswith(" (result.csv there is incomplete, metrics.json is whole)")
+    kept = tmp_path / lines[0].rsplit("kept in ", 1)[1].split(" (")[0]
+    assert json.loads((kept / "metrics.json").read_text())["status"] == "ok"
+    assert not (tmp_path / "res" / "result.csv").exists()    # nothing half-published
