@@ -154,7 +154,6 @@ class Runner:
     def key(self, **options: Any) -> tuple:
         """The cache key of ``options``: every keyword of cosim.run, defaults filled in."""
         from .dualarm_system import CONTROLLER_CHOICES
-
         bound = inspect.signature(self._run).bind(**{"fmu_dir": self.fmu_dir, **options})
         bound.apply_defaults()
         key = []
@@ -207,7 +206,6 @@ def _window(result: Result, window: Any, label: str | None = None) -> tuple:
     """(mask, start, stop, message prefix: ``label`` or the phase) of ``window``."""
     __tracebackhide__ = True
     from dualarm.timing import event_threshold
-
     t = result.time
     if len(t) == 0:
         raise AssertionError(f"the run recorded no rows{_run_text(result)}")
@@ -229,14 +227,16 @@ def _window(result: Result, window: Any, label: str | None = None) -> tuple:
             start, stop = window
         except (TypeError, ValueError):
             raise ValueError(f"window {window!r} is not a (start, stop) pair [s]") from None
-    start = float(t[0]) if start is None else float(start)
-    stop = float(t[-1]) if stop is None else float(stop)
-    if not start <= stop:
+    if start is not None and stop is not None and not float(start) <= float(stop):
         raise ValueError(f"window {start:g}–{stop:g} s ends before it starts")
+    wanted = "–".join(("start" if start is None else f"{float(start):.3f}",
+                       "end" if stop is None else f"{float(stop):.3f}"))
+    start = float(t[0]) if start is None else float(start)
+    stop = max(float(t[-1]), start) if stop is None else float(stop)
     mask = (t >= event_threshold(start)) & (t <= 2 * stop - event_threshold(stop))
     if not mask.any():
         raise AssertionError(f"no sample of the run (t = {t[0]:.3f}–{t[-1]:.3f} s) lies in the "
-                             f"window {start:.3f}–{stop:.3f} s{_run_text(result)}")
+                             f"window {wanted} s{_run_text(result)}")
     prefix = phase if label is None else label
     return mask, start, stop, f"{prefix} " if prefix else ""
 

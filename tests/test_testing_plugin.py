@@ -152,6 +152,12 @@ def test_bad_or_empty_windows(window, error, match):
         assert_tracking(synthetic(t_grasp=None), 0.01, window=window)
 
 
+def test_a_window_after_a_short_run_holds_no_sample():
+    with raises(r"no sample of the run \(t = 0\.000–1\.500 s\) lies in the window "
+                r"2\.000–end s$"):
+        assert_tracking(synthetic(stop=1.5), 0.01, window="carry")
+
+
 def test_window_mask_is_public():
     mask = window_mask(synthetic(), "carry")
     assert mask.sum() == 61 and mask[20] and not mask[19]
