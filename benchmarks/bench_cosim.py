@@ -6,7 +6,9 @@ All in one process, pinned to one core (``--cpu``), on FMUs built fresh from thi
 
 1. the 8 s Case 2 co-simulation at h = 1 ms, FNN-BSMC, fmpy engine (Gauss-Seidel): wall time of
    ``cosim.master.simulate`` (instantiation, initialization and all steps) and the real-time
-   factor RTF = simulated s / wall s;
+   factor RTF = simulated s / wall s, in this process (``cosim``; the floors too) and in the
+   supervised child that users get by default (``cosim_child``), with the start-up of the child
+   from one-step runs;
 2. the FMI floor: the same master, system and connections stepping five trivial FMUs with the
    same variables whose doStep does nothing (``floor_fmus.py``), in two flavours: on this
    project's FMU glue (``glue``, the floor of our FMUs) and on bare pythonfmu (``plain``);
@@ -72,9 +74,12 @@ def timed(fn) -> tuple[float, object]:
     return time.perf_counter() - t0, out
 
 
-def cosim_wall(fmu_dir: Path, stop_time: float, overrides=None) -> tuple[float, object]:
+def cosim_wall(fmu_dir: Path, stop_time: float, overrides=None,
+               isolation: str = "none") -> tuple[float, object]:
+    """Wall time of one run; in this process by default (the per-step timers patch it)."""
     system = default_system(2, "fnn-bsmc", fmu_dir, overrides)
-    wall, result = timed(lambda: master.simulate(system, stop_time, 1e-3))
+    wall, result = timed(lambda: master.simulate(system, stop_time, 1e-3,
+                                                 isolation=isolation))
     if result.status != "ok":
         raise SystemExit(f"co-simulation failed: {result.status}")
     return wall, result
@@ -167,10 +172,12 @@ def main() -> None:
         for d in floors.values():
             cosim_wall(d, 0.1)
 
-        walls: dict[str, list] = {"cosim": [], "monolithic": [],
+        walls: dict[str, list] = {"cosim": [], "cosim_child": [], "monolithic": [],
                                   **{f"floor_{f}": [] for f in floors}}
         for r in range(args.repeats):
             walls["cosim"].append(cosim_wall(real, args.stop_time)[0])
+            walls["cosim_child"].append(cosim_wall(real, args.stop_time,
+                                                   isolation="process")[0])
             for f, d in floors.items():
                 walls[f"floor_{f}"].append(cosim_wall(d, args.stop_time)[0])
             wall, res = timed(lambda: simulate_monolithic("fnn-bsmc", case=2,
@@ -196,6 +203,15 @@ def main() -> None:
                   f"RTF {args.stop_time / v:6.1f}")
         print(f"  co-simulation overhead over monolithic: {overhead:.3f} s "
               f"({1e6 * overhead / n:.1f} us/step)")
+
+        # Start-up of the supervised child: a one-step run, in-process against in a child.
+        startup = {iso: statistics.median(cosim_wall(real, 1e-3, isolation=iso)[0]
+                                          for _ in range(5 * args.repeats))
+                   for iso in ("none", "process")}
+        figures["one_step_run_s"] = startup
+        print(f"  one-step run: {startup['none'] * 1e3:.1f} ms in-process, "
+              f"{startup['process'] * 1e3:.1f} ms in a child (start-up "
+              f"{(startup['process'] - startup['none']) * 1e3:+.1f} ms)")
 
         do_step, exchange = per_step(real, args.stop_time)
         figures["do_step_us"], figures["set_step_get_us"] = do_step, exchange

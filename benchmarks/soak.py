@@ -104,8 +104,9 @@ def main(argv: list | None = None) -> int:
         print(f"soak: t={t:8.1f} s  wall={wall:7.1f} s  RSS={samples[-1]['rss'] / 2**20:8.1f} MiB",
               flush=True)
 
+    # In this process: the RSS measured here is then the master's and the FMUs' own.
     result = simulate(system, args.stop_time, args.step_size, "gauss-seidel",
-                      progress=progress)
+                      progress=progress, isolation="none")
     wall = time.perf_counter() - wall0
     n_cols = len(result.columns)
     row_bytes = 8 * n_cols

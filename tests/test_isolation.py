@@ -223,3 +223,22 @@ def test_libcosim_engine_crash_is_a_failure_not_a_crash_of_the_caller(doubles, t
     assert p.returncode == 0, p.stderr
     assert p.stdout.startswith("libcosim.simulate_until failed at t=0.")
     assert "the FMU crashed the simulation process (SIGSEGV)" in p.stdout
+
+
+def test_a_controller_without_resources_crashes_its_child_not_the_caller(fmu_dir, tmp_path):
+    """pythonfmu's fmi2Instantiate dereferences the missing resources/ folder (SIGSEGV)."""
+    import zipfile
+    broken = tmp_path / "NoResources.fmu"
+    with zipfile.ZipFile(fmu_dir / "BsmcController.fmu") as src, \
+            zipfile.ZipFile(broken, "w", zipfile.ZIP_DEFLATED) as dst:
+        for item in src.infolist():
+            if not item.filename.startswith("resources/"):
+                dst.writestr(item, src.read(item))
+    p = subprocess.run([PYTHON, "-m", "cosim", "run", "--fmu-dir", str(fmu_dir),
+                        "--controller", str(broken), "--stop-time", "0.1", "--out", "res",
+                        "--quiet"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 1, p.stderr
+    assert p.stderr.strip() == ("python -m cosim: failed: controller.instantiate failed at "
+                                "t=0 s: the FMU crashed the simulation process (SIGSEGV)")
+    metrics = json.loads((tmp_path / "res" / "metrics.json").read_text())
+    assert metrics["status"].startswith("controller.instantiate failed at t=0 s")
