@@ -32,6 +32,7 @@ from dualarm.timing import event_threshold
 from matplotlib.figure import Figure
 
 from .dualarm_system import JOINTS, LOAD_MASS, Q, Q_REF, TAU, TAU_DIST, XY, XY_REF
+from .report import controller_name, run_label
 from .results import Result
 
 _COLOURS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:brown")
@@ -88,43 +89,6 @@ def moving_average(y: np.ndarray, n: int) -> np.ndarray:
 def t_grasp_of(result: Result) -> float:
     value = (result.info or {}).get("t_grasp")
     return DEFAULT_T_GRASP if value is None else float(value)
-
-
-# --- titles ----------------------------------------------------------------------------------
-def controller_name(result: Result, fallback: str = "") -> str:
-    name = str(result.metrics.get("controller") or fallback)
-    return Path(name).name if name.lower().endswith(".fmu") else name
-
-
-def status_text(result: Result) -> str:
-    """"ok", or "failed at t = 0.512 s" (where the run stopped)."""
-    status = result.metrics.get("status", result.status)
-    if status == "ok":
-        return "ok"
-    stopped = result.metrics.get("stopped_at_s")
-    if stopped is None and len(result):
-        stopped = float(result.time[-1])
-    return "failed" if stopped is None else f"failed at t = {stopped:.3f} s"
-
-
-def run_label(runs: dict) -> str:
-    """"Case 2 · fnn-bsmc · gauss-seidel · ok" (one run) or the runs side by side."""
-    first = next(iter(runs.values()))
-    m = first.metrics
-    parts = [f"Case {m['case']}"] if m.get("case") is not None else []
-    if len(runs) == 1:
-        name = controller_name(first)
-        parts += [name] if name else []
-    else:
-        parts.append(" vs ".join(controller_name(r, n) for n, r in runs.items()))
-    if m.get("algorithm"):
-        parts.append(str(m["algorithm"]))
-    if len(runs) == 1 or all(r.ok for r in runs.values()):
-        parts.append(status_text(first))
-    else:
-        parts.append(", ".join(f"{controller_name(r, n)} {status_text(r)}"
-                               for n, r in runs.items()))
-    return " · ".join(parts)
 
 
 # --- figure helpers --------------------------------------------------------------------------
