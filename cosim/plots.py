@@ -7,20 +7,24 @@ run's says where it stopped: "failed at t = 0.512 s"), read from ``result.metric
 - ``errors.png``: e = q - q_ref per joint, the whole run on the top row and the carry
   (t >= t_grasp) on the bottom row at its own scale, its largest |e| marked;
 - ``torques.png``: one panel per joint, the raw torque thin and light, its 20 ms moving average
-  bold;
+  bold (applied twice, i.e. a 40 ms triangular window: one pass leaves a visible ripple of the
+  sliding mode's switching pattern);
 - ``disturbance.png``: the disturbance torques and the load mass (Figs 8/9);
 - ``path.png``: the load's path in the plane with its reference and the obstacle point.
 
 For a comparison the same figures overlay the runs; the errors' carry row shows the upper
 envelope of |e| on a log scale (so that an error 100 times smaller still shows) and the torque
-figure one 20 ms moving average per controller instead of overlaid chattering bands. A figure
+figure one such moving average per controller instead of overlaid chattering bands
+(``chattering_per_joint`` in the metrics gives the switching's size). A figure
 whose columns are missing from the result is skipped; the dashed vertical line is t_grasp.
 
 Drawing speed: a time series is drawn from at most ``_BUCKETS`` buckets of consecutive samples,
 each reduced to its minimum and maximum in time order (a min/max envelope about one bucket per
 pixel column, which draws the same pixels as the full series), the legends sit at fixed places
 (``loc="best"`` searches every vertex) and the layout is fixed instead of ``tight_layout``
-(which draws every figure twice).
+(which draws every figure twice). An 8 s run's five figures took 1.3-1.5 s of CPU before and
+0.85-1.05 s after (the rest is matplotlib's cost per panel: ticks and text), and the time no
+longer grows with the number of rows (a 120 s run: 6.1 s before, 1.5 s after).
 """
 
 from __future__ import annotations
