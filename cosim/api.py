@@ -19,22 +19,12 @@ from .errors import ConfigurationError, CosimError, Interrupted, exit_status
 from .master import simulate
 from .options import check_run_options, resolve_algorithm, resolve_clock
 from .outputs import OutputFolder
+from .report import speed_text, write_compare_report, write_run_report
 from .results import Result, check_table_fits, run_metrics
 from .supervisor import StopRequest
 from .system import System, check_system
 
 _log = logging.getLogger(__name__)
-
-
-def real_time_text(factor: float | None) -> str:
-    """A real-time factor for people: "x6.0 real time", "x0.042 real time" (never x0.00)."""
-    if not factor:
-        return "real time unknown"
-    if factor >= 10:
-        return f"x{factor:.0f} real time"
-    if factor >= 0.1:
-        return f"x{factor:.2g} real time" if factor < 1 else f"x{factor:.1f} real time"
-    return f"x{factor:.2g} real time ({1 / factor:.0f} times slower)"
 
 
 def _progress_printer(label: str):
@@ -46,7 +36,7 @@ def _progress_printer(label: str):
     tty = sys.stderr.isatty()
 
     def report(fraction: float, t: float, wall: float) -> None:
-        speed = real_time_text(t / wall if wall > 0 else None)
+        speed = speed_text(t / wall if wall > 0 else None) or "speed unknown"
         if tty:
             bar = "#" * round(20 * fraction)
             end = "\n" if fraction >= 1.0 else ""
@@ -168,10 +158,13 @@ def _write_files(result: Result, system: System, folder: OutputFolder, dest: Pat
         raise folder.fail(f"writing {dest / 'result.csv'}", exc,
                           " (result.csv there is incomplete, metrics.json is whole)") from None
     try:
+        figures = []
         if plots and len(result) >= 2:
             from .plots import write_run_plots
-            files += write_run_plots(result, dest, robot.obstacle_point(system))
+            figures = write_run_plots(result, dest, robot.obstacle_point(system))
+        files += figures
         files.append(result.write_metrics(dest / "metrics.json"))
+        files.append(write_run_report(result, dest, figures, result.info.get("command")))
     except OSError as exc:
         raise folder.fail(f"writing the files of {dest}", exc) from None
     if long:
@@ -287,21 +280,23 @@ def compare(case: int = 2, controllers: tuple = robot.CONTROLLER_CHOICES, stop_t
                     raise
         finally:
             if folder is not None and results:
-                _write_compare(results, case, folder, systems, plots)
+                _write_compare(results, case, folder, systems, plots, command)
                 folder.publish()
         stop.check()
     return results
 
 
 def _write_compare(results: dict, case: int, folder: OutputFolder, systems: dict,
-                   plots: bool) -> None:
+                   plots: bool, command: str | None) -> None:
     from .report import compare_table
     try:
         (folder.staging / "compare.md").write_text(compare_table(results, case))
+        figures = []
         if plots:
             from .plots import write_compare_plots
-            write_compare_plots(results, folder.staging,
-                                robot.obstacle_point(next(iter(systems.values()))))
+            figures = write_compare_plots(results, folder.staging,
+                                          robot.obstacle_point(next(iter(systems.values()))))
+        write_compare_report(results, folder.staging, figures, command, case)
     except OSError as exc:
         raise folder.fail(f"writing the comparison in {folder.staging}", exc) from None
 

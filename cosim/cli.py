@@ -20,6 +20,7 @@ from pathlib import Path
 from .dualarm_system import CONTROLLER_CHOICES, DEFAULT_FMU_DIR
 from .errors import ConfigurationError, CosimError, Interrupted, OutputError, exit_status
 from .options import ALGORITHMS, CLOCKS, ENGINES
+from .report import summary_line
 
 
 
@@ -109,16 +110,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _summary(result, out: Path) -> str:
-    m = result.metrics
-    parts = [f"status {result.status}"]
-    if "max_abs_error" in m:
-        parts.append("max |e| " + " ".join(f"{v:.3g}" for v in m["max_abs_error"]) + " rad")
-    if m.get("wall_time_s"):
-        parts.append(f"{m['wall_time_s']:.2f} s wall (x{m['real_time_factor']:.2f} real time)")
-    return f"{out}: " + ", ".join(parts)
-
-
 def _command_line(argv: list) -> str:
     """The command as a user would type it again (for report.html)."""
     import shlex
@@ -138,7 +129,7 @@ def _execute(args) -> int:
     if args.command == "run":
         result = cosim.run(controller=args.controller, **common)
         if not args.quiet:
-            print(_summary(result, args.out))
+            print(summary_line(result, args.out))
         return 0
     chosen = [c.strip() for arg in (args.controller or [",".join(CONTROLLER_CHOICES)])
               for c in arg.split(",") if c.strip()]
@@ -146,7 +137,7 @@ def _execute(args) -> int:
     failed = [r for r in results.values() if not r.ok]
     if not args.quiet:
         for name, r in results.items():
-            print(_summary(r, args.out / name))
+            print(summary_line(r, args.out / name))
         print(f"{args.out / 'compare.md'}")
     if failed:
         raise failed[0].error

@@ -3,6 +3,7 @@ files, exit codes, one-line errors (subprocesses, run from another working direc
 
 from __future__ import annotations
 
+import base64
 import json
 import os
 import subprocess
@@ -91,6 +92,27 @@ def test_run_writes_files(toy_dir, tmp_path):
     assert m["status"] == "ok" and m["case"] == 2 and m["wall_time_s"] > 0
     api = cosim.run(stop_time=1.0, fmu_dir=toy_dir, overrides={"plant.m[2]": 2})
     assert np.array_equal(api.data, r.data)  # CLI and API, bit for bit
+    # report.html embeds every plot of the folder and names the command
+    html = (out / "report.html").read_text()
+    pngs = sorted(out.glob("*.png"))
+    assert html.count("data:image/png;base64,") == len(pngs) == 5
+    for png in pngs:
+        assert base64.b64encode(png.read_bytes()).decode()[:200] in html, png.name
+    assert "python -m cosim run --fmu-dir" in html and "http://" not in html
+
+
+def test_no_plots_writes_the_table_metrics_and_report_only(toy_dir, tmp_path):
+    p = cli("run", "--fmu-dir", toy_dir, "--stop-time", "0.5", "--out", "res", "--no-plots",
+            cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert sorted(f.name for f in (tmp_path / "res").iterdir() if f.name[0] != ".") == \
+        ["metrics.json", "report.html", "result.csv"]
+    assert "data:image/png" not in (tmp_path / "res" / "report.html").read_text()
+    p = cli("compare", "--fmu-dir", toy_dir, "--stop-time", "0.5", "--out", "cmp", "--no-plots",
+            "--quiet", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert not list((tmp_path / "cmp").rglob("*.png"))
+    assert (tmp_path / "cmp" / "report.html").is_file()
 
 
 @pytest.mark.parametrize("args, word", [

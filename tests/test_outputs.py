@@ -144,7 +144,7 @@ def test_a_failed_run_replaces_every_file_of_the_previous_one(toy_dir, tmp_path)
     failed = _cosim("run", "--fmu-dir", toy_dir, "--stop-time", "1", "--out", "res",
                     "--no-plots", "--set", "controller.fail_time=0.25", cwd=tmp_path)
     assert failed.returncode == 1, failed.stderr
-    assert _visible(tmp_path / "res") == ["metrics.json", "result.csv"]
+    assert _visible(tmp_path / "res") == ["metrics.json", "report.html", "result.csv"]
     assert json.loads((tmp_path / "res" / "metrics.json").read_text())["status"].startswith(
         "controller.doStep failed at t=0.25 s")
 
