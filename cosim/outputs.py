@@ -16,13 +16,13 @@
 - **Nothing lost**: when writing or moving fails (disk full, a file-size limit, a file that
   cannot be replaced), ``OutputError`` says what failed and where the files written so far
   are kept (the staging folder, which is then left in place).
+- Without ``fcntl`` (not POSIX) there is no lock; everything else holds.
 - The lock file stays (removing it would let two runs lock two different files); nothing else
   of a run's bookkeeping remains after ``close``.
 """
 
 from __future__ import annotations
 
-import fcntl
 import json
 import os
 import shutil
@@ -30,6 +30,11 @@ import tempfile
 from pathlib import Path
 
 from .errors import ConfigurationError, OutputError
+
+try:
+    import fcntl
+except ImportError:          # not POSIX (Windows): no lock, the staging still holds
+    fcntl = None
 
 __all__ = ["OutputFolder", "LOCK_NAME", "MANIFEST_NAME"]
 
@@ -67,7 +72,8 @@ class OutputFolder:
             raise ConfigurationError(f"cannot write to output folder {where!r}: "
                                      f"{exc.strerror or exc}") from None
         try:
-            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            if fcntl is not None:
+                fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             self._lock.close()
             self._lock = None
@@ -90,7 +96,8 @@ class OutputFolder:
         if self.staging is not None and self.staging.exists() and not self._keep:
             shutil.rmtree(self.staging, ignore_errors=True)
         if self._lock is not None:
-            fcntl.flock(self._lock, fcntl.LOCK_UN)
+            if fcntl is not None:
+                fcntl.flock(self._lock, fcntl.LOCK_UN)
             self._lock.close()
             self._lock = None
 

@@ -28,6 +28,7 @@ killed (SIGKILL) and the rows so far are kept.
 
 from __future__ import annotations
 
+import gc
 import mmap
 import os
 import pickle
@@ -39,7 +40,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .errors import CosimError, Interrupted
+from .errors import ConfigurationError, CosimError, Interrupted
 
 __all__ = ["Monitor", "SharedTable", "StopRequest", "run_in_child", "ISOLATIONS", "CALLS"]
 
@@ -198,8 +199,25 @@ def run_in_child(work: Callable[[Monitor], object], monitor: Monitor,
     other than a CosimError).
     ``on_poll(monitor)`` is called about every POLL_S while the child runs.
     """
+    if not hasattr(os, "fork"):
+        raise ConfigurationError("isolation='process' needs os.fork (Linux, macOS): pass "
+                                 "isolation='none' (python -m cosim --in-process)")
     read_fd, write_fd = os.pipe()
-    pid = os.fork()
+    # Frozen objects are not traversed by the child's garbage collector, so it does not
+    # copy-on-write the pages of every object it inherited (about 10 ms less start-up,
+    # measured); the parent unfreezes at once and collects as before.
+    gc.freeze()
+    try:
+        pid = os.fork()
+    except OSError as exc:
+        gc.unfreeze()
+        os.close(read_fd)
+        os.close(write_fd)
+        raise CosimError("master", "fork", 0.0, f"cannot start the simulation process "
+                         f"({exc.strerror or exc}); isolation='none' runs in this process",
+                         phase="initialization") from None
+    if pid:
+        gc.unfreeze()
     if pid == 0:                            # the child
         os.close(read_fd)
         _child_main(work, monitor, write_fd)
