@@ -315,5 +315,6 @@ def outcome_error(outcome: tuple, monitor: Monitor, instances: Sequence[str],
         instance, call = monitor.where(instances)
         # A crash is a failure of the run (exit status 1) in whichever phase it happens.
         err, result = CosimError(instance or "master", call or "run", time_of(rows), value), None
+        err.crashed = True
     err.result = result
     return err

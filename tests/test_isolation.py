@@ -41,7 +41,8 @@ SCRIPT = textwrap.dedent("""
             print(json.dumps({"status": "ok"}))
         except CosimError as err:
             print(json.dumps({"status": err.result.status, "rows": len(err.result),
-                              "instance": err.instance, "call": err.call, "phase": err.phase}))
+                              "instance": err.instance, "call": err.call, "phase": err.phase,
+                              "crashed": err.crashed}))
 """)
 
 
@@ -67,7 +68,7 @@ def test_a_crashing_fmu_is_a_failure_of_the_run_not_of_the_caller(doubles, tmp_p
     for doc in lines:
         # doStep(0.3, h) was in progress: rows 0..300 (t = 0 .. 0.3) were written before it
         assert doc == {"status": f"bad.doStep failed at t=0.3 s: {reason}", "rows": 301,
-                       "instance": "bad", "call": "doStep", "phase": "step"}
+                       "instance": "bad", "call": "doStep", "phase": "step", "crashed": True}
     metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert metrics["status"] == lines[0]["status"]
     csv = (tmp_path / "out" / "result.csv").read_text().splitlines()
@@ -80,7 +81,8 @@ def test_an_fmu_that_raises_ten_times_in_one_process(doubles, tmp_path):
     p = _script(tmp_path, doubles, 0, repeats=10)
     assert p.returncode == 0, p.stderr
     docs = [json.loads(ln) for ln in p.stdout.splitlines()]
-    assert len(docs) == 10 and all(d["rows"] == 301 and d["call"] == "doStep" for d in docs)
+    assert len(docs) == 10 and all(d["rows"] == 301 and d["call"] == "doStep"
+                                   and not d["crashed"] for d in docs)
     assert "deliberate failure at 0.300" in docs[-1]["status"]
 
 
