@@ -96,12 +96,17 @@ def run_system(system: System, stop_time: float = 8.0, step_size: float = 1e-3,
                     folder.publish()
                 raise
             folder.publish()
-            stop.check()          # a signal while the files were written: they are complete
+            # A signal while the files were written: they are complete, then we stop.
+            stop.check("after the run, whose files are complete")
             return result
 
 
-def _rejected(error: BaseException) -> bool:
-    """A run the system refused before its first step (exit status 2): it writes nothing."""
+def _rejected(error: BaseException | None) -> bool:
+    """No files for this outcome: a run the system refused before its first step (exit
+    status 2), a run interrupted before it recorded a row, or a second signal that gave up
+    writing (``Interrupted.hard``); the folder keeps the previous run's files."""
+    if isinstance(error, Interrupted):
+        return error.hard or error.result is None or not len(error.result)
     return isinstance(error, CosimError) and exit_status(error) == 2
 
 
@@ -110,7 +115,7 @@ def _run_one(system: System, metadata, stop: StopRequest, folder: OutputFolder |
              label, t_grasp, plots, command) -> Result:
     """One simulation, its metrics, and its files in ``folder.staging / sub``."""
     dest = None if folder is None else folder.staging / sub
-    if dest is not None:
+    if dest is not None and engine == "libcosim":   # it writes system.ssp there first
         dest.mkdir(exist_ok=True)
     if t_grasp is None:
         t_grasp = robot.grasp_time(system)
@@ -126,6 +131,8 @@ def _run_one(system: System, metadata, stop: StopRequest, folder: OutputFolder |
             result = simulate(system, stop_time, step_size, algorithm, clock=clock,
                               progress=progress, isolation=isolation, stop=stop)
     except (CosimError, Interrupted) as err:
+        if err.result is None:      # interrupted before the run began: nothing to report
+            raise
         error, result = err, err.result
     result.metrics = run_metrics(result)
     result.metrics.update(robot.tracking_metrics(result, t_grasp))
@@ -146,6 +153,10 @@ def _write_files(result: Result, system: System, folder: OutputFolder, dest: Pat
     what was written (OutputError naming where)."""
     long = not quiet and len(result) > LONG_WRITE_ROWS
     wall0 = _time.perf_counter()
+    try:
+        dest.mkdir(exist_ok=True)
+    except OSError as exc:
+        raise folder.fail(f"creating {dest}", exc) from None
     if long:
         sys.stderr.write(f"{label}: writing {len(result):,} rows to {dest.name or 'the folder'}"
                          f" ...\n")
@@ -266,23 +277,26 @@ def compare(case: int = 2, controllers: tuple = robot.CONTROLLER_CHOICES, stop_t
                    command=command)
     with StopRequest() as stop, contextlib.ExitStack() as stack:
         folder = None if out is None else stack.enter_context(OutputFolder(out, ()))
-        results = {}
-        try:
-            for label, system in systems.items():
-                name = robot.controller_name(label)
-                try:
-                    results[name] = _run_one(system, metadata[label], stop, folder, name,
-                                             label=f"case {case} {name}", **options)
-                except CosimError as err:
+        results, interrupted = {}, None
+        for label, system in systems.items():
+            name = robot.controller_name(label)
+            try:
+                results[name] = _run_one(system, metadata[label], stop, folder, name,
+                                         label=f"case {case} {name}", **options)
+            except CosimError as err:
+                results[name] = err.result
+            except Interrupted as err:          # stop at once, keep what is done
+                interrupted = err
+                if not _rejected(err):
                     results[name] = err.result
-                except Interrupted as err:
-                    results[name] = err.result
-                    raise
-        finally:
-            if folder is not None and results:
-                _write_compare(results, case, folder, systems, plots, command)
-                folder.publish()
-        stop.check()
+                break
+        written = {n: r for n, r in results.items() if not _rejected(r.error)}
+        if folder is not None and written and not (interrupted and interrupted.hard):
+            _write_compare(written, case, folder, systems, plots, command)
+            folder.publish()
+        if interrupted is not None:
+            raise interrupted
+        stop.check("after the comparison, whose files are complete")
     return results
 
 

@@ -88,15 +88,19 @@ class Interrupted(KeyboardInterrupt):
     this type.
     """
 
-    def __init__(self, signum: int, time: float | None):
+    def __init__(self, signum: int, time: float | None, when: str | None = None,
+                 hard: bool = False):
         self.signum, self.time = signum, time
         self.result: Any = None
+        #: A second signal that gave up where the program was (writing files), not at a step.
+        self.hard = hard
         try:
             name = signal.Signals(signum).name
         except ValueError:
             name = f"signal {signum}"
-        where = "before the first step" if time is None else f"at t={time:.9g} s"
-        super().__init__(f"interrupted {where} ({name})")
+        if when is None:
+            when = "before the first step" if time is None else f"at t={time:.9g} s"
+        super().__init__(f"interrupted {when} ({name})")
 
     def __str__(self) -> str:
         return self.args[0]

@@ -49,8 +49,8 @@ _EXTRACT_ROOT: list = []
 def extract_fmu(path: Path) -> str:
     """The folder of the extracted FMU file (extracted once per process and kept); an FMU
     that is already a folder (unzipped) is used where it is."""
-    if path.is_dir():
-        return str(path)
+    if path.is_dir():       # absolute: the resource URI fmpy builds from it must be
+        return str(path.resolve())
     st = path.stat()
     key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
     if key not in _EXTRACTED:

@@ -144,7 +144,8 @@ class StopRequest:
         if self.monitor is not None:
             self.monitor.request_stop(signum)
         elif self.count >= 2:       # a second signal outside a run (writing files): give up
-            raise Interrupted(self.signum, None)
+            raise Interrupted(self.signum, None, "while the files were written; they were "
+                              "dropped", hard=True)
 
     @property
     def hard(self) -> bool:
@@ -155,10 +156,11 @@ class StopRequest:
         if monitor is not None and self.signum:
             monitor.request_stop(self.signum)
 
-    def check(self, time: float | None = None) -> None:
-        """Raise Interrupted if a signal came (between runs: before the next one starts)."""
+    def check(self, when: str | None = None) -> None:
+        """Raise Interrupted if a signal came (``when`` says where the program was; default:
+        before the next run's first step)."""
         if self.signum:
-            raise Interrupted(self.signum, time)
+            raise Interrupted(self.signum, None, when)
 
 
 def _child_main(work: Callable[[Monitor], object], monitor: Monitor, fd: int) -> None:

@@ -163,3 +163,85 @@ def test_a_write_failure_after_the_run_keeps_the_result_and_says_where(toy_dir, 
     kept = tmp_path / lines[0].rsplit("kept in ", 1)[1].split(" (")[0]
     assert json.loads((kept / "metrics.json").read_text())["status"] == "ok"
     assert not (tmp_path / "res" / "result.csv").exists()    # nothing half-published
+
+
+# --- signals around the writing of the files (the API, in this process) -------------------------
+@pytest.fixture
+def signals_while_writing(monkeypatch):
+    """Make the writing of report.html receive ``n`` SIGINTs (set ``.n``)."""
+    import signal as _signal
+
+    from cosim import api
+
+    class Plan:
+        n = 1
+    original = api.write_run_report
+
+    def noisy(*args, **kwargs):
+        for _ in range(Plan.n):
+            os.kill(os.getpid(), _signal.SIGINT)
+        return original(*args, **kwargs)
+    monkeypatch.setattr(api, "write_run_report", noisy)
+    return Plan
+
+
+def test_a_signal_while_writing_finishes_the_files_then_stops(toy_dir, tmp_path,
+                                                              signals_while_writing):
+    import cosim
+    from cosim.errors import Interrupted
+    with pytest.raises(Interrupted) as info:
+        cosim.run(stop_time=0.2, fmu_dir=toy_dir, out=tmp_path / "res", plots=False)
+    assert str(info.value) == "interrupted after the run, whose files are complete (SIGINT)"
+    assert json.loads((tmp_path / "res" / "metrics.json").read_text())["status"] == "ok"
+    assert (tmp_path / "res" / "report.html").is_file()
+
+
+def test_a_second_signal_while_writing_drops_the_new_files(toy_dir, tmp_path,
+                                                           signals_while_writing):
+    import cosim
+    from cosim.errors import Interrupted
+    signals_while_writing.n = 0
+    cosim.run(stop_time=0.1, fmu_dir=toy_dir, out=tmp_path / "res", plots=False)
+    before = {p.name: p.read_bytes() for p in (tmp_path / "res").iterdir() if p.is_file()}
+    signals_while_writing.n = 2
+    with pytest.raises(Interrupted) as info:
+        cosim.run(stop_time=0.2, fmu_dir=toy_dir, out=tmp_path / "res", plots=False)
+    assert info.value.hard
+    assert "while the files were written; they were dropped" in str(info.value)
+    after = {p.name: p.read_bytes() for p in (tmp_path / "res").iterdir() if p.is_file()}
+    assert after == before
+    assert not [p for p in (tmp_path / "res").iterdir() if p.name.startswith(".cosim-partial")]
+
+
+def test_a_signal_before_the_run_starts_writes_nothing(toy_dir, tmp_path, monkeypatch):
+    import signal as _signal
+
+    import cosim
+    from cosim import master
+    from cosim.errors import Interrupted
+    original = master.plan
+
+    def plan_then_signal(*args, **kwargs):
+        p = original(*args, **kwargs)
+        os.kill(os.getpid(), _signal.SIGTERM)
+        return p
+    monkeypatch.setattr(master, "plan", plan_then_signal)
+    with pytest.raises(Interrupted) as info:
+        cosim.run(stop_time=0.2, fmu_dir=toy_dir, out=tmp_path / "res")
+    assert str(info.value) == "interrupted before the first step (SIGTERM)"
+    assert _visible(tmp_path / "res") == []
+    results = {}
+    with pytest.raises(Interrupted):      # compare: stops before its first run, writes nothing
+        results = cosim.compare(stop_time=0.2, fmu_dir=toy_dir, out=tmp_path / "cmp")
+    assert results == {} and _visible(tmp_path / "cmp") == []
+
+
+def test_a_relative_unzipped_controller_folder_runs(toy_dir, tmp_path, monkeypatch):
+    import zipfile
+
+    import cosim
+    with zipfile.ZipFile(toy_dir / "BsmcController.fmu") as z:
+        z.extractall(tmp_path / "unz")
+    monkeypatch.chdir(tmp_path)
+    r = cosim.run(stop_time=0.1, fmu_dir=toy_dir, controller="unz")
+    assert r.ok and r.metrics["controller"] == "unz"
