@@ -21,7 +21,8 @@ from cosim.errors import (ConfigurationError, CosimError, Interrupted, MissingFm
 REPO = Path(__file__).resolve().parents[1]
 GENERIC = ("errors", "options", "system", "fmu_instance", "supervisor", "master",
            "libcosim_engine", "ssp", "results", "outputs", "host_env")
-ROBOT = ("dualarm_system", "api", "plots", "report", "report_html", "cli", "testing")
+ROBOT = ("dualarm_system", "api", "plots", "report", "report_html", "cli", "testing",
+         "sweep_report")
 ALLOWED_MATH = ("dualarm.timing", "dualarm.errors")
 SHIPPED = sorted((REPO / "fmu_sources").rglob("*.py")) + sorted((REPO / "cosim").glob("*.py"))
 
