@@ -93,9 +93,11 @@ def run_system(system: System, stop_time: float = 8.0, step_size: float = 1e-3,
                 result = _run_one(system, metadata, stop, folder, "", **options)
             except (CosimError, Interrupted) as err:
                 if not _rejected(err):
-                    folder.publish()
+                    with stop.deferred():
+                        folder.publish()
                 raise
-            folder.publish()
+            with stop.deferred():
+                folder.publish()
             # A signal while the files were written: they are complete, then we stop.
             stop.check("after the run, whose files are complete")
             return result
@@ -271,12 +273,13 @@ def compare(case: int = 2, controllers: tuple = robot.CONTROLLER_CHOICES, stop_t
     for c in controllers:
         _warn(metadata[c]["warnings"][len(notes):], quiet)
     n_rows = check_run_options(stop_time, step_size, algorithm, clock) + 1
-    check_table_fits(n_rows, _n_columns(next(iter(systems.values()))), runs=len(systems))
+    check_table_fits(n_rows, max(map(_n_columns, systems.values())), runs=len(systems))
     options = dict(stop_time=stop_time, step_size=step_size, algorithm=algorithm, clock=clock,
                    engine=engine, isolation=isolation, quiet=quiet, t_grasp=None, plots=plots,
                    command=command)
     with StopRequest() as stop, contextlib.ExitStack() as stack:
-        folder = None if out is None else stack.enter_context(OutputFolder(out, ()))
+        folder = None if out is None else stack.enter_context(
+            OutputFolder(out, files=("compare.md",), folders=tuple(names)))
         results, interrupted = {}, None
         for label, system in systems.items():
             name = robot.controller_name(label)
@@ -284,6 +287,8 @@ def compare(case: int = 2, controllers: tuple = robot.CONTROLLER_CHOICES, stop_t
                 results[name] = _run_one(system, metadata[label], stop, folder, name,
                                          label=f"case {case} {name}", **options)
             except CosimError as err:
+                if err.result is None:          # not a run's failure (e.g. no fork)
+                    raise
                 results[name] = err.result
             except Interrupted as err:          # stop at once, keep what is done
                 interrupted = err
@@ -293,7 +298,8 @@ def compare(case: int = 2, controllers: tuple = robot.CONTROLLER_CHOICES, stop_t
         written = {n: r for n, r in results.items() if not _rejected(r.error)}
         if folder is not None and written and not (interrupted and interrupted.hard):
             _write_compare(written, case, folder, systems, plots, command)
-            folder.publish()
+            with stop.deferred():
+                folder.publish()
         if interrupted is not None:
             raise interrupted
         stop.check("after the comparison, whose files are complete")

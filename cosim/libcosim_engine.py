@@ -44,8 +44,10 @@ from .supervisor import (ISOLATIONS, Monitor, StopRequest, outcome_error, run_he
 from .system import System, check_system
 
 _NS = 1_000_000_000
-#: The most steps one simulate_until covers: the stop request is read between calls.
-_CHUNK_STEPS = 500
+#: Progress at least this often [s of wall time] (as cosim.master.PROGRESS_S).
+PROGRESS_S = 1.0
+#: Wall time one simulate_until aims at [s]: the stop request is read between calls.
+_CHUNK_S = 0.2
 
 
 def _libcosim():
@@ -102,17 +104,25 @@ def simulate(system: System, stop_time: float, step_size: float, ssp_path: str |
                                          f"Real and Integer outputs only")
             columns.append(f"{inst.name}.{name}")
             series.append((inst.name, name, info.variables[name].type))
-    # The table, and libcosim's own time series of every output: two copies.
-    check_table_fits(n_steps + 1, len(columns), runs=2)
+    # The table, libcosim's own time series of every output and, from a child, the pickled
+    # table in the pipe and its copy in the parent: four copies.
+    check_table_fits(n_steps + 1, len(columns), runs=2 if isolation == "none" else 4)
     if stop is not None:
         stop.check()
     h_ns = round(step_size * 1e9)
     wall0 = _time.perf_counter()
 
+    reported = [0, wall0]      # rows and wall time of the last report
+
     def report(monitor: Monitor) -> None:
-        if progress is not None and monitor.rows > 1:
-            done = monitor.rows - 1
-            progress(done / n_steps, done * h_ns / _NS, _time.perf_counter() - wall0)
+        """Progress at every tenth of the run and at least every PROGRESS_S, as the master."""
+        rows, now = monitor.rows, _time.perf_counter()
+        if progress is None or rows <= 1 or rows == reported[0]:
+            return
+        tenth = (10 * (rows - 1)) // n_steps > (10 * max(reported[0] - 1, 0)) // n_steps
+        if tenth or rows - 1 == n_steps or now - reported[1] >= PROGRESS_S:
+            reported[:] = rows, now
+            progress((rows - 1) / n_steps, (rows - 1) * h_ns / _NS, now - wall0)
 
     def work(monitor: Monitor) -> Result:
         return _run(system, columns, series, n_steps, h_ns, stop_time, step_size, ssp_path,
@@ -126,6 +136,7 @@ def simulate(system: System, stop_time: float, step_size: float, ssp_path: str |
         outcome = run_in_child(work, monitor, on_poll=report, stop=stop)
     forget_vanished_modules()
     if outcome[0] == "ok":
+        report(monitor)                     # the last chunk's 100 %
         return outcome[1]
     # A crash names libcosim's call: which FMU it was in is not known outside libcosim.
     err = outcome_error(outcome, monitor, ["libcosim"],
@@ -162,7 +173,8 @@ def _run(system: System, columns: list, series: list, n_steps: int, h_ns: int,
             error.result = Result(columns, np.empty((0, len(columns))), status=str(error),
                                   wall_time_s=_time.perf_counter() - wall0)
             raise error from None
-        observer = observer_mod.CosimObserver.create_time_series()
+        # Its default buffer keeps the last 10,000 samples only: room for every step.
+        observer = observer_mod.CosimObserver.create_time_series(buffer_size=n_steps + 2)
         execution.add_observer(observer)
         refs = []
         for inst_name, var_name, vtype in series:
@@ -176,12 +188,16 @@ def _run(system: System, columns: list, series: list, n_steps: int, h_ns: int,
         error = None
         cells = monitor.cells
         cells[0], cells[1] = 1, Monitor.code(0, "simulate_until")
-        chunk = max(1, min(round(n_steps / 10), _CHUNK_STEPS))
-        for k in list(range(chunk, n_steps, chunk)) + [n_steps]:
+        # Chunks of about CHUNK_S of wall time (the stop request is read between them),
+        # at most a tenth of the run (progress), starting small.
+        k, chunk = 0, 1
+        while k < n_steps:
             if monitor.stop:
                 done = execution.status().current_time // h_ns
                 error = Interrupted(monitor.stop, done * h_ns / _NS)
                 break
+            k = min(n_steps, k + chunk)
+            started = _time.perf_counter()
             if not execution.simulate_until(k * h_ns):
                 message = last_error() or "simulate_until failed"
                 t_fail = execution.status().current_time / _NS
@@ -189,6 +205,9 @@ def _run(system: System, columns: list, series: list, n_steps: int, h_ns: int,
                                    last_line(message))
                 break
             cells[0] = k + 1
+            took = max(_time.perf_counter() - started, 1e-6)
+            chunk = max(1, min(round(chunk * _CHUNK_S / took), 2 * chunk,
+                               max(1, round(n_steps / 10))))
             if report is not None:
                 report(monitor)
         wall = _time.perf_counter() - wall0

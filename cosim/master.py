@@ -35,7 +35,7 @@ from typing import Callable
 
 import numpy as np
 
-from .errors import ConfigurationError, Interrupted
+from .errors import ConfigurationError, CosimError, Interrupted
 from .fmu_instance import FmuInstance, extract_fmu
 from .options import check_run_options, time_grid
 from .results import Result, check_table_fits
@@ -107,9 +107,12 @@ def simulate(system: System, stop_time: float, step_size: float,
     if isolation not in ISOLATIONS:
         raise ConfigurationError(f"isolation={isolation!r} is invalid: expected one of "
                                  f"{', '.join(ISOLATIONS)}")
+    if stop is None:            # Ctrl-C of a script or a notebook: Interrupted with the rows
+        with StopRequest() as own:
+            return simulate(system, stop_time, step_size, algorithm, start_time, clock,
+                            progress, isolation, own)
     p = plan(system, stop_time, step_size, algorithm, start_time, clock)
-    if stop is not None:
-        stop.check()
+    stop.check()
     reporter = _Progress(p, progress)
     wall0 = _time.perf_counter()
     if isolation == "none":
@@ -118,8 +121,12 @@ def simulate(system: System, stop_time: float, step_size: float,
     else:
         table, monitor = SharedTable(p.shape), Monitor(shared=True)
         data = table.array
-        outcome = run_in_child(lambda m: execute(p, data, m), monitor,
-                               on_poll=reporter.poll, stop=stop)
+        try:
+            outcome = run_in_child(lambda m: execute(p, data, m), monitor,
+                                   on_poll=reporter.poll, stop=stop)
+        except CosimError as err:   # the child could not be started
+            err.result = Result(p.columns, data[:0], status=str(err), wall_time_s=0.0)
+            raise
     wall = _time.perf_counter() - wall0
     rows = monitor.rows
     if outcome[0] == "ok":

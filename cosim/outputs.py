@@ -23,13 +23,18 @@
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import json
+import logging
 import os
 import shutil
 import tempfile
 from pathlib import Path
 
 from .errors import ConfigurationError, OutputError
+
+_log = logging.getLogger(__name__)
 
 try:
     import fcntl
@@ -46,11 +51,18 @@ _LAST = "metrics.json"
 
 
 class OutputFolder:
-    """The output folder of one run or compare (module docstring)."""
+    """The output folder of one run or compare (module docstring).
 
-    def __init__(self, path: str | os.PathLike, expected: tuple = ("result.csv", "metrics.json")):
-        self.path = Path(path)
-        self.expected = expected
+    ``files`` are the names of files a run will write (a folder there is refused);
+    ``folders`` the subfolders a compare will write: an existing folder of that name is
+    replaced only if an earlier run listed it (it is the user's otherwise, and refused).
+    """
+
+    def __init__(self, path: str | os.PathLike, files: tuple = ("result.csv", "metrics.json"),
+                 folders: tuple = ()):
+        self.path = Path(path).absolute()      # a chdir during the run cannot move it
+        self.shown = str(path)                 # as the user gave it, for messages
+        self.files, self.folders = files, folders
         self.staging: Path | None = None
         self._lock = None
         self._keep = False      # a failed write keeps the staging folder (it is named)
@@ -63,8 +75,8 @@ class OutputFolder:
         self.close()
 
     def open(self) -> None:
-        """Create the folder, lock it, check the files it will replace, make the staging."""
-        where = str(self.path)
+        """Create the folder, lock it, check what it will replace, make the staging."""
+        where = self.shown
         try:
             self.path.mkdir(parents=True, exist_ok=True)
             self._lock = open(self.path / LOCK_NAME, "a+")
@@ -74,22 +86,34 @@ class OutputFolder:
         try:
             if fcntl is not None:
                 fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            self._lock.close()
-            self._lock = None
-            raise ConfigurationError(f"output folder {where!r} is in use by another run "
-                                     f"(wait for it, or choose another --out)") from None
-        for name in self.expected:
+        except OSError as exc:
+            if exc.errno in (errno.EAGAIN, errno.EACCES):
+                self._lock.close()
+                self._lock = None
+                raise ConfigurationError(f"output folder {where!r} is in use by another run "
+                                         f"(wait for it, or choose another --out)") from None
+            # No locks on this file system (NFS mounted nolock, some FUSE): run unlocked.
+            _log.warning("cannot lock output folder %r (%s): two runs into it at once would "
+                         "not be refused", where, exc.strerror or exc)
+        previous = set(self._previous())
+        problem = None
+        for name in self.files:
             target = self.path / name
             if target.is_dir() and not target.is_symlink():
-                self.close()
-                raise ConfigurationError(f"cannot write {str(target)!r}: it is a folder")
-        try:
-            self.staging = Path(tempfile.mkdtemp(prefix=_STAGING_PREFIX, dir=self.path))
-        except OSError as exc:
+                problem = f"cannot write {str(Path(where) / name)!r}: it is a folder"
+        for name in self.folders:
+            target = self.path / name
+            if (target.exists() or target.is_symlink()) and name not in previous:
+                problem = (f"cannot write {str(Path(where) / name)!r}: it exists and no "
+                           f"earlier run wrote it (move it, or choose another --out)")
+        if problem is None:
+            try:
+                self.staging = Path(tempfile.mkdtemp(prefix=_STAGING_PREFIX, dir=self.path))
+            except OSError as exc:
+                problem = f"cannot write to output folder {where!r}: {exc.strerror or exc}"
+        if problem is not None:
             self.close()
-            raise ConfigurationError(f"cannot write to output folder {where!r}: "
-                                     f"{exc.strerror or exc}") from None
+            raise ConfigurationError(problem)
 
     def close(self) -> None:
         """Drop an unpublished staging folder and release the lock."""
@@ -97,7 +121,8 @@ class OutputFolder:
             shutil.rmtree(self.staging, ignore_errors=True)
         if self._lock is not None:
             if fcntl is not None:
-                fcntl.flock(self._lock, fcntl.LOCK_UN)
+                with contextlib.suppress(OSError):
+                    fcntl.flock(self._lock, fcntl.LOCK_UN)
             self._lock.close()
             self._lock = None
 
@@ -109,22 +134,41 @@ class OutputFolder:
                            f"{self.staging}{note}")
 
     def publish(self) -> list:
-        """Replace the previous run's files with the staged ones; return the new paths."""
+        """Replace the previous run's files with the staged ones; return the new paths.
+
+        The previous entries (the listed ones, and any of the new names) are first moved
+        into a trash folder, then the new ones in, metrics.json last; on a failure every move
+        is undone, so the folder holds the previous run's files, never a mix.
+        """
         if self.staging is None:
-            raise RuntimeError(f"OutputFolder({str(self.path)!r}).publish() before open()")
+            raise RuntimeError(f"OutputFolder({self.shown!r}).publish() before open()")
         new = sorted(p.name for p in self.staging.iterdir())
         new.sort(key=lambda n: n == _LAST)
-        old = self._previous()
+        old = [n for n in dict.fromkeys(self._previous() + new)
+               if (self.path / n).exists() or (self.path / n).is_symlink()]
+        trash = Path(tempfile.mkdtemp(prefix=_STAGING_PREFIX + "old-", dir=self.path))
+        moved_out, moved_in = [], []
         try:
             for name in old:
-                if name not in new:
-                    _remove(self.path / name)
+                os.replace(self.path / name, trash / name)
+                moved_out.append(name)
             for name in new:
-                _move(self.staging / name, self.path / name)
-            (self.path / MANIFEST_NAME).write_text(json.dumps(new) + "\n")
+                os.replace(self.staging / name, self.path / name)
+                moved_in.append(name)
+            manifest = self.path / (MANIFEST_NAME + ".new")
+            manifest.write_text(json.dumps(new) + "\n")
+            os.replace(manifest, self.path / MANIFEST_NAME)
         except OSError as exc:
-            raise self.fail(f"putting the files in {str(self.path)!r} "
+            for name in reversed(moved_in):
+                with contextlib.suppress(OSError):
+                    os.replace(self.path / name, self.staging / name)
+            for name in reversed(moved_out):
+                with contextlib.suppress(OSError):
+                    os.replace(trash / name, self.path / name)
+            shutil.rmtree(trash, ignore_errors=True)
+            raise self.fail(f"putting the files in {self.shown!r} "
                             f"({getattr(exc, 'filename', '') or ''})", exc) from None
+        shutil.rmtree(trash, ignore_errors=True)
         shutil.rmtree(self.staging, ignore_errors=True)
         self.staging = None
         return [self.path / n for n in new]
@@ -136,22 +180,5 @@ class OutputFolder:
             return []
         # Only plain names inside the folder (a hand-edited list cannot delete elsewhere).
         return [n for n in names if isinstance(n, str) and n and "/" not in n
-                and n not in (".", "..", LOCK_NAME, MANIFEST_NAME)]
-
-
-def _remove(path: Path) -> None:
-    if path.is_dir() and not path.is_symlink():
-        shutil.rmtree(path)
-    elif path.exists() or path.is_symlink():
-        path.unlink()
-
-
-def _move(src: Path, dst: Path) -> None:
-    """``rename`` src onto dst; a folder replaces a folder (the old one removed after)."""
-    if src.is_dir() and dst.is_dir() and not dst.is_symlink():
-        trash = dst.with_name(f"{_STAGING_PREFIX}old-{dst.name}-{os.getpid()}")
-        os.replace(dst, trash)
-        os.replace(src, dst)
-        shutil.rmtree(trash, ignore_errors=True)
-    else:
-        os.replace(src, dst)
+                and n not in (".", "..", LOCK_NAME, MANIFEST_NAME)
+                and not n.startswith(_STAGING_PREFIX)]

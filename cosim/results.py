@@ -37,15 +37,38 @@ def available_memory() -> int | None:
                     break
     except OSError:
         pass
-    try:
-        limit = open("/sys/fs/cgroup/memory.max").read().strip()
-        used = int(open("/sys/fs/cgroup/memory.current").read())
-        if limit != "max":
-            room = int(limit) - used
-            avail = room if avail is None else min(avail, room)
-    except (OSError, ValueError):
-        pass
+    for limit_file, used_file in _cgroup_files():
+        try:
+            limit = open(limit_file).read().strip()
+            used = int(open(used_file).read())
+            if limit != "max" and int(limit) < 1 << 60:   # v1 writes a huge number for none
+                room = int(limit) - used
+                avail = room if avail is None else min(avail, room)
+        except (OSError, ValueError):
+            continue
     return avail
+
+
+def _cgroup_files() -> list:
+    """(limit, usage) files of this process's memory cgroups, v2 and v1 (/proc/self/cgroup),
+    with the root of each hierarchy as a fallback (a container sees its own as the root)."""
+    pairs = []
+    try:
+        lines = open("/proc/self/cgroup").read().splitlines()
+    except OSError:
+        lines = []
+    for line in lines:
+        _, controllers, path = line.split(":", 2)
+        if controllers == "":
+            pairs.append((f"/sys/fs/cgroup{path}/memory.max",
+                          f"/sys/fs/cgroup{path}/memory.current"))
+        elif "memory" in controllers.split(","):
+            pairs.append((f"/sys/fs/cgroup/memory{path}/memory.limit_in_bytes",
+                          f"/sys/fs/cgroup/memory{path}/memory.usage_in_bytes"))
+    pairs += [("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
+              ("/sys/fs/cgroup/memory/memory.limit_in_bytes",
+               "/sys/fs/cgroup/memory/memory.usage_in_bytes")]
+    return pairs
 
 
 def _size(n: float) -> str:

@@ -18,7 +18,7 @@ crossing between processes:
 - a child that dies without an outcome (a signal, an abort, ``os._exit``) becomes a CosimError
   naming the instance and the call it was in and the time of the step, with the rows so far.
 
-Signals (``StopRequest``): while a run is on, SIGINT and SIGTERM set a stop flag instead of
+Signals (``StopRequest``, cosim.interrupts): while a run is on, SIGINT and SIGTERM set a stop flag instead of
 raising inside whatever FMU call is running; the stepping loop reads it once per macro step and
 ends the run there (``Interrupted``, with the rows so far). The child ignores SIGINT (a Ctrl-C
 reaches the whole process group; the parent decides) and turns SIGTERM into the same flag. A
@@ -28,21 +28,24 @@ killed (SIGKILL) and the rows so far are kept.
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import mmap
 import os
 import pickle
 import select
 import signal
-import threading
+import sys
 import time as _time
 from typing import Callable, Sequence
 
 import numpy as np
 
 from .errors import ConfigurationError, CosimError, Interrupted
+from .interrupts import StopRequest
 
-__all__ = ["Monitor", "SharedTable", "StopRequest", "run_in_child", "ISOLATIONS", "CALLS"]
+__all__ = ["Monitor", "SharedTable", "StopRequest", "run_in_child", "run_here",
+           "outcome_error", "ISOLATIONS", "CALLS"]
 
 #: ``isolation`` choices: "process" (the default: a supervised child) or "none" (in-process,
 #: for debugging with pdb or a profiler; a crashing FMU then ends the caller's process).
@@ -91,7 +94,11 @@ class Monitor:
 
     def where(self, instances: Sequence[str]) -> tuple:
         """(instance name, call) of the FMI call in progress, or (None, None)."""
-        code = self.cells[_WHERE] - 1
+        return self.decode(self.cells[_WHERE], instances)
+
+    @staticmethod
+    def decode(code: int, instances: Sequence[str]) -> tuple:
+        code -= 1
         if code < 0:
             return None, None
         index, call = divmod(code, len(CALLS))
@@ -109,75 +116,24 @@ class SharedTable:
                                    count=shape[0] * shape[1]).reshape(shape)
 
 
-class StopRequest:
-    """SIGINT and SIGTERM as a stop request for the runs inside ``with StopRequest() as stop``.
-
-    The handlers (installed only in the main thread; elsewhere signals keep their handlers)
-    record the first signal in ``signum`` and forward it to the monitor of the running
-    simulation (``attach``). Work that must not be cut (writing the files) goes on; the caller
-    checks ``signum`` afterwards. A second signal kills a running child at once (``hard``), or,
-    outside a run, raises ``Interrupted`` where the program is (the files being written are
-    then dropped, the folder keeps the previous run's).
-    """
-
-    def __init__(self):
-        self.signum = 0
-        self.count = 0
-        self.monitor: Monitor | None = None
-        self._saved: dict = {}
-
-    def __enter__(self) -> "StopRequest":
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._saved[sig] = signal.signal(sig, self._handle)
-        return self
-
-    def __exit__(self, *exc) -> None:
-        for sig, handler in self._saved.items():
-            signal.signal(sig, handler)
-        self._saved.clear()
-
-    def _handle(self, signum, frame) -> None:
-        self.count += 1
-        if not self.signum:
-            self.signum = signum
-        if self.monitor is not None:
-            self.monitor.request_stop(signum)
-        elif self.count >= 2:       # a second signal outside a run (writing files): give up
-            raise Interrupted(self.signum, None, "while the files were written; they were "
-                              "dropped", hard=True)
-
-    @property
-    def hard(self) -> bool:
-        return self.count >= 2
-
-    def attach(self, monitor: Monitor | None) -> None:
-        self.monitor = monitor
-        if monitor is not None and self.signum:
-            monitor.request_stop(self.signum)
-
-    def check(self, when: str | None = None) -> None:
-        """Raise Interrupted if a signal came (``when`` says where the program was; default:
-        before the next run's first step)."""
-        if self.signum:
-            raise Interrupted(self.signum, None, when)
-
-
-def _child_main(work: Callable[[Monitor], object], monitor: Monitor, fd: int) -> None:
+def _child_main(work: Callable[[Monitor], object], monitor: Monitor, fd: int,
+                parent: int) -> None:
     """In the child: run ``work``, send its outcome through ``fd``, and leave at once."""
     status = 0
     try:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, lambda s, f: monitor.request_stop(s))
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
+        _die_with(parent)
         try:
             outcome = ("ok", work(monitor))
         except CosimError as err:
             outcome = ("error", ((err.instance, err.call, err.time, err.reason, err.phase),
                                  err.result))
         except Interrupted as err:
-            outcome = ("interrupted", (err.signum, err.time, err.result))
+            outcome = ("interrupted", (err.signum, err.time, err.result, None))
         except BaseException as err:  # noqa: BLE001 - reported to the parent, never lost
-            outcome = ("crash", f"the simulation process failed: {type(err).__name__}: {err}")
+            outcome = ("exception", f"{type(err).__name__}: {err}")
         payload = pickle.dumps(outcome, protocol=pickle.HIGHEST_PROTOCOL)
         with os.fdopen(fd, "wb") as pipe:
             pipe.write(payload)
@@ -185,8 +141,39 @@ def _child_main(work: Callable[[Monitor], object], monitor: Monitor, fd: int) ->
         status = 70
     finally:
         # No interpreter teardown (atexit would delete the parent's extraction folder, and
-        # pythonfmu's finalization is not safe): the instances are already freed.
+        # pythonfmu's finalization is not safe): the instances are already freed. What the
+        # FMUs printed is flushed first (a pipe or a file buffers it).
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except Exception:  # noqa: BLE001
+                pass
+        _libc_flush()
         os._exit(status)
+
+
+_STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
+def _die_with(parent: int) -> None:
+    """Linux: the kernel kills this child when its parent dies (kill -9, OOM), so an orphan
+    never steps on, holding the output folder's lock."""
+    try:
+        import ctypes
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL)       # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):       # not Linux: the parent's GRACE_S still applies
+        return
+    if os.getppid() != parent:              # it died before prctl took effect
+        os._exit(71)
+
+
+def _libc_flush() -> None:
+    try:
+        import ctypes
+        ctypes.CDLL(None).fflush(None)      # C stdio of FMUs that printf
+    except (OSError, AttributeError):
+        pass
 
 
 def run_in_child(work: Callable[[Monitor], object], monitor: Monitor,
@@ -196,39 +183,54 @@ def run_in_child(work: Callable[[Monitor], object], monitor: Monitor,
 
     kind "ok": value is what ``work`` returned (picklable); "error": ((instance, call, time,
     reason, phase) of the CosimError, its ``result``); "interrupted": (signum, time or None,
-    its ``result``);
-    "crash": a one-line description (the child died without an outcome, or raised something
-    other than a CosimError).
-    ``on_poll(monitor)`` is called about every POLL_S while the child runs.
+    its ``result``, the monitor's call code when the child was killed, else None);
+    "exception": another Python error of the child, as text;
+    "crash": a one-line description (the child died without an outcome).
+    ``on_poll(monitor)`` is called about every POLL_S while the child runs. Whatever ends the
+    parent's wait (an exception of ``on_poll``, a KeyboardInterrupt) kills the child first.
     """
     if not hasattr(os, "fork"):
         raise ConfigurationError("isolation='process' needs os.fork (Linux, macOS): pass "
                                  "isolation='none' (python -m cosim --in-process)")
+    for stream in (sys.stdout, sys.stderr):   # else the child would print them again
+        stream.flush()
+    parent = os.getpid()
     read_fd, write_fd = os.pipe()
     # Frozen objects are not traversed by the child's garbage collector, so it does not
     # copy-on-write the pages of every object it inherited (about 10 ms less start-up,
-    # measured); the parent unfreezes at once and collects as before.
-    gc.freeze()
+    # measured); the parent unfreezes at once and collects as before. A host that froze
+    # objects itself keeps them frozen. The stop signals are blocked across the fork, so
+    # that neither side handles one half set up.
+    freeze = gc.get_freeze_count() == 0
+    if freeze:
+        gc.freeze()
+    signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
     try:
         pid = os.fork()
     except OSError as exc:
-        gc.unfreeze()
         os.close(read_fd)
         os.close(write_fd)
         raise CosimError("master", "fork", 0.0, f"cannot start the simulation process "
                          f"({exc.strerror or exc}); isolation='none' runs in this process",
                          phase="initialization") from None
-    if pid:
-        gc.unfreeze()
+    finally:
+        if os.getpid() == parent:
+            if freeze:
+                gc.unfreeze()
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
     if pid == 0:                            # the child
-        os.close(read_fd)
-        _child_main(work, monitor, write_fd)
+        try:
+            os.close(read_fd)
+            _child_main(work, monitor, write_fd, parent)
+        finally:
+            os._exit(70)
     os.close(write_fd)
     if stop is not None:
         stop.attach(monitor)
-    chunks, stop_seen, killed = [], None, False
+    chunks, killed, reaped = [], None, False
     try:
         with os.fdopen(read_fd, "rb") as pipe:
+            last_rows, last_change = monitor.rows, _time.monotonic()
             while True:
                 ready, _, _ = select.select([pipe], [], [], POLL_S)
                 if ready:
@@ -239,18 +241,27 @@ def run_in_child(work: Callable[[Monitor], object], monitor: Monitor,
                     continue
                 if on_poll is not None:
                     on_poll(monitor)
-                if monitor.stop and stop_seen is None:
-                    stop_seen = _time.monotonic()
-                overdue = stop_seen is not None and _time.monotonic() - stop_seen > GRACE_S
-                if not killed and (overdue or (stop is not None and stop.hard)):
+                now = _time.monotonic()
+                if monitor.rows != last_rows:
+                    last_rows, last_change = monitor.rows, now
+                # A stop request the child has not acted on for GRACE_S without progress
+                # (stuck inside one FMU call), or a second signal: kill it.
+                stuck = monitor.stop and now - last_change > GRACE_S
+                if killed is None and (stuck or (stop is not None and stop.hard)):
+                    killed = monitor.cells[_WHERE]
                     os.kill(pid, signal.SIGKILL)
-                    killed = True
+        with (stop.deferred() if stop is not None else contextlib.nullcontext()):
+            wait_status = _wait(pid)
+            reaped = True
     finally:
+        if not reaped:                      # the parent is leaving early: no orphan
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+            _wait(pid)
         if stop is not None:
             stop.attach(None)
-        _, wait_status = _wait(pid)
-    if killed:
-        return "interrupted", (monitor.stop or signal.SIGINT, None, None)
+    if killed is not None:
+        return "interrupted", (monitor.stop or signal.SIGINT, None, None, killed)
     if chunks:
         try:
             return pickle.loads(b"".join(chunks))
@@ -259,17 +270,21 @@ def run_in_child(work: Callable[[Monitor], object], monitor: Monitor,
     return "crash", _describe_exit(wait_status)
 
 
-def _wait(pid: int) -> tuple:
+def _wait(pid: int) -> int | None:
+    """The child's wait status; None when the host reaps children itself (SIGCHLD ignored)."""
     while True:
         try:
-            return os.waitpid(pid, 0)
+            return os.waitpid(pid, 0)[1]
         except InterruptedError:  # pragma: no cover - PEP 475 retries; kept for safety
             continue
-        except ChildProcessError:  # reaped elsewhere (a SIGCHLD handler of the host)
-            return pid, 0
+        except ChildProcessError:
+            return None
 
 
-def _describe_exit(wait_status: int) -> str:
+def _describe_exit(wait_status: int | None) -> str:
+    if wait_status is None:
+        return ("the simulation process ended without an outcome (its exit status was "
+                "collected elsewhere: the host ignores SIGCHLD)")
     if os.WIFSIGNALED(wait_status):
         sig = os.WTERMSIG(wait_status)
         try:
@@ -294,7 +309,7 @@ def run_here(work: Callable[[Monitor], object], monitor: Monitor,
     except CosimError as err:
         return "error", ((err.instance, err.call, err.time, err.reason, err.phase), err.result)
     except Interrupted as err:
-        return "interrupted", (err.signum, err.time, err.result)
+        return "interrupted", (err.signum, err.time, err.result, None)
     finally:
         if stop is not None:
             stop.attach(None)
@@ -311,8 +326,18 @@ def outcome_error(outcome: tuple, monitor: Monitor, instances: Sequence[str],
         fields, result = value
         err: BaseException = CosimError(*fields)
     elif kind == "interrupted":
-        signum, t, result = value
-        err = Interrupted(signum, time_of(rows) if t is None and rows else t)
+        signum, t, result, killed_in = value
+        t = time_of(rows) if t is None and rows else t
+        when = None
+        if killed_in is not None:
+            where = f"at t={t:.9g} s" if t is not None else "before the first step"
+            instance, call = Monitor.decode(killed_in, instances)
+            what = f"{instance}.{call} had not returned" if instance else "it had not stopped"
+            when = (f"{where}: {what} {GRACE_S:g} s after the request, so the simulation "
+                    f"process was killed")
+        err = Interrupted(signum, t, when)
+    elif kind == "exception":   # a Python error of the child's own code: a failure, no crash
+        err, result = CosimError("master", "run", time_of(rows), value), None
     else:
         instance, call = monitor.where(instances)
         # A crash is a failure of the run (exit status 1) in whichever phase it happens.

@@ -19,10 +19,10 @@ from cosim.errors import (ConfigurationError, CosimError, Interrupted, MissingFm
                           OutputError, exit_status)
 
 REPO = Path(__file__).resolve().parents[1]
-GENERIC = ("errors", "options", "system", "fmu_instance", "supervisor", "master",
+GENERIC = ("errors", "options", "system", "fmu_instance", "interrupts", "supervisor", "master",
            "libcosim_engine", "ssp", "results", "outputs", "host_env")
 ROBOT = ("dualarm_system", "api", "plots", "report", "report_html", "cli", "testing",
-         "sweep_report")
+         "sweep_report", "sweep", "sweep_spec", "sweep_exec", "sweep_dask", "sweep_cli")
 ALLOWED_MATH = ("dualarm.timing", "dualarm.errors")
 SHIPPED = sorted((REPO / "fmu_sources").rglob("*.py")) + sorted((REPO / "cosim").glob("*.py"))
 
