@@ -244,3 +244,56 @@ def test_a_controller_without_resources_crashes_its_child_not_the_caller(fmu_dir
                                 "t=0 s: the FMU crashed the simulation process (SIGSEGV)")
     metrics = json.loads((tmp_path / "res" / "metrics.json").read_text())
     assert metrics["status"].startswith("controller.instantiate failed at t=0 s")
+
+
+def test_the_child_dies_with_its_parent(doubles, tmp_path):
+    """kill -9 of the user's process (an OOM kill, a timeout): no orphan steps on."""
+    script = tmp_path / "slow.py"
+    script.write_text(textwrap.dedent("""
+        import sys
+        from cosim import Connection, Instance, System
+        from cosim.master import simulate
+        system = System((Instance("src", sys.argv[1], {}),
+                         Instance("slow", sys.argv[2], {"fail_time": 1e9, "delay": 1e-3})),
+                        (Connection("src", "y", "slow", "u"),), ("src", "slow"))
+        simulate(system, 600.0, 1e-3)
+    """))
+    proc = subprocess.Popen([PYTHON, str(script), str(doubles["clock"]), str(doubles["failer"])])
+    children = []
+    for _ in range(100):
+        time.sleep(0.1)
+        children = [int(p.name) for p in Path("/proc").iterdir() if p.name.isdigit()
+                    and _ppid(p) == proc.pid]
+        if children:
+            break
+    assert children, "no child process appeared"
+    proc.kill()
+    proc.wait()
+    time.sleep(1.0)
+    alive = [c for c in children if _state(c) not in (None, "Z", "X")]
+    assert alive == [], f"orphans still running: {alive}"
+
+
+def _ppid(proc_dir: Path) -> int | None:
+    try:
+        return int((proc_dir / "stat").read_text().rsplit(")", 1)[1].split()[1])
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def _state(pid: int) -> str | None:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return None
+
+
+def test_libcosim_keeps_every_step_past_its_default_buffer(doubles):
+    pytest.importorskip("libcosimpy")
+    from cosim.libcosim_engine import simulate as simulate_libcosim
+    system = System((Instance("src", doubles["clock"], {}),
+                     Instance("int", doubles["integrator"], {})),
+                    (Connection("src", "y", "int", "u"),), ("src", "int"))
+    r = simulate_libcosim(system, 12.0, H)      # 12,000 steps > libcosim's 10,000 samples
+    assert r.ok and len(r) == 12001 and r.time[-1] == 12.0
+    assert np.allclose(r["src.y"], r.time, atol=1e-12)

@@ -245,3 +245,45 @@ def test_a_relative_unzipped_controller_folder_runs(toy_dir, tmp_path, monkeypat
     monkeypatch.chdir(tmp_path)
     r = cosim.run(stop_time=0.1, fmu_dir=toy_dir, controller="unz")
     assert r.ok and r.metrics["controller"] == "unz"
+
+
+def test_a_failed_publish_undoes_every_move(tmp_path, monkeypatch):
+    out = tmp_path / "res"
+    with OutputFolder(out) as f:
+        for name in ("result.csv", "metrics.json", "errors.png"):
+            (f.staging / name).write_text("old")
+        f.publish()
+    before = {p.name: p.read_text() for p in out.iterdir() if p.is_file()}
+    real_replace, calls = os.replace, []
+
+    def flaky(src, dst):
+        calls.append(dst)
+        if len(calls) == 5:          # 3 old files moved aside, 1 new one in, then a failure
+            raise OSError(28, "No space left on device", str(dst))
+        real_replace(src, dst)
+    with OutputFolder(out) as f:
+        for name in ("result.csv", "metrics.json", "report.html"):
+            (f.staging / name).write_text("new")
+        monkeypatch.setattr(os, "replace", flaky)
+        with pytest.raises(OutputError, match="No space left on device.*kept in"):
+            f.publish()
+        monkeypatch.undo()
+    after = {p.name: p.read_text() for p in out.iterdir() if p.is_file()}
+    assert after == before                       # the previous run, whole; no new file
+
+
+def test_compare_refuses_a_folder_of_the_users_with_a_controllers_name(toy_dir, tmp_path):
+    (tmp_path / "res" / "bsmc").mkdir(parents=True)
+    (tmp_path / "res" / "bsmc" / "NOTES.txt").write_text("mine")
+    p = _cosim("compare", "--fmu-dir", toy_dir, "--stop-time", "0.1", "--out", "res",
+               cwd=tmp_path)
+    assert p.returncode == 2, p.stderr
+    assert "cannot write 'res/bsmc': it exists and no earlier run wrote it" in p.stderr
+    assert (tmp_path / "res" / "bsmc" / "NOTES.txt").read_text() == "mine"
+    # a folder an earlier compare wrote is replaced as usual
+    (tmp_path / "res" / "bsmc" / "NOTES.txt").unlink()
+    (tmp_path / "res" / "bsmc").rmdir()
+    for _ in range(2):
+        p = _cosim("compare", "--fmu-dir", toy_dir, "--stop-time", "0.1", "--out", "res",
+                   "--quiet", cwd=tmp_path)
+        assert p.returncode == 0, p.stderr
