@@ -1,0 +1,393 @@
+"""Sweep specifications (docs/sweeps.md): the TOML file, its distributions, and the runs.
+
+``load_spec(source)`` parses a spec (a TOML file, or the dict ``tomllib`` makes of one) into a
+``SweepSpec`` without touching an FMU; ``plan(spec, fmu_dir)`` checks it against the FMUs'
+model descriptions and expands it into ``Job``s, one per (sample, controller). Every problem
+is a ``SpecError`` (a ConfigurationError: exit status 2) with one line naming it.
+
+Decisions (each documented in docs/sweeps.md):
+
+- Samples. Grid axes form a full factorial in spec order (the last grid axis varies fastest,
+  as ``itertools.product``); each grid point gets ``samples`` random draws (one when no axis
+  is random). Sample (grid point g, draw d) has index ``run = g * n_draws + d`` and its random
+  values come from its own generator, ``numpy.random.default_rng([seed, g, d])``: the random
+  axes are drawn in spec order, one call each (``uniform(-r, r)`` for relative(r),
+  ``uniform(lo, hi)``, ``normal(mu, sigma)``, ``integers(len)`` for choice). So a sample's
+  values depend on the seed, its grid point, its draw and the random axes, never on the
+  executor, the workers or which other samples run.
+- relative(r) is ``base * (1 + U(-r, r))`` where base is the ``[base].set`` value, else the
+  FMU's start value, of that controller's system (controllers' start values may differ; the
+  factor is the same for all, so the comparison stays paired). ``*.VARIABLE`` takes the base
+  of its first holder in instance order.
+- Types: an Integer variable gets ``round(x)`` (half to even) of a drawn real number; choice
+  and grid values are kept and must already fit the variable's type (1.5 for an Integer is a
+  bad spec). A Boolean or String variable takes only choice or grid.
+- Controllers: ``[base].controller`` is one choice or a list; every sample runs with each. A
+  key ``controller.VARIABLE`` goes to the controllers that have it (the others' cell is
+  empty), ``NAME:INSTANCE.VARIABLE`` to controller NAME only; ``*.VARIABLE`` to every
+  instance that has it. A varied value wins over ``[base].set``.
+- Relative controller paths are taken from the spec file's folder (from the working folder for
+  a spec given as a dict).
+"""
+
+from __future__ import annotations
+
+import ast
+import hashlib
+import itertools
+import json
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from . import dualarm_system as robot
+from .errors import ConfigurationError
+from .options import check_run_options, resolve_algorithm, resolve_clock
+from .supervisor import ISOLATIONS
+from .system import (WILDCARD, coerce_value, model_info, parameter_holders, parameter_value,
+                     variable)
+
+__all__ = ["SpecError", "Axis", "SweepSpec", "Job", "Plan", "load_spec", "plan",
+           "DISTRIBUTIONS", "BASE_DEFAULTS"]
+
+#: name -> number of arguments (a list for choice and grid).
+DISTRIBUTIONS = {"relative": 1, "uniform": 2, "normal": 2, "choice": 1, "grid": 1}
+#: [base] keys (cosim.run's keywords; ``set`` is its ``overrides``) and their defaults.
+BASE_DEFAULTS = {"case": 2, "controller": "fnn-bsmc", "stop_time": 8.0, "step_size": 1e-3,
+                 "algorithm": None, "clock": "step-count", "engine": "fmpy",
+                 "isolation": "process", "set": {}}
+_CALL = re.compile(r"^\s*([A-Za-z_]\w*)\s*\((.*)\)\s*$", re.S)
+
+
+class SpecError(ConfigurationError):
+    """A bad sweep spec or option (exit status 2); the message names the problem."""
+
+
+def _number(value: Any, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise SpecError(f"{what}: {value!r} is not a finite number")
+    return value
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One ``[vary]`` entry: ``name`` (the key as written), ``kind`` (a DISTRIBUTIONS name),
+    ``args`` (the numbers, or the tuple of values for choice and grid)."""
+
+    name: str
+    kind: str
+    args: tuple
+
+    @property
+    def random(self) -> bool:
+        return self.kind != "grid"
+
+    @property
+    def text(self) -> str:
+        inner = repr(list(self.args[0])) if self.kind in ("choice", "grid") else \
+            ", ".join(map(repr, self.args))
+        return f"{self.kind}({inner})"
+
+    @classmethod
+    def parse(cls, name: str, text: Any) -> "Axis":
+        where = f"[vary] {name}"
+        if not isinstance(text, str):
+            raise SpecError(f"{where} = {text!r}: expected a distribution as a string, e.g. "
+                            f"\"uniform(0.5, 1.5)\" or \"grid([1, 2])\"")
+        match = _CALL.match(text)
+        if not match:
+            raise SpecError(f"{where} = {text!r} is not of the form NAME(ARGUMENTS)")
+        kind = match.group(1)
+        if kind not in DISTRIBUTIONS:
+            raise SpecError(f"{where}: unknown distribution {kind!r} (expected one of "
+                            f"{', '.join(DISTRIBUTIONS)})")
+        try:
+            args = ast.literal_eval(f"[{match.group(2)}]")
+        except (ValueError, SyntaxError):
+            raise SpecError(f"{where} = {text!r}: cannot read the arguments") from None
+        if len(args) != DISTRIBUTIONS[kind]:
+            raise SpecError(f"{where}: {kind} takes {DISTRIBUTIONS[kind]} argument"
+                            f"{'s' if DISTRIBUTIONS[kind] > 1 else ''}, got {len(args)}")
+        if kind in ("choice", "grid"):
+            values = args[0]
+            if not isinstance(values, (list, tuple)) or not values:
+                raise SpecError(f"{where}: {kind} takes a non-empty list, e.g. {kind}([1, 2])")
+            for v in values:
+                if not isinstance(v, (int, float, str, bool)) or \
+                        (isinstance(v, float) and not math.isfinite(v)):
+                    raise SpecError(f"{where}: {v!r} is not a number, a string or a boolean")
+            return cls(name, kind, (tuple(values),))
+        nums = tuple(_number(a, where) for a in args)
+        if kind == "relative" and nums[0] < 0:
+            raise SpecError(f"{where}: relative(r) needs r >= 0, got {nums[0]!r}")
+        if kind == "uniform" and nums[0] > nums[1]:
+            raise SpecError(f"{where}: uniform(lo, hi) has lo > hi ({nums[0]!r} > {nums[1]!r})")
+        if kind == "normal" and nums[1] < 0:
+            raise SpecError(f"{where}: normal(mu, sigma) needs sigma >= 0, got {nums[1]!r}")
+        return cls(name, kind, nums)
+
+    def draw(self, rng: np.random.Generator) -> Any:
+        """One random draw (exactly one generator call); relative gives the factor 1 + u."""
+        a = self.args
+        if self.kind == "choice":
+            return a[0][int(rng.integers(len(a[0])))]
+        if self.kind == "normal":
+            return float(rng.normal(*a))
+        u = float(rng.uniform(*((-a[0], a[0]) if self.kind == "relative" else a)))
+        return 1.0 + u if self.kind == "relative" else u
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A parsed spec: ``base`` holds cosim.run's options (controller as a tuple), ``set`` the
+    base overrides, ``vary`` the axes in spec order, ``root`` the folder of relative paths."""
+
+    samples: int | None
+    seed: int
+    base: Mapping[str, Any]
+    set: Mapping[str, Any]
+    vary: tuple
+    root: Path = field(default_factory=Path.cwd)
+
+    @property
+    def grid_axes(self) -> tuple:
+        return tuple(a for a in self.vary if not a.random)
+
+    @property
+    def random_axes(self) -> tuple:
+        return tuple(a for a in self.vary if a.random)
+
+    @property
+    def n_draws(self) -> int:
+        return self.samples if self.random_axes else 1
+
+    def grid_points(self) -> list:
+        """Every grid point as a tuple of values (one per grid axis), in run order."""
+        return list(itertools.product(*(a.args[0] for a in self.grid_axes)))
+
+    def canonical(self) -> dict:
+        """What determines the runs, JSON-ready (the basis of ``hash``); samples and seed are
+        None when no axis is random (they change nothing then)."""
+        rand = bool(self.random_axes)
+        return {"samples": self.samples if rand else None, "seed": self.seed if rand else None,
+                "base": {**self.base, "controller": list(self.base["controller"])},
+                "set": dict(sorted(self.set.items())),
+                "vary": {a.name: a.text for a in self.vary}}
+
+    @property
+    def hash(self) -> str:
+        """sha256 of ``canonical`` (the axes in spec order: it is the draw order)."""
+        doc = {**self.canonical(), "vary": [[a.name, a.text] for a in self.vary]}
+        return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _flatten(table: Mapping, prefix: str = "") -> dict:
+    """Nested TOML tables (``plant.m = 1`` written unquoted) as dotted keys."""
+    out = {}
+    for key, value in table.items():
+        out.update(_flatten(value, f"{prefix}{key}.") if isinstance(value, Mapping)
+                   else {f"{prefix}{key}": value})
+    return out
+
+
+def _known(table: Mapping, keys: tuple, where: str) -> None:
+    unknown = sorted(set(table) - set(keys))
+    if unknown:
+        raise SpecError(f"unknown key {unknown[0]!r} in {where} (expected "
+                        f"{', '.join(keys)})")
+
+
+def load_spec(source: str | Path | Mapping, samples: int | None = None,
+              seed: int | None = None) -> SweepSpec:
+    """Parse a spec: a TOML file's path, or the dict of one; ``samples``/``seed`` replace the
+    file's (the command line's --samples and --seed)."""
+    root = Path.cwd()
+    if isinstance(source, Mapping):
+        data = dict(source)
+    else:
+        path = Path(source)
+        try:
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise SpecError(f"cannot read the sweep spec {str(path)!r}: "
+                            f"{exc.strerror or exc}") from None
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise SpecError(f"{path}: not valid TOML ({exc})") from None
+        root = path.resolve().parent
+    _known(data, ("samples", "seed", "base", "vary"), "the sweep spec")
+    samples = data.get("samples") if samples is None else samples
+    seed = data.get("seed", 0) if seed is None else seed
+    for key, value, low in (("samples", samples, 1), ("seed", seed, 0)):
+        if (value is not None or key == "seed") and (isinstance(value, bool) or not
+                                                     isinstance(value, int) or value < low):
+            raise SpecError(f"{key} = {value!r}: must be a whole number >= {low}")
+    base_in, vary_in = data.get("base", {}), data.get("vary", {})
+    for name, table in (("base", base_in), ("vary", vary_in)):
+        if not isinstance(table, Mapping):
+            raise SpecError(f"{name} must be a table ([{name}])")
+    _known(base_in, tuple(BASE_DEFAULTS), "[base]")
+    base = {**BASE_DEFAULTS, **{k: v for k, v in base_in.items() if k != "set"}}
+    controllers = base["controller"]
+    controllers = [controllers] if isinstance(controllers, str) else controllers
+    if not isinstance(controllers, list) or not controllers or \
+            not all(isinstance(c, str) and c for c in controllers):
+        raise SpecError(f"[base] controller = {base['controller']!r}: expected a name, an FMU "
+                        f"path or a non-empty list of them")
+    base["controller"] = tuple(dict.fromkeys(controllers))
+    names = [robot.controller_name(c) for c in base["controller"]]
+    if len(set(names)) < len(names):
+        raise SpecError(f"[base] controller: two controllers have one name "
+                        f"({', '.join(names)}): their rows could not be told apart")
+    for key in ("stop_time", "step_size"):
+        base[key] = float(_number(base[key], f"[base] {key}"))
+    if base["isolation"] not in ISOLATIONS:
+        raise SpecError(f"[base] isolation = {base['isolation']!r}: expected one of "
+                        f"{', '.join(ISOLATIONS)}")
+    try:
+        base["case"] = robot.check_case_option(base["case"])
+        base["algorithm"] = resolve_algorithm(base["engine"], base["algorithm"])
+        base["clock"] = resolve_clock(base["engine"], base["clock"])
+        check_run_options(base["stop_time"], base["step_size"], base["algorithm"],
+                          base["clock"])
+    except ConfigurationError as exc:
+        raise SpecError(f"[base]: {exc}") from None
+    overrides = base_in.get("set", {})
+    if not isinstance(overrides, Mapping):
+        raise SpecError("[base] set must be a table, e.g. set = { \"plant.m[1]\" = 1.2 }")
+    vary = tuple(Axis.parse(name, text) for name, text in _flatten(vary_in).items())
+    if samples is None and any(a.random for a in vary):
+        raise SpecError("samples is missing: the random axes need a number of draws")
+    return SweepSpec(samples=samples, seed=seed, base=base, set=_flatten(overrides),
+                     vary=vary, root=root)
+
+
+@dataclass(frozen=True)
+class Job:
+    """One run: sample index ``run``, controller ``name`` and ``ref`` (a built-in name or an
+    absolute FMU path), ``values`` {axis name: value used} (an axis this controller lacks is
+    absent) and the ``overrides`` cosim.run gets."""
+
+    run: int
+    name: str
+    ref: str
+    values: Mapping[str, Any]
+    overrides: Mapping[str, Any]
+
+    @property
+    def key(self) -> tuple:
+        return (self.run, self.name)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The checked sweep: its jobs in (run, controller) order, the varied columns, the
+    controllers {name: ref}, the FMU files every job reads {file name: path} and the
+    (absolute) FMU folder."""
+
+    spec: SweepSpec
+    jobs: tuple
+    columns: tuple
+    controllers: Mapping[str, str]
+    fmu_files: Mapping[str, Path]
+    fmu_dir: Path
+
+
+def _controller_ref(choice: str, root: Path) -> str:
+    if choice in robot.CONTROLLERS:
+        return choice
+    path = Path(choice).expanduser()
+    return str((path if path.is_absolute() else root / path).resolve())
+
+
+def _targets(axis: Axis, refs: dict, infos: dict, aliases: dict) -> dict:
+    """{controller name: [INSTANCE.VARIABLE keys]} that ``axis`` sets (module docstring)."""
+    prefix, colon, rest = axis.name.rpartition(":")
+    if colon and not prefix:
+        raise SpecError(f"[vary] {axis.name}: empty controller name before ':'")
+    chosen = [n for n in refs if not colon or prefix in aliases[n]]
+    if colon and not chosen:
+        raise SpecError(f"[vary] {axis.name}: {prefix!r} is not one of the controllers "
+                        f"({', '.join(refs)})")
+    inst, dot, var = (rest if colon else axis.name).partition(".")
+    if not dot or not inst or not var:
+        raise SpecError(f"[vary] {axis.name}: not of the form INSTANCE.VARIABLE")
+    out = {}
+    for name in chosen:
+        if inst != WILDCARD and inst not in infos[name]:
+            raise SpecError(f"[vary] {axis.name}: no instance named {inst!r} (instances: "
+                            f"{', '.join(infos[name])})")
+        holders = parameter_holders(infos[name], inst, var)
+        if holders:
+            out[name] = [f"{h}.{var}" for h in holders]
+    if not out or (inst not in (robot.CONTROLLER, WILDCARD) and len(out) < len(chosen)):
+        why = f"no instance has a parameter {var!r}"
+        if inst != WILDCARD:
+            lacking = next(n for n in chosen if n not in out)
+            try:
+                variable(inst, infos[lacking][inst], var, "parameter")
+            except ConfigurationError as exc:
+                why = str(exc)
+        raise SpecError(f"[vary] {axis.name}: unknown variable ({why})")
+    return out
+
+
+def _value(axis: Axis, raw: Any, var: Any, base: Any, label: str) -> Any:
+    """The value of ``raw`` (a draw, a relative factor, a choice or grid value) for ``var``."""
+    if axis.kind in ("choice", "grid"):
+        return coerce_value(var, raw, label)
+    if var.type not in ("Real", "Integer", "Enumeration"):
+        raise SpecError(f"[vary] {axis.name} is a {var.type} variable: use choice([...]) or "
+                        f"grid([...])")
+    value = base * raw if axis.kind == "relative" else raw
+    if var.type != "Real":
+        value = round(value)
+    return coerce_value(var, value, label)
+
+
+def plan(spec: SweepSpec, fmu_dir: Path | str | None = None) -> Plan:
+    """Check ``spec`` against the FMUs in ``fmu_dir`` (default build/fmus) and expand it."""
+    fmu_dir = Path(robot.DEFAULT_FMU_DIR if fmu_dir is None else fmu_dir).resolve()
+    refs = {robot.controller_name(c): _controller_ref(c, spec.root)
+            for c in spec.base["controller"]}
+    per_base, _ = robot.controller_overrides(list(refs.values()), spec.set, fmu_dir)
+    systems, infos, aliases = {}, {}, {}
+    for name, ref in refs.items():
+        systems[name] = robot.default_system(spec.base["case"], ref, fmu_dir, per_base[ref])
+        infos[name] = {i.name: model_info(i.fmu) for i in systems[name].instances}
+        aliases[name] = {ref, name, Path(infos[name][robot.CONTROLLER].path).stem}
+    targets = {a.name: _targets(a, refs, infos, aliases) for a in spec.vary}
+    variables = {(a.name, n): variable(k.partition(".")[0], infos[n][k.partition(".")[0]],
+                                       k.partition(".")[2], "parameter")
+                 for a in spec.vary for n, keys in targets[a.name].items() for k in keys}
+    bases = {(a.name, n): parameter_value(systems[n], *keys[0].split(".", 1))
+             for a in spec.vary if a.kind == "relative"
+             for n, keys in targets[a.name].items()}
+    jobs, grid_axes, random_axes = [], spec.grid_axes, spec.random_axes
+    for g, point in enumerate(spec.grid_points()):
+        for d in range(spec.n_draws):
+            run = g * spec.n_draws + d
+            rng = np.random.default_rng([spec.seed, g, d])
+            raw = dict(zip((a.name for a in grid_axes), point))
+            raw.update((a.name, a.draw(rng)) for a in random_axes)
+            for name, ref in refs.items():
+                values, overrides = {}, dict(per_base[ref])
+                for axis in spec.vary:
+                    keys = targets[axis.name].get(name)
+                    if keys is None:
+                        continue
+                    label = f"[vary] {axis.name} (run {run}, {name})"
+                    try:
+                        value = _value(axis, raw[axis.name], variables[axis.name, name],
+                                       bases.get((axis.name, name)), label)
+                    except ConfigurationError as exc:
+                        raise SpecError(str(exc)) from None
+                    values[axis.name] = value
+                    overrides.update((k, value) for k in keys)
+                jobs.append(Job(run, name, ref, values, overrides))
+    files = {Path(i.fmu).name: Path(i.fmu) for s in systems.values() for i in s.instances}
+    return Plan(spec, tuple(jobs), tuple(a.name for a in spec.vary), refs, files, fmu_dir)
