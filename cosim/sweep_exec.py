@@ -1,0 +1,241 @@
+"""Running a sweep's jobs: one run (``execute``) and the executors serial, processes, dask.
+
+A run is ``cosim.run`` exactly as ``python -m cosim run`` makes it (the default isolation runs
+the FMUs in a forked child), and its outcome is a plain row (a dict; ``row_for``):
+
+- ``ok``; ``failed`` (a CosimError during the run: divergence, an infeasible grasp, an FMU
+  error, or any other exception, named); ``rejected`` (a value the FMUs refuse before the
+  first step, phase parameter or initialization); ``crashed`` (the simulation process died:
+  it is run once more, and only a second death is ``crashed``).
+- The metrics are metrics.json's, flattened: a per-joint list ``rmse`` becomes ``rmse[1]`` ..
+  ``rmse[4]`` (``METRIC_COLUMNS``: derived from dualarm.metrics, plus ``stopped_at_s``; the
+  wall-time figures are left out but for ``wall_time_s``, the row's whole wall time [s]).
+
+Executors (``run_jobs(executor, jobs, ctx, workers, scheduler, on_row)``; ``on_row`` is
+called in the caller's thread for each finished row, in completion order):
+
+- ``serial``: in this process, one run after the other.
+- ``processes``: ``ProcessPoolExecutor`` (spawn: the caller may run threads) with one run in
+  flight per worker. A worker that dies breaks the pool: every run that was in flight is
+  retried once, alone, in a new pool, so a run that kills its worker again is ``crashed`` and
+  the others complete. Workers ignore SIGINT between runs (a run's own handler stops it).
+- ``dask``: cosim.sweep_dask (the FMUs travel to the workers as bytes).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import tempfile
+import time as _time
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+from dualarm.metrics import tracking_metrics
+
+from .errors import ConfigurationError, CosimError, Interrupted
+
+EXECUTORS = ("serial", "processes", "dask")
+STATUSES = ("ok", "failed", "rejected", "crashed")
+#: How long a stopped sweep waits for the runs in flight to come back [s].
+STOP_WAIT_S = 10.0
+
+
+def _metric_columns() -> tuple:
+    """``stopped_at_s`` and dualarm.metrics' keys; a list of n per joint as name[1..n]."""
+    t, z = np.array([0.0, 1.0, 2.0]), np.zeros((3, 4))
+    keys = {"stopped_at_s": 0.0, **tracking_metrics(t, z, z, z, np.ones((3, 2)), 1.0)}
+    return tuple(c for k, v in keys.items() for c in
+                 ([f"{k}[{i + 1}]" for i in range(len(v))] if isinstance(v, list) else [k]))
+
+
+METRIC_COLUMNS = _metric_columns()
+
+
+@dataclass(frozen=True)
+class RunContext:
+    """What every run of a sweep shares: cosim.run's options, the FMU folder, whether to send
+    back the run's files, and (dask) {controller ref: file name in the FMU bundle}."""
+
+    case: int
+    stop_time: float
+    step_size: float
+    algorithm: str
+    clock: str
+    engine: str
+    isolation: str
+    fmu_dir: str
+    keep: bool = False
+    controller_files: Mapping[str, str] | None = None
+
+
+def _flat_metrics(metrics: Mapping) -> dict:
+    out = {}
+    for key, value in metrics.items():
+        if isinstance(value, (list, tuple)):
+            out.update((f"{key}[{i + 1}]", v) for i, v in enumerate(value))
+        else:
+            out[key] = value
+    return {c: out.get(c) for c in METRIC_COLUMNS}
+
+
+def row_for(job, status: str, message: str, result=None, wall: float = 0.0) -> dict:
+    """The row of ``job`` (a sweep_spec.Job): run, controller, values, status, message,
+    warnings, the metrics of ``result`` (None: empty) and the wall time [s]."""
+    metrics = getattr(result, "metrics", None) or {}
+    return {"run": job.run, "controller": job.name, **job.values, "status": status,
+            "message": " ".join(str(message).split()),
+            "warnings": "; ".join(metrics.get("warnings") or ()),
+            **_flat_metrics(metrics), "wall_time_s": wall}
+
+
+def _files(result) -> dict:
+    """result.csv and metrics.json of a run as bytes (the caller writes them)."""
+    with tempfile.TemporaryDirectory(prefix="cosim-sweep-run-") as tmp:
+        return {name: Path(write(Path(tmp) / name)).read_bytes()
+                for name, write in (("result.csv", result.write_csv),
+                                    ("metrics.json", result.write_metrics))}
+
+
+def execute(job, ctx: RunContext) -> dict:
+    """Run ``job``; its row (module docstring). An interrupted run gives {"_interrupted":
+    signal number} instead (it is not a row: it is run again on resume)."""
+    import cosim
+
+    controller = job.ref
+    if ctx.controller_files and job.ref in ctx.controller_files:
+        controller = str(Path(ctx.fmu_dir) / ctx.controller_files[job.ref])
+    options = dict(case=ctx.case, controller=controller, stop_time=ctx.stop_time,
+                   step_size=ctx.step_size, algorithm=ctx.algorithm, clock=ctx.clock,
+                   engine=ctx.engine, isolation=ctx.isolation, overrides=dict(job.overrides),
+                   fmu_dir=ctx.fmu_dir, quiet=True, plots=False)
+    wall0 = _time.perf_counter()
+    result, first = None, None
+    for attempt in (1, 2):
+        try:
+            result = cosim.run(**options)
+            status, message = "ok", ""
+        except CosimError as err:
+            result = err.result
+            if err.crashed and attempt == 1:
+                first = err
+                continue
+            status = "crashed" if err.crashed else "failed" if err.phase == "step" else \
+                "rejected"
+            message = str(err)
+        except Interrupted as err:
+            return {"_interrupted": err.signum}
+        except ConfigurationError as err:
+            status, message = "rejected", str(err)
+        except Exception as err:  # noqa: BLE001 - a run's failure is a row, never a lost sweep
+            status, message = "failed", f"{type(err).__name__}: {err}"
+        break
+    if first is not None:
+        message = f"{message}; retried once" if status == "crashed" else \
+            f"{message + '; ' if message else ''}the first attempt crashed: {first}"
+    row = row_for(job, status, message, result, _time.perf_counter() - wall0)
+    if ctx.keep and result is not None:
+        row["_files"] = _files(result)
+    return row
+
+
+def died_row(job, why: str) -> dict:
+    return row_for(job, "crashed", f"the worker process died running it, twice ({why})")
+
+
+# --- serial and processes ------------------------------------------------------------------
+def _serial(jobs, ctx, on_row) -> None:
+    for job in jobs:
+        row = execute(job, ctx)
+        if "_interrupted" in row:
+            raise Interrupted(row["_interrupted"], None)
+        on_row(row)
+
+
+def _worker_init() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _processes(jobs, ctx, workers: int, on_row) -> None:
+    import multiprocessing
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    def new_pool():
+        return ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
+                                   mp_context=multiprocessing.get_context("spawn"))
+
+    queue, solo, deaths, inflight = deque(jobs), deque(), {}, {}
+    pool = new_pool()
+    try:
+        while queue or solo or inflight:
+            broken, limit = False, 1 if solo else workers
+            while not broken and len(inflight) < limit and (solo or queue):
+                source = solo or queue
+                try:
+                    inflight[pool.submit(execute, source[0], ctx)] = source[0]
+                    source.popleft()
+                except BrokenProcessPool:     # it broke since the last wait
+                    broken = True
+            if not broken:
+                done, _ = wait(inflight, return_when=FIRST_COMPLETED)
+                broken = any(isinstance(f.exception(), BrokenProcessPool) for f in done)
+                if not broken:
+                    for future in done:
+                        inflight.pop(future)
+                        on_row(future.result())
+                    continue
+            suspects = []                     # the pool is gone: settle every run in flight
+            for future, job in inflight.items():
+                try:
+                    on_row(future.result())
+                except BrokenProcessPool as exc:
+                    suspects.append((job, exc))
+            inflight.clear()
+            pool.shutdown(wait=True)
+            pool = new_pool()
+            for job, exc in suspects:
+                deaths[job.key] = deaths.get(job.key, 0) + 1
+                if deaths[job.key] >= 2:
+                    on_row(died_row(job, str(exc) or type(exc).__name__))
+                else:
+                    solo.append(job)
+    except BaseException:
+        _stop_pool(pool, inflight, on_row)
+        raise
+    pool.shutdown(wait=True)
+
+
+def _stop_pool(pool, inflight: dict, on_row) -> None:
+    """Interrupt the runs in flight (SIGINT: each stops at its next step) and keep the rows of
+    those that finished meanwhile; the others are absent (a resume runs them)."""
+    from concurrent.futures import wait
+    for proc in list(getattr(pool, "_processes", {}).values()):
+        try:
+            os.kill(proc.pid, signal.SIGINT)
+        except (OSError, AttributeError):
+            pass
+    done, _ = wait(inflight, timeout=STOP_WAIT_S)
+    for future in done:
+        try:
+            row = future.result()
+        except BaseException:  # noqa: BLE001 - a broken pool while stopping
+            continue
+        if "_interrupted" not in row:
+            on_row(row)
+    pool.shutdown(wait=False, cancel_futures=True)
+
+
+def run_jobs(executor: str, jobs, ctx: RunContext, workers: int, scheduler: str | None,
+             on_row: Callable[[dict], Any], fmu_files=None, controllers=None) -> None:
+    """Run ``jobs`` on ``executor`` and give each row to ``on_row`` (module docstring)."""
+    if executor == "serial":
+        _serial(jobs, ctx, on_row)
+    elif executor == "processes":
+        _processes(jobs, ctx, workers, on_row)
+    else:
+        from .sweep_dask import run_dask
+        run_dask(jobs, ctx, workers, scheduler, fmu_files, controllers, on_row)
