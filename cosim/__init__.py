@@ -25,10 +25,11 @@ from .errors import ConfigurationError, CosimError, MissingFmuError
 from .master import simulate
 from .options import ALGORITHMS, CLOCKS, ENGINES
 from .results import Result
+from .sweep import sweep
 from .system import Connection, Instance, System
 
 __all__ = ["run", "compare", "run_system", "simulate", "default_system", "System", "Instance",
            "Connection", "Result", "CosimError", "ConfigurationError", "MissingFmuError",
-           "ALGORITHMS", "CLOCKS", "CONTROLLER_CHOICES", "ENGINES"]
+           "ALGORITHMS", "CLOCKS", "CONTROLLER_CHOICES", "ENGINES", "sweep"]
 
 logging.getLogger(__name__).addHandler(logging.NullHandler())
