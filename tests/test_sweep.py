@@ -1,0 +1,460 @@
+"""Parameter sweeps (issue 13, docs/sweeps.md): the spec and its distributions, the samples,
+determinism across executors, resume after a stop and a kill, failed and crashed runs as rows,
+a Dask cluster of separate processes with the FMUs sent as bytes, and every bad spec (exit 2).
+
+Most sweeps run the toy doubles (``toy_dir``: runs of 1 s take ~0.1-0.2 s); one runs the real
+FMUs. ``crash_fmu`` is a PD controller that leaves its process with ``os._exit(3)`` in doStep
+at its ``crash_time``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import cosim
+from cosim.sweep import SweepTable, columns, preflight_jobs, sweep
+from cosim.sweep_cli import main as sweep_main
+from cosim.sweep_spec import Axis, SpecError, load_spec, plan
+
+REPO = Path(__file__).resolve().parents[1]
+
+CRASH_SOURCE = '''
+"""A PD controller (the controller interface) that calls os._exit(3) at crash_time."""
+
+import ctypes
+import os
+
+from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
+
+ctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))   # pythonfmu 0.7 (see tests/doubles)
+
+
+class CrashPd(Fmi2Slave):
+    author = "cosim tests"
+    description = "PD controller that ends its process in doStep at crash_time"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.crash_time = 1e9
+        self.v = {n: [0.0] * 4 for n in ("q", "qd", "q_ref", "qd_ref", "qdd_ref", "tau")}
+        for name in ("q", "qd", "q_ref", "qd_ref", "qdd_ref"):
+            for i in range(4):
+                self.register_variable(Real(
+                    f"{name}[{i + 1}]", causality=Fmi2Causality.input, description="[1]",
+                    getter=lambda n=name, i=i: self.v[n][i],
+                    setter=lambda x, n=name, i=i: self.v[n].__setitem__(i, x)))
+        for i in range(4):
+            self.register_variable(Real(f"tau[{i + 1}]", causality=Fmi2Causality.output,
+                                        initial=Fmi2Initial.exact, description="[N m]",
+                                        getter=lambda i=i: self.v["tau"][i]))
+        self.register_variable(Real("crash_time", causality=Fmi2Causality.parameter,
+                                    variability=Fmi2Variability.tunable, description="[s]"))
+
+    def do_step(self, current_time, step_size):
+        if current_time >= self.crash_time - 1e-12:
+            os._exit(3)
+        v = self.v
+        v["tau"] = [v["qdd_ref"][i] + 100.0 * (v["q_ref"][i] - v["q"][i])
+                    + 20.0 * (v["qd_ref"][i] - v["qd"][i]) for i in range(4)]
+        return True
+'''
+
+
+@pytest.fixture(scope="module")
+def crash_fmu(tmp_path_factory) -> Path:
+    from pythonfmu import FmuBuilder
+    root = tmp_path_factory.mktemp("crash")
+    (root / "CrashPd.py").write_text(CRASH_SOURCE)
+    return Path(FmuBuilder.build_FMU(root / "CrashPd.py", dest=root))
+
+
+def _spec(tmp_path: Path, text: str, name: str = "spec.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+TOY_SPEC = """
+    samples = 3
+    seed = 7
+    [base]
+    controller = ["fnn-bsmc", "bsmc"]
+    stop_time = 1.0
+    step_size = 1e-2
+    set = { "controller.kd" = 15 }
+    [vary]
+    "plant.m[1]" = "relative(0.2)"
+    "controller.kp" = "uniform(50, 150)"
+    "disturbance.scenario" = "choice([1, 2])"
+    "controller.fail_time" = "grid([0.5, 100])"
+"""
+
+
+def _same(a: SweepTable, b: SweepTable) -> None:
+    """Every column but wall_time_s equal, bit for bit (NaN equal to NaN)."""
+    assert a.columns == b.columns and len(a) == len(b)
+    for c in a.columns:
+        if c == "wall_time_s":
+            continue
+        x, y = a[c], b[c]
+        if x.dtype == object:
+            assert list(x) == list(y), c
+        else:
+            assert np.array_equal(x.view(np.int64), y.view(np.int64)), c
+
+
+# --- the spec ---------------------------------------------------------------------------------
+def test_each_distribution_parses_and_draws_in_its_range():
+    rng = np.random.default_rng(0)
+    cases = {"relative(0.2)": (0.8, 1.2), "uniform(0.5, 1.5)": (0.5, 1.5),
+             "normal(1.0, 0.0)": (1.0, 1.0)}
+    for text, (lo, hi) in cases.items():
+        axis = Axis.parse("plant.m[1]", text)
+        assert axis.random and axis.text == text
+        assert all(lo <= axis.draw(rng) <= hi for _ in range(200))
+    choice = Axis.parse("x.y", "choice([1, 2, 3])")
+    assert {choice.draw(rng) for _ in range(100)} == {1, 2, 3}
+    grid = Axis.parse("x.y", "grid([5, 10, 20])")
+    assert not grid.random and grid.args == ((5, 10, 20),)
+    normal = Axis.parse("x.y", "normal(1.0, 0.1)")
+    draws = np.array([normal.draw(rng) for _ in range(2000)])
+    assert abs(draws.mean() - 1.0) < 0.01 and abs(draws.std() - 0.1) < 0.01
+
+
+def test_spec_file_shape_and_defaults(tmp_path):
+    spec = load_spec(_spec(tmp_path, TOY_SPEC))
+    assert spec.samples == 3 and spec.seed == 7 and spec.base["controller"] == ("fnn-bsmc",
+                                                                                   "bsmc")
+    assert spec.base["algorithm"] == "gauss-seidel" and spec.set == {"controller.kd": 15}
+    assert [a.name for a in spec.vary] == ["plant.m[1]", "controller.kp",
+                                           "disturbance.scenario", "controller.fail_time"]
+    assert load_spec(_spec(tmp_path, TOY_SPEC), samples=5, seed=1).samples == 5
+    assert spec.hash != load_spec(_spec(tmp_path, TOY_SPEC), seed=8).hash
+    nested = load_spec({"base": {"set": {"plant": {"mu": 0.4}}}, "vary": {"plant": {"mu": "grid([0.3])"}}})
+    assert nested.set == {"plant.mu": 0.4} and nested.vary[0].name == "plant.mu"
+
+
+def test_grid_times_random_and_sample_values(toy_dir, tmp_path):
+    spec = load_spec(_spec(tmp_path, TOY_SPEC))
+    p = plan(spec, toy_dir)
+    assert len(p.jobs) == 2 * 3 * 2 and [j.run for j in p.jobs[::2]] == list(range(6))
+    by = {j.key: j for j in p.jobs}
+    for run in range(6):           # the grid axis is the slow index, both controllers paired
+        a, b = by[run, "fnn-bsmc"], by[run, "bsmc"]
+        assert a.values == b.values and a.values["controller.fail_time"] == \
+            (0.5, 100)[run // 3]
+        assert isinstance(a.values["disturbance.scenario"], int)
+        assert 0.8 <= a.values["plant.m[1]"] <= 1.2 and a.overrides["controller.kd"] == 15
+        assert a.overrides["plant.m[1]"] == a.values["plant.m[1]"]
+    # A sample's values are its own: more samples leave the first ones as they were.
+    more = {(j.run // 5, j.run % 5, j.name): j.values for j in plan(
+        load_spec(_spec(tmp_path, TOY_SPEC), samples=5), toy_dir).jobs}
+    for j in p.jobs:
+        assert more[j.run // 3, j.run % 3, j.name] == j.values
+    # relative() from the [base].set value; Integers rounded; grid only: samples ignored.
+    spec2 = load_spec({"samples": 4, "base": {"set": {"plant.m[2]": 10.0}},
+                       "vary": {"plant.m[2]": "relative(0.1)",
+                                "disturbance.scenario": "uniform(0.6, 2.4)"}})
+    for j in plan(spec2, toy_dir).jobs:
+        assert 9.0 <= j.values["plant.m[2]"] <= 11.0
+        assert j.values["disturbance.scenario"] in (1, 2)
+    grid = load_spec({"samples": 50, "vary": {"plant.m[1]": "grid([1, 2])",
+                                              "plant.m[2]": "grid([3, 4, 5])"}})
+    p3 = plan(grid, toy_dir)
+    assert [(j.run, j.values["plant.m[1]"], j.values["plant.m[2]"]) for j in p3.jobs] == \
+        [(0, 1.0, 3.0), (1, 1.0, 4.0), (2, 1.0, 5.0), (3, 2.0, 3.0), (4, 2.0, 4.0),
+         (5, 2.0, 5.0)]
+    assert {j.run for j in preflight_jobs(p3)} == {0, 4, 5}   # every grid value once
+
+
+def test_controller_keys_go_to_the_controllers_that_have_them(toy_dir, crash_fmu):
+    spec = load_spec({"base": {"controller": ["bsmc", str(crash_fmu)]},
+                      "vary": {"controller.crash_time": "grid([5.0])",
+                               "bsmc:controller.kp": "grid([80])",
+                               "*.t_grasp": "grid([1.5])"}})
+    jobs = {j.name: j for j in plan(spec, toy_dir).jobs}
+    assert jobs["CrashPd"].values == {"controller.crash_time": 5.0, "*.t_grasp": 1.5}
+    assert jobs["bsmc"].values == {"bsmc:controller.kp": 80.0, "*.t_grasp": 1.5}
+    assert "controller.crash_time" not in jobs["bsmc"].overrides
+    assert jobs["bsmc"].overrides["controller.kp"] == 80.0
+    assert jobs["bsmc"].overrides["plant.t_grasp"] == 1.5
+
+
+# --- runs -------------------------------------------------------------------------------------
+def test_same_runs_with_every_executor_and_number_of_workers(toy_dir, tmp_path):
+    spec = _spec(tmp_path, TOY_SPEC)
+    serial = sweep(spec, out=tmp_path / "serial", executor="serial", fmu_dir=toy_dir,
+                   report=False)
+    assert len(serial) == 12 and list(serial["status"]).count("failed") == 6
+    read = SweepTable.read_csv(tmp_path / "serial" / "runs.csv")
+    _same(serial, read)
+    assert serial.columns == columns(plan(load_spec(spec), toy_dir))
+    assert serial.columns[:6] == ("run", "controller", "plant.m[1]", "controller.kp",
+                                  "disturbance.scenario", "controller.fail_time")
+    assert "max_abs_error_carry[4]" in serial and "rmse_carry[1]" in serial
+    assert serial.columns[-1] == "wall_time_s" and serial["disturbance.scenario"].dtype == int
+    for executor, workers in (("processes", 1), ("processes", 2), ("dask", 2)):
+        _same(serial, sweep(spec, executor=executor, workers=workers, fmu_dir=toy_dir))
+    assert cosim.sweep is sweep
+
+
+def test_failed_and_crashed_runs_are_rows_and_the_rest_complete(toy_dir, crash_fmu, tmp_path):
+    # isolation "process": the FMU's os._exit ends the forked child; "none": the worker.
+    for executor, isolation in (("serial", "process"), ("processes", "process"),
+                                ("processes", "none")):
+        spec = {"base": {"controller": ["fnn-bsmc", str(crash_fmu)], "stop_time": 1.0,
+                         "isolation": isolation},
+                "vary": {"controller.crash_time": "grid([0.3, 100])",
+                         "controller.fail_time": "grid([0.5, 100])"}}
+        out = tmp_path / f"{executor}-{isolation}"
+        table = sweep(spec, out=out, executor=executor, workers=2, fmu_dir=toy_dir,
+                      keep_runs=True, report=False)
+        rows = {(r["run"], r["controller"]): r for r in table.rows}
+        assert len(rows) == 8
+        for (run, name), r in rows.items():
+            crash, fail = r["controller.crash_time"], r["controller.fail_time"]
+            want = "crashed" if crash == 0.3 else "failed" if fail == 0.5 else "ok"
+            assert r["status"] == want, (executor, isolation, r)
+            if want == "crashed":
+                assert ("retried once" if isolation == "process" else "twice") in r["message"]
+            if want == "failed":
+                assert r["message"].startswith("controller.doStep failed at t=0.5 s")
+                assert r["stopped_at_s"] == 0.5
+        kept = out / "runs" / "0-fnn-bsmc"
+        assert (kept / "result.csv").is_file()
+        assert json.loads((kept / "metrics.json").read_text())["status"] != "ok"
+
+
+def test_real_fmus_paired_and_rejected_values(fmu_dir, tmp_path):
+    # c1_nominal <= 0 is refused by the controllers at initialization: a seed whose draw 0
+    # is valid (the preflight passes) and one later draw is not.
+    base = {"controller": ["fnn-bsmc", "bsmc"], "stop_time": 2.1, "case": 2}
+    vary = {"plant.m[1]": "relative(0.1)", "disturbance.noise_seed": "choice([1, 2, 3])",
+            "controller.c1_nominal": "uniform(-2, 10)"}
+    for seed in range(100):
+        values = [j.values["controller.c1_nominal"] for j in plan(load_spec(
+            {"samples": 3, "seed": seed, "base": base, "vary": vary}), fmu_dir).jobs]
+        if values[0] > 0 and min(values) <= 0:
+            break
+    table = sweep({"samples": 3, "seed": seed, "base": base, "vary": vary}, fmu_dir=fmu_dir,
+                  executor="processes", workers=2)
+    for r in table.rows:
+        assert isinstance(r["disturbance.noise_seed"], int)
+        if r["controller.c1_nominal"] <= 0:
+            assert r["status"] == "rejected" and "c1_nominal" in r["message"]
+        else:
+            assert r["status"] == "ok" and np.isfinite(r["max_abs_error_carry[1]"])
+    m = table["plant.m[1]"]
+    assert np.array_equal(m[0::2], m[1::2])          # the same plant for both controllers
+
+
+# --- the command line: stop, kill, resume -----------------------------------------------------
+def _command(spec, out, fmus, *extra):
+    return [sys.executable, "-m", "cosim", "sweep", str(spec), "--out", str(out),
+            "--fmu-dir", str(fmus), "--workers", "2", "--no-report", *extra]
+
+
+def _rows(out: Path) -> list:
+    path = out / "runs.csv"
+    lines = path.read_text().splitlines() if path.exists() else []
+    return lines[1:]
+
+
+def _wait_rows(out: Path, n: int, proc, timeout: float = 30.0) -> None:
+    end = time.monotonic() + timeout
+    while len(_rows(out)) < n:
+        assert proc.poll() is None, "the sweep ended early"
+        assert time.monotonic() < end, "no rows"
+        time.sleep(0.02)
+
+
+def test_stop_kill_and_resume(toy_dir, tmp_path):
+    spec = _spec(tmp_path, """
+        samples = 12
+        [base]
+        stop_time = 2.0
+        [vary]
+        "plant.m[1]" = "uniform(0.9, 1.1)"
+    """)
+    out, env = tmp_path / "out", {**os.environ, "PYTHONPATH": str(REPO)}
+    cmd = _command(spec, out, toy_dir)
+    # Ctrl-C (SIGINT to the process group): exit 130, the finished rows kept, how to resume.
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, env=env,
+                            start_new_session=True)
+    try:
+        _wait_rows(out, 2, proc)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        _reap(proc)
+    assert proc.returncode == 130, err
+    assert "resume with: python -m cosim sweep" in err and str(out) in err
+    first = _rows(out)
+    assert 2 <= len(first) < 12
+    # SIGKILL of the resumed sweep: its rows so far stay.
+    proc = subprocess.Popen(cmd + ["--quiet"], env=env, start_new_session=True,
+                            stderr=subprocess.DEVNULL)
+    try:
+        _wait_rows(out, len(first) + 1, proc)
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        _reap(proc)
+    killed = _rows(out)
+    assert killed[:len(first)] == first
+    done = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert "resuming" in done.stderr and "12 runs: 12 ok" in done.stdout
+    runs = sorted(int(line.split(",")[0]) for line in _rows(out))
+    assert runs == list(range(12))
+    assert set(killed) <= set(_rows(out))
+
+
+def _reap(proc) -> None:
+    """Kill what is left of the process group we started (orphaned pool workers)."""
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    proc.wait(timeout=10)
+
+
+# --- Dask: a scheduler and two workers of our own; the FMUs travel as bytes -------------------
+def test_dask_cluster_of_processes_gets_the_fmus_as_bytes(toy_dir, crash_fmu, tmp_path):
+    fmus = tmp_path / "fmus"
+    shutil.copytree(toy_dir, fmus)
+    shutil.copy(crash_fmu, fmus)
+    spec = _spec(tmp_path, f"""
+        samples = 3
+        [base]
+        controller = ["fnn-bsmc", "{fmus / 'CrashPd.fmu'}"]
+        stop_time = 2.0
+        isolation = "none"
+        [vary]
+        "plant.m[1]" = "relative(0.1)"
+        "controller.crash_time" = "grid([100, 0.3])"
+    """)
+    cache = tmp_path / "worker-tmp"
+    cache.mkdir()
+    env = {**os.environ, "PYTHONPATH": str(REPO), "TMPDIR": str(cache)}
+    file = tmp_path / "scheduler.json"
+    procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler",
+                               "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                               "--scheduler-file", str(file)], env=env,
+                              stderr=subprocess.DEVNULL, start_new_session=True)]
+    try:
+        end = time.monotonic() + 30
+        while not file.exists() or not file.read_text().strip():
+            assert time.monotonic() < end
+            time.sleep(0.05)
+        address = json.loads(file.read_text())["address"]
+        procs += [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker",
+                                    address, "--nthreads", "1", "--nworkers", "1",
+                                    "--no-dashboard", "--local-directory", str(cache)],
+                                   env=env, stderr=subprocess.DEVNULL, start_new_session=True)
+                  for _ in range(2)]
+        out = tmp_path / "out"
+        sweeper = subprocess.Popen(_command(spec, out, fmus, "--executor", "dask",
+                                            "--scheduler", address, "--quiet"),
+                                   env={**os.environ, "PYTHONPATH": str(REPO)},
+                                   stderr=subprocess.PIPE, text=True, start_new_session=True)
+        try:
+            _wait_rows(out, 1, sweeper, timeout=60)
+            shutil.rmtree(fmus)                   # after submission: only the bytes remain
+            at_delete = len(_rows(out))
+            _, err = sweeper.communicate(timeout=60)
+        finally:
+            _reap(sweeper)
+        assert sweeper.returncode == 0, err
+        assert at_delete < 12
+        table = SweepTable.read_csv(out / "runs.csv")
+        assert len(table) == 12
+        for r in table.rows:
+            want = "crashed" if r["controller.crash_time"] == 0.3 else "ok"
+            assert r["status"] == want, r
+        assert list(cache.glob("cosim-fmu-cache/*/CrashPd.fmu"))
+    finally:
+        for proc in procs:
+            _reap(proc)
+
+
+# --- bad specs: exit 2, one line, no run ------------------------------------------------------
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+BAD = [
+    ('samples = 2\n[vary]\n"plant.mm" = "uniform(1, 2)"', "plant.mm: unknown variable"),
+    ('[vary]\n"pump.m[1]" = "grid([1, 2])"', "no instance named 'pump'"),
+    ('samples = 2\n[vary]\n"plant.m[1]" = "lognormal(1, 2)"', "unknown distribution 'lognormal'"),
+    ('samples = 2\n[vary]\n"plant.m[1]" = "uniform(2, 1)"', "lo > hi"),
+    ('samples = 0\n[vary]\n"plant.m[1]" = "uniform(1, 2)"', "samples = 0"),
+    ('samples = -3\n[vary]\n"plant.m[1]" = "uniform(1, 2)"', "samples = -3"),
+    ('[vary]\n"plant.m[1]" = "uniform(1, 2)"', "samples is missing"),
+    ('[vary]\n"plant.m[1]" = "grid([])"', "non-empty list"),
+    ('[vary]\n"plant.m[1]" = "grid([\\"heavy\\"])"', "not a valid Real value"),
+    ('[vary]\n"disturbance.scenario" = "grid([1.5])"', "not a valid Integer value"),
+    ('[base]\nset = { "plant.nope" = 1 }', "plant has no parameter 'nope'"),
+    ('[base]\nstop_time = -1', "stop_time"),
+    ('[base]\nkase = 2', "unknown key 'kase' in [base]"),
+    ('[vary]\n"plant.m[1]" = 3', "expected a distribution as a string"),
+    ('samples = 2\n[vary]\n"plant.m[1]" = "relative(-0.1)"', "r >= 0"),
+    ('samples = 2\n[vary]\n"plant.m[1]" = "normal(1, -1)"', "sigma >= 0"),
+    ('samples = 2\n[vary]\n"plant.m[1]" = "uniform(1, x)"', "cannot read the arguments"),
+    ('[base]\ncontroller = ["bsmc", "missing.fmu"]', "controller FMU not found"),
+    ('[base]\ncontroller = ["bsmc", "x/bsmc.fmu"]', "two controllers have one name"),
+    ("samples = [", "not valid TOML"),
+]
+
+
+@pytest.mark.parametrize("text, message", BAD, ids=[m for _, m in BAD])
+def test_bad_spec_exits_2_with_one_line_before_any_run(toy_dir, tmp_path, capsys, text,
+                                                       message):
+    out = tmp_path / "out"
+    code = sweep_main([str(_spec(tmp_path, text)), "--out", str(out), "--fmu-dir",
+                       str(toy_dir), "--executor", "serial"])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+    assert not out.exists()
+
+
+def test_values_the_fmus_refuse_scheduler_and_options_exit_2(fmu_dir, toy_dir, tmp_path,
+                                                            capsys):
+    def run(text, *args, fmus=toy_dir):
+        code = sweep_main([str(_spec(tmp_path, text)), "--out", str(tmp_path / "o"),
+                           "--fmu-dir", str(fmus), *args])
+        err = capsys.readouterr().err
+        assert code == 0 or len(err.strip().splitlines()) == 1, err
+        return code, err
+
+    code, err = run('samples = 2\n[vary]\n"plant.m[1]" = "uniform(-2, -1)"', "--executor",
+                    "serial", fmus=fmu_dir)
+    assert code == 2 and "refused by the FMUs" in err and "m[1]=" in err
+    assert not (tmp_path / "o").exists()
+    port = _free_port()
+    code, err = run("", "--executor", "dask", "--scheduler", f"tcp://127.0.0.1:{port}")
+    assert code == 2 and f"cannot reach the dask scheduler at tcp://127.0.0.1:{port}" in err
+    for args, text in ((["--workers", "0"], "--workers"), (["--executor", "gpu"], "gpu"),
+                       (["--scheduler", "tcp://x:1"], "dask executor"),
+                       (["--samples", "0"], "--samples")):
+        code, err = run("", *args)
+        assert code == 2 and text in err, err
+    # A folder that holds another sweep is not resumed.
+    assert run("[vary]\n\"plant.m[1]\" = \"grid([1])\"", "--executor", "serial",
+               "--no-report", "--quiet")[0] == 0
+    code, err = run("[vary]\n\"plant.m[1]\" = \"grid([2])\"", "--executor", "serial")
+    assert code == 2 and "holds another sweep" in err
