@@ -61,7 +61,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="python -m cosim",
                      description="Co-simulate the dual-arm FMUs with the fmpy master. "
                                  "'python -m cosim host-env' prints what a non-Python FMI "
-                                 "tool needs to load the FMUs.")
+                                 "tool needs to load the FMUs; 'python -m cosim sweep SPEC.toml' "
+                                 "runs a parameter sweep (docs/sweeps.md).")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name, text in (("run", "run one controller"),
                        ("compare", "run both controllers and compare")):
@@ -149,6 +150,9 @@ def main(argv: list | None = None) -> int:
     if argv[:1] == ["host-env"]:    # its own options and exit statuses (cosim.host_env)
         from .host_env import main as host_env_main
         return host_env_main(argv[1:])
+    if argv[:1] == ["sweep"]:       # its own options (cosim.sweep_cli)
+        from .sweep_cli import main as sweep_main
+        return sweep_main(argv[1:])
     debug = "--debug" in argv
     logging.basicConfig(level=logging.DEBUG if debug else logging.CRITICAL + 1,
                         format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
