@@ -1,9 +1,18 @@
-"""Build the dual-arm robot's FMI 2.0 co-simulation FMUs with pythonfmu.
+"""Build the dual-arm robot's co-simulation FMUs: FMI 2.0 (pythonfmu) and FMI 3.0 (pythonfmu3).
 
-    python build_fmus.py [--dest DIR] [--ssp-dest DIR] [--no-ssp] [--doc FILE.md]
+    python build_fmus.py [--fmi 2|3|all] [--dest DIR] [--ssp-dest DIR] [--no-ssp] [--doc FILE.md]
 
-FMUs go to ``--dest`` (default <repo>/build/fmus): the five of ``dualarm.interface.FMUS``, each
-from its wrapper script in ``fmu_sources/``. The SSP 1.0 system files ``case1.ssp``,
+FMUs go to ``--dest`` (default <repo>/build/fmus for FMI 2.0, <repo>/build/fmus3 for FMI 3.0;
+with ``--fmi all`` a given ``--dest`` gets the FMI 2.0 FMUs and ``<dest>3`` the FMI 3.0 ones):
+the five of ``dualarm.interface.FMUS``, each from its wrapper script in ``fmu_sources/``.
+
+**One interface, two exporters.** Both versions build from the same wrapper scripts, the same
+math package and the same interface definitions. An FMI 2.0 FMU bundles the glue
+``dualarm_fmi``; an FMI 3.0 FMU bundles ``dualarm_fmi3`` (its own slave, on pythonfmu3, which
+registers vectors as arrays) together with the version-free glue modules of ``dualarm_fmi``
+(``SHARED_GLUE``), and its wrapper script is the FMI 2.0 one with its glue imports pointed at
+``dualarm_fmi3_<tag>`` and ``Fmi3Slave`` added to its class line (pythonfmu3 finds the model
+class by that name on the class line). The SSP files are FMI 2.0 only (libcosim has no FMI 3.0). The SSP 1.0 system files ``case1.ssp``,
 ``case2.ssp`` (FNN-BSMC) and ``case1-bsmc.ssp``, ``case2-bsmc.ssp`` (the FMUs inside,
 parameters bound inline, the 1 ms step in the OSP annotation; cosim/ssp.py) go to
 ``--ssp-dest`` (default: ``ssp`` next to the FMU folder, i.e. <dest>/../ssp).
@@ -36,10 +45,19 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent
 SOURCES = REPO / "fmu_sources"
 PACKAGES = ("dualarm", "dualarm_fmi")
+FMI3_GLUE = "dualarm_fmi3"
+#: The modules of dualarm_fmi that import no FMI library, bundled into the FMI 3.0 glue too.
+SHARED_GLUE = ("core.py", "controller.py", "source.py", "state_codec.py")
 DEFAULT_DEST = REPO / "build" / "fmus"   # fixed, whatever the cwd; a relative --dest is cwd's
+DEFAULT_DEST3 = REPO / "build" / "fmus3"
+FMI_CHOICES = ("2", "3", "all")
 TAG_LENGTH = 10
 
 BUILD_OPTIONS = {"canGetAndSetFMUstate": True, "canSerializeFMUstate": True}
+#: pythonfmu3's option names; canHandleVariableCommunicationStepSize is given because
+#: pythonfmu3 0.3.4 writes it with the value of its last common option otherwise.
+BUILD_OPTIONS3 = {"canGetAndSetFMUState": True, "canSerializeFMUState": True,
+                  "canHandleVariableCommunicationStepSize": True}
 
 #: SSP file stem -> (case, controller); the system itself is cosim's default_system.
 SSP_FILES = {"case1": (1, "fnn-bsmc"), "case2": (2, "fnn-bsmc"),
@@ -60,7 +78,8 @@ def _interface():
 
 
 def _bundled_sources() -> list[Path]:
-    files = [p for package in PACKAGES for p in sorted((SOURCES / package).rglob("*.py"))]
+    files = [p for package in PACKAGES + (FMI3_GLUE,)
+             for p in sorted((SOURCES / package).rglob("*.py"))]
     return files + [SOURCES / fmu.script for fmu in _interface().FMUS]
 
 
@@ -73,64 +92,103 @@ def source_tag() -> str:
     return digest.hexdigest()[:TAG_LENGTH]
 
 
-def _renamed(text: str, tag: str) -> str:
-    return _IMPORT.sub(lambda m: f"{m.group(1)}{m.group(2)}_{tag}", text)
+#: A wrapper's model class line (exactly one per wrapper script).
+_CLASS = re.compile(r"^class (\w+)\(([^)]*)\):", re.MULTILINE)
 
 
-def _stage(staging: Path, tag: str) -> tuple[list[Path], dict[str, Path]]:
+def _renamed(text: str, tag: str, fmi: int = 2) -> str:
+    glue = "dualarm_fmi" if fmi == 2 else "dualarm_fmi3"
+    return _IMPORT.sub(lambda m: f"{m.group(1)}{glue if m.group(2) == 'dualarm_fmi' else 'dualarm'}"
+                       f"_{tag}", text)
+
+
+def _fmi3_script(text: str, name: str) -> str:
+    """An FMI 2.0 wrapper (imports renamed) as pythonfmu3 finds it: Fmi3Slave on the class
+    line (it is already a base of the glue's DualArmSlave, so the class is the same)."""
+    if len(_CLASS.findall(text)) != 1:
+        raise RuntimeError(f"the wrapper of {name} must have exactly one top-level class")
+    return _CLASS.sub(lambda m: "from pythonfmu3 import Fmi3Slave  # pythonfmu3's class finder"
+                      f"\n\n\nclass {m.group(1)}({m.group(2)}, Fmi3Slave):", text)
+
+
+def _copy_module(src: Path, dst: Path, tag: str, fmi: int) -> None:
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    dst.write_text(_renamed(src.read_text(encoding="utf-8"), tag, fmi), encoding="utf-8")
+
+
+def _stage(staging: Path, tag: str, fmi: int = 2) -> tuple[list[Path], dict[str, Path]]:
     """Copy the packages and scripts under their tagged names, imports rewritten; return
-    (package folders, {model identifier: staged script})."""
+    (package folders, {model identifier: staged script}). FMI 3.0: the math package, the
+    FMI 3.0 glue with SHARED_GLUE, the wrappers as ``<stem>3_<tag>`` (module docstring)."""
     packages = []
-    for package in PACKAGES:
+    glue = {2: [("dualarm_fmi", SOURCES / "dualarm_fmi", None)],
+            3: [(FMI3_GLUE, SOURCES / FMI3_GLUE, None),
+                (FMI3_GLUE, SOURCES / "dualarm_fmi", SHARED_GLUE)]}[fmi]
+    for package, folder, only in [("dualarm", SOURCES / "dualarm", None)] + glue:
         target = staging / f"{package}_{tag}"
-        for src in sorted((SOURCES / package).rglob("*.py")):
-            dst = target / src.relative_to(SOURCES / package)
-            dst.parent.mkdir(parents=True, exist_ok=True)
-            dst.write_text(_renamed(src.read_text(encoding="utf-8"), tag), encoding="utf-8")
-        packages.append(target)
+        for src in sorted(folder.rglob("*.py")):
+            if only is None or src.name in only:
+                _copy_module(src, target / src.relative_to(folder), tag, fmi)
+        if target not in packages:
+            packages.append(target)
     scripts = {}
     for fmu in _interface().FMUS:
         src = SOURCES / fmu.script
-        dst = staging / f"{src.stem}_{tag}.py"
-        dst.write_text(_renamed(src.read_text(encoding="utf-8"), tag), encoding="utf-8")
+        dst = staging / (f"{src.stem}_{tag}.py" if fmi == 2 else f"{src.stem}3_{tag}.py")
+        text = _renamed(src.read_text(encoding="utf-8"), tag, fmi)
+        dst.write_text(text if fmi == 2 else _fmi3_script(text, fmu.model_identifier),
+                       encoding="utf-8")
         scripts[fmu.model_identifier] = dst
     return packages, scripts
 
 
-def build_fmu(name: str, script: Path, dest: Path, project_files: list[Path]) -> Path:
+def build_fmu(name: str, script: Path, dest: Path, project_files: list[Path],
+              fmi: int = 2) -> Path:
     """Build one FMU ``dest/<name>.fmu`` from its (staged) wrapper script; return its path."""
-    from pythonfmu.builder import FmuBuilder
+    if fmi == 2:
+        from pythonfmu.builder import FmuBuilder
+    else:
+        from pythonfmu3.builder import FmuBuilder
 
     # pythonfmu prints nothing useful on success; keep the one-line-per-FMU output clean.
     with contextlib.redirect_stdout(io.StringIO()):
         path = FmuBuilder.build_FMU(script, dest=dest, project_files=project_files,
-                                    **BUILD_OPTIONS)
+                                    **(BUILD_OPTIONS if fmi == 2 else BUILD_OPTIONS3))
     path = Path(path)
     if path.name != f"{name}.fmu":
         raise RuntimeError(f"{script.name} built {path.name}, expected {name}.fmu")
     return path
 
 
-def build_all(dest: Path) -> dict[str, Path]:
-    """Build every FMU of the interface into ``dest``; return {model identifier: path}."""
+def build_all(dest: Path, fmi: int = 2) -> dict[str, Path]:
+    """Build every FMU of the interface into ``dest`` as FMI ``fmi`` (2 or 3) co-simulation
+    FMUs; return {model identifier: path}."""
+    if fmi not in (2, 3):
+        raise ValueError(f"fmi={fmi!r}: expected 2 or 3")
     dest = Path(dest).resolve()
     dest.mkdir(parents=True, exist_ok=True)
     tag = source_tag()
     built = {}
     with tempfile.TemporaryDirectory(prefix="dualarm_fmus_") as staging:
-        project_files, scripts = _stage(Path(staging), tag)
+        project_files, scripts = _stage(Path(staging), tag, fmi)
         # The builder imports each staged script by its stem (it puts the script's folder on
         # sys.path); the script imports the tagged packages from the same folder.
+        # pythonfmu3's builder imports from its own temporary copy, deleted after each FMU:
+        # the tagged modules are dropped after every FMU so that the next imports afresh.
         sys.path.insert(0, staging)
         try:
             for name, script in scripts.items():
-                built[name] = build_fmu(name, script, dest, project_files)
+                built[name] = build_fmu(name, script, dest, project_files, fmi)
+                _forget(tag)
         finally:
             sys.path.remove(staging)
-            for module in [m for m in sys.modules if m.endswith(f"_{tag}")
-                           or f"_{tag}." in m]:
-                del sys.modules[module]     # the staging folder is gone
+            _forget(tag)                    # the staging folder is gone
     return built
+
+
+def _forget(tag: str) -> None:
+    for module in [m for m in sys.modules if m.endswith(f"_{tag}") or f"_{tag}." in m]:
+        del sys.modules[module]
 
 
 def build_ssp(fmu_dir: Path, ssp_dest: Path | None = None) -> dict[str, Path]:
@@ -176,24 +234,40 @@ def variable_table(paths: dict[str, Path]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--dest", type=Path, default=DEFAULT_DEST,
-                        help="folder for the FMUs (default: build/fmus in the repository)")
+    parser.add_argument("--fmi", choices=FMI_CHOICES, default="2",
+                        help="FMI version of the FMUs: 2 (default), 3, or all (both)")
+    parser.add_argument("--dest", type=Path, default=None,
+                        help="folder for the FMUs (default: build/fmus, FMI 3.0 build/fmus3, "
+                             "in the repository; with --fmi all, DEST and DEST3)")
     parser.add_argument("--ssp-dest", type=Path, default=None,
                         help="folder for the SSP files (default: ssp next to the FMU folder)")
     parser.add_argument("--no-ssp", action="store_true", help="build the FMUs only")
     parser.add_argument("--doc", type=Path, default=None,
                         help="also write the Markdown table of the FMUs' variables here")
     args = parser.parse_args(argv)
-    built = build_all(args.dest)
-    for name, path in built.items():
-        print(f"built {name}: {path}")
-    if not args.no_ssp:
-        for name, path in build_ssp(args.dest, args.ssp_dest).items():
-            print(f"wrote {name}: {path}")
-    if args.doc is not None:
-        args.doc.write_text(variable_table(built) + "\n", encoding="utf-8")
-        print(f"wrote {args.doc}")
+    versions = (2, 3) if args.fmi == "all" else (int(args.fmi),)
+    for fmi in versions:
+        dest = fmu_dest(args.dest, fmi, both=len(versions) > 1)
+        built = build_all(dest, fmi)
+        for name, path in built.items():
+            print(f"built {name}{' (FMI 3.0)' if fmi == 3 else ''}: {path}")
+        if fmi == 2 and not args.no_ssp:
+            for name, path in build_ssp(dest, args.ssp_dest).items():
+                print(f"wrote {name}: {path}")
+        if fmi == 2 and args.doc is not None:
+            args.doc.write_text(variable_table(built) + "\n", encoding="utf-8")
+            print(f"wrote {args.doc}")
     return 0
+
+
+def fmu_dest(dest: Path | None, fmi: int, both: bool = False) -> Path:
+    """The FMU folder of version ``fmi``: the default, ``dest``, or, for FMI 3.0 when both
+    versions are built into a given ``dest``, ``<dest>3`` beside it."""
+    if dest is None:
+        return DEFAULT_DEST if fmi == 2 else DEFAULT_DEST3
+    dest = Path(dest)
+    return dest.with_name(dest.name + "3") if fmi == 3 and both else dest
+
 
 
 if __name__ == "__main__":

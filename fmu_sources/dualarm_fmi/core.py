@@ -1,0 +1,112 @@
+"""The FMI-version-free part of a dual-arm slave: initialisation, stepping, the FMU state.
+
+``SlaveCore`` is a mixin over the attributes every slave of this glue has (``flat``,
+``inputs``, ``outputs``, ``t0``, ``t_next``, ``h_last``, ``initialized`` and the hooks
+``build``, ``start``, ``advance``, ``object_state``, ``set_object_state``). It imports no FMI
+library, so build_fmus.py bundles this module, with ``controller.py``, ``source.py`` and
+``state_codec.py``, into the FMI 3.0 glue too (``dualarm_fmi3``): the sampling, the
+communication-point rule and the state format are then one code for both FMI versions. The
+FMI 2.0 slave (slave.py) has the same logic inline; both are tested to agree bit for bit.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from typing import Any
+
+from . import state_codec
+
+
+class FmiUsageError(ValueError):
+    """The host called the FMU out of order or with an invalid communication point."""
+
+
+class SlaveCore:
+    """Initialisation, stepping and state over the slave's buffers (module docstring)."""
+
+    def initialize_now(self) -> None:
+        """exitInitializationMode: build the object from the parameters, publish at t0."""
+        self.build(dict(self.flat))
+        self.start(self.t0)
+        self.t_next = self.t0
+        self.h_last = None
+        self.initialized = True
+
+    def step_now(self, t: float, h: float) -> None:
+        """doStep(t, h): check the communication point, advance, remember where it ends."""
+        self.check_communication_point(t, h)
+        self.advance(t, h)
+        self.t_next = t + h
+        self.h_last = h
+
+    def check_communication_point(self, t: float, h: float) -> None:
+        """Raise FmiUsageError unless ``t`` is the expected point and ``h`` > 0.
+
+        The tolerance (1e-6 of the previous step, at least a few ulp) accepts a master that
+        computes t_k = k h from an integer count while the FMU expected t_(k-1) + h.
+        """
+        if not self.initialized:
+            raise FmiUsageError(f"doStep at t={t!r} s before exitInitializationMode")
+        if not (h > 0.0 and math.isfinite(h)):
+            raise FmiUsageError(f"doStep at t={t!r} s: step size h={h!r} s must be > 0 and "
+                                "finite")
+        expected = self.t_next
+        tol = 8.0 * math.ulp(max(abs(expected), 1.0))
+        if self.h_last is not None:
+            tol = max(tol, 1e-6 * self.h_last)
+        if not abs(t - expected) <= tol:
+            raise FmiUsageError(f"doStep: expected currentCommunicationPoint = {expected!r} s "
+                                f"but was {t!r} s (step size {h!r} s)")
+
+    def set_fixed_parameter(self, name: str, value: Any) -> None:
+        if self.initialized:
+            raise FmiUsageError(f"parameter {name} is fixed: it cannot be set to {value!r} "
+                                "after initialization (use fmi3Reset)")
+        self.flat[name] = value
+
+    def state_now(self) -> dict:
+        """The complete FMU state (a tree state_codec serialises exactly)."""
+        return {
+            "model": type(self).__name__,
+            "flat": dict(self.flat),
+            "inputs": {k: v.copy() for k, v in self.inputs.items()},
+            "outputs": {k: v.copy() for k, v in self.outputs.items()},
+            "t0": self.t0, "t_next": self.t_next, "h_last": self.h_last,
+            "initialized": self.initialized,
+            "object": copy.deepcopy(self.object_state()) if self.initialized else None,
+        }
+
+    def restore_now(self, state: dict) -> None:
+        """Restore what :meth:`state_now` returned (StateFormatError if it is not ours)."""
+        if "invalid" in state:
+            raise state_codec.StateFormatError(state["invalid"])
+        if state.get("model") != type(self).__name__:
+            raise state_codec.StateFormatError(
+                f"FMU state belongs to model {state.get('model')!r}, not {type(self).__name__!r}")
+        if set(state["flat"]) != set(self.flat) or set(state["inputs"]) != set(self.inputs) \
+                or set(state["outputs"]) != set(self.outputs):
+            raise state_codec.StateFormatError("FMU state does not match this FMU's variables")
+        if state["initialized"] and (not self.initialized or state["flat"] != self.flat):
+            self.build(dict(state["flat"]))
+        self.flat = dict(state["flat"])
+        for group, saved in (("inputs", state["inputs"]), ("outputs", state["outputs"])):
+            for key, values in saved.items():
+                getattr(self, group)[key][:] = values   # in place: views into the buffers
+        self.t0, self.t_next, self.h_last = state["t0"], state["t_next"], state["h_last"]
+        self.initialized = state["initialized"]
+        if self.initialized:
+            self.set_object_state(copy.deepcopy(state["object"]))
+
+    @staticmethod
+    def _fmu_state_to_bytes(state: dict) -> bytes:
+        return state_codec.to_bytes(state)
+
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes) -> dict:
+        # Called on the class: an exception here would hit the error path without an
+        # instance to protect, so bad bytes fail in _set_fmu_state instead.
+        try:
+            return state_codec.from_bytes(data)
+        except state_codec.StateFormatError as exc:
+            return {"invalid": str(exc)}

@@ -1,0 +1,176 @@
+"""The FMI 3.0 FMUs (build_fmus.py --fmi 3, docs/fmi3.md): built from the one interface
+definition, clean under fmpy's validation, self-contained, and running in fmpy's FMU3Slave.
+
+The FMUs are built once per session into a temporary folder (the fixture is here, not in
+conftest, so that only these tests pay for the build). The FMUs run in subprocesses: a
+pythonfmu3 FMU runs its Python code in the host's interpreter.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import re
+import subprocess
+import sys
+import textwrap
+import zipfile
+from pathlib import Path
+
+import pytest
+from fmpy import read_model_description
+from fmpy.validation import validate_fmu
+
+from dualarm.interface import FMUS, by_model_identifier
+from dualarm.params import flat_variables
+
+REPO = Path(__file__).resolve().parents[1]
+NAMES = [f.model_identifier for f in FMUS]
+
+
+def _build_module():
+    spec = importlib.util.spec_from_file_location("build_fmus", REPO / "build_fmus.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault("build_fmus", module)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="session")
+def fmi3_paths(tmp_path_factory) -> dict:
+    """{model identifier: path} of the five FMI 3.0 FMUs, built once per session."""
+    return _build_module().build_all(tmp_path_factory.mktemp("fmus3"), fmi=3)
+
+
+@pytest.fixture(scope="session")
+def fmi3_dir(fmi3_paths) -> Path:
+    return next(iter(fmi3_paths.values())).parent
+
+
+# --- the archives ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_validate_fmu_clean(fmi3_paths, name):
+    assert validate_fmu(str(fmi3_paths[name])) == []
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_zip_layout_is_self_contained_and_tagged(fmi3_paths, name):
+    tag = _build_module().source_tag()
+    script = by_model_identifier(name).script.replace(".py", f"3_{tag}.py")
+    with zipfile.ZipFile(fmi3_paths[name]) as zf:
+        files = set(zf.namelist())
+        text = zf.read(f"resources/{script}").decode()
+    for required in (f"binaries/x86_64-linux/{name}.so", f"resources/{script}",
+                     "resources/pythonfmu3/fmi3slave.py",
+                     f"resources/dualarm_{tag}/interface.py",
+                     f"resources/dualarm_fmi3_{tag}/slave.py",
+                     f"resources/dualarm_fmi3_{tag}/core.py",        # shared with FMI 2.0
+                     f"resources/dualarm_fmi3_{tag}/controller.py",
+                     f"resources/dualarm_fmi3_{tag}/state_codec.py"):
+        assert required in files, required
+    assert not [f for f in files if f.startswith(("resources/dualarm/", "resources/dualarm_fmi/",
+                                                  "resources/dualarm_fmi_", "resources/pythonfmu/"))]
+    assert not re.search(r"^\s*(from|import)\s+dualarm(_fmi)?\b(?!_)", text, re.MULTILINE)
+    assert re.search(r"^class \w+\(.*\bFmi3Slave\):", text, re.MULTILINE)
+
+
+def _md(fmi3_paths, name):
+    return read_model_description(str(fmi3_paths[name]))
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_variables_are_arrays_of_the_interface(fmi3_paths, name):
+    """Ports of size n are arrays of dimension n, scalars scalars, in the interface's order;
+    every Float64 has its unit, and the description as in FMI 2.0."""
+    d, md = by_model_identifier(name), _md(fmi3_paths, name)
+    assert md.fmiVersion == "3.0" and md.coSimulation is not None
+    units = {u.name for u in md.unitDefinitions}
+    for causality, ports in (("input", d.inputs), ("output", d.outputs)):
+        variables = [v for v in md.modelVariables if v.causality == causality]
+        assert [v.name for v in variables] == [p.name for p in ports]
+        for v, p in zip(variables, ports):
+            assert v.type == "Float64"
+            assert [int(x.start) for x in v.dimensions] == ([] if p.size is None else [p.size])
+            assert v.unit == p.unit and v.unit in units
+            assert v.description == p.text
+    flat = [f for f in flat_variables(d.parameters()) if f.name not in d.exclude] \
+        if d.parameters else []
+    bases = list(dict.fromkeys(re.sub(r"\[\d+\]$", "", f.name) for f in flat))
+    bases += [e.name for e in d.extra]
+    params = {v.name: v for v in md.modelVariables if v.causality == "parameter"}
+    assert list(params) == bases
+    kinds = {f.name: f.kind for f in flat} | {e.name: e.kind for e in d.extra}
+    for base, v in params.items():
+        kind = kinds.get(base) or kinds[f"{base}[1]"]
+        assert v.type == {float: "Float64", int: "Int32", bool: "Boolean"}[kind], base
+        assert v.variability == "fixed"
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_parameter_start_values_are_the_exact_defaults(fmi3_paths, name):
+    d = by_model_identifier(name)
+    if d.parameters is None:
+        pytest.skip("no parameter set")
+    with zipfile.ZipFile(fmi3_paths[name]) as zf:
+        xml = zf.read("modelDescription.xml").decode()
+    starts = {m.group(1): m.group(2) for m in
+              re.finditer(r'<Float64 name="([^"]+)"[^>]*?start="([^"]*)"', xml)}
+    for f in flat_variables(d.parameters()):
+        if f.name in d.exclude or f.kind is not float:
+            continue
+        m = re.fullmatch(r"(.+)\[(\d+)\]", f.name)
+        text = starts[m.group(1)].split()[int(m.group(2)) - 1] if m else starts[f.name]
+        assert float(text) == f.default, f.name
+
+
+# --- running in fmpy -----------------------------------------------------------------------
+
+_RUN = textwrap.dedent("""
+    import json, math, sys, tempfile
+    from fmpy import extract, read_model_description
+    from fmpy.fmi3 import FMU3Slave
+    path, steps = sys.argv[1], int(sys.argv[2])
+    md = read_model_description(path)
+    s = FMU3Slave(guid=md.guid, unzipDirectory=extract(path, tempfile.mkdtemp()),
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="x")
+    log = []
+    s.instantiate(loggingOn=True, logMessage=lambda e, st, c, m: log.append(m.decode()))
+    var = {v.name: v for v in md.modelVariables}
+    if "tau" in var and var["tau"].causality == "input":
+        s.setFloat64([var["tau"].valueReference], [1.0, -0.5, 0.5, 0.2])
+    s.enterInitializationMode(startTime=0.0)
+    s.exitInitializationMode()
+    outs = [v for v in md.modelVariables if v.causality == "output"]
+    n = sum(int(v.dimensions[0].start) if v.dimensions else 1 for v in outs)
+    first = s.getFloat64([v.valueReference for v in outs], n)
+    for k in range(steps):
+        s.doStep(k * 1e-3, 1e-3)
+    last = s.getFloat64([v.valueReference for v in outs], n)
+    s.terminate()
+    s.freeInstance()
+    print(json.dumps({"first": first, "last": last, "log": log,
+                      "modules": sorted(m for m in sys.modules if m.startswith("dualarm"))}))
+""")
+
+
+def run_fmu(path: Path, cwd: Path, steps: int = 200) -> dict:
+    p = subprocess.run([sys.executable, "-c", _RUN, str(path), str(steps)], cwd=cwd,
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_instantiates_and_steps_in_fmpy(fmi3_paths, name, tmp_path):
+    out = run_fmu(fmi3_paths[name], tmp_path)
+    assert all(map(lambda v: v == v and abs(v) < 1e300, out["last"]))
+    assert "dualarm" not in out["modules"]          # its own tagged copy only
+
+
+def test_plant_moves_under_torque(fmi3_paths, tmp_path):
+    """The plant, stepped 200 ms with a held torque: q leaves q0 (q is the first output)."""
+    out = run_fmu(fmi3_paths["DualArmRobot"], tmp_path)
+    assert out["first"][:4] != out["last"][:4]
+    assert out["log"] == []
