@@ -8,11 +8,15 @@ Two layers (docs/design.md, "Architecture"):
 - the generic co-simulation layer, which knows FMUs, variables and connections and no robot:
   ``errors`` (types and phases), ``options`` (algorithms, clocks, engines, the step rule),
   ``system`` (the plain-data System and its checks), ``fmu_instance`` (one FMU: extraction,
-  logger, checked calls), ``master`` (the fmpy stepping loop), ``libcosim_engine``, ``ssp``,
-  ``results`` (table, CSV, JSON);
+  logger, checked calls), ``interrupts`` (SIGINT/SIGTERM as a stop request), ``supervisor``
+  (the supervised child process), ``master`` (the fmpy stepping loop), ``libcosim_engine``,
+  ``ssp``, ``results`` (table, CSV, JSON, the memory check), ``outputs`` (locked, staged
+  output folders);
 - the dual-arm robot on top of it: ``dualarm_system`` (the default system from
   ``dualarm.interface``, its columns and tracking metrics), ``api`` (run, compare,
-  run_system), ``plots``, ``report``, ``cli``.
+  run_system), ``plots``, ``report``, ``report_html``, ``testing`` (the pytest plugin), the
+  sweep (``sweep_spec``, ``sweep``, ``sweep_exec``, ``sweep_dask``, ``sweep_report``,
+  ``sweep_cli``) and ``cli``.
 """
 
 from __future__ import annotations

@@ -51,7 +51,7 @@ ROOT = Path(__file__).resolve().parents[1]
 NOT_REPO_FILES = {
     "compare.md": "written by `python -m cosim compare` into --out (cosim/__init__.py)",
     "FILE.md": "placeholder in the usage line of build_fmus.py (--doc FILE.md)",
-    "summary.md": "to be written by `python -m cosim sweep` into --out (docs/interface.md §12)",
+    "summary.md": "written by `python -m cosim sweep` into --out (docs/interface.md §13)",
 }
 
 #: Stems that count as a reference to their Markdown file even without the extension.
