@@ -63,6 +63,18 @@ BUILD_HINT = build_hint()
 #: working directory.
 DEFAULT_FMU_DIR = Path("build/fmus")
 
+#: Default folders of the built FMUs by FMI version (``python build_fmus.py --fmi 3`` writes
+#: build/fmus3), relative to the working directory.
+DEFAULT_FMU_DIRS = {2: DEFAULT_FMU_DIR, 3: Path("build/fmus3")}
+FMI_VERSIONS = tuple(DEFAULT_FMU_DIRS)
+
+
+def default_fmu_dir(fmi: int = 2) -> Path:
+    """The default FMU folder of FMI version ``fmi`` (2 or 3); ConfigurationError otherwise."""
+    if isinstance(fmi, bool) or fmi not in DEFAULT_FMU_DIRS:
+        raise ConfigurationError(f"fmi={fmi!r} is invalid: expected 2 or 3")
+    return DEFAULT_FMU_DIRS[int(fmi)]
+
 #: The built-in controller choices: name -> FMU file.
 CONTROLLERS = {name: d.file for name, d in fmus.CONTROLLERS.items()}
 CONTROLLER_CHOICES = tuple(CONTROLLERS)
@@ -157,21 +169,24 @@ def _check_interface(infos: dict) -> None:
 
 def default_system(case: int = 2, controller: str | os.PathLike = "fnn-bsmc",
                    fmu_dir: Path | str | None = None,
-                   overrides: Mapping[str, Any] | None = None) -> System:
+                   overrides: Mapping[str, Any] | None = None, fmi: int = 2) -> System:
     """The system of docs/interface.md, checked against the FMUs.
 
     Parameters
     ----------
     case : 1 or 2, bound to the disturbance's ``scenario`` parameter.
     controller : 'fnn-bsmc', 'bsmc' or the path of an FMU with the controller interface.
-    fmu_dir : folder holding the built FMUs (default build/fmus).
+    fmu_dir : folder holding the built FMUs (default build/fmus, for ``fmi=3`` build/fmus3).
     overrides : {"instance.variable": value} parameter bindings; strings are parsed by the
         variable's type. ``*.variable`` sets every instance that has the parameter (an
         explicit ``instance.variable`` wins for its instance; ConfigurationError if none
         has it). ``NAME:`` prefixes are compare's (``controller_overrides``).
+    fmi : 2 or 3, the FMI version of the built FMUs in ``fmu_dir`` (it picks the default
+        folder; the names are the same: FMI 3.0 arrays appear as ``q[1]`` ...). A controller
+        given as a path may be of either version (a mixed system).
     """
     case = check_case_option(case)
-    fmu_dir = Path(DEFAULT_FMU_DIR if fmu_dir is None else fmu_dir)
+    fmu_dir = Path(default_fmu_dir(fmi) if fmu_dir is None else fmu_dir)
     paths, infos = _fmu_infos(controller, fmu_dir)
     _check_interface(infos)
     for key in overrides or {}:

@@ -1,4 +1,7 @@
-"""The fixed-step co-simulation master on fmpy: any ``System`` of FMI 2.0 CS FMUs.
+"""The fixed-step co-simulation master on fmpy: any ``System`` of FMI 2.0 and 3.0 CS FMUs.
+
+Each instance is an ``FmuInstance`` (FMI 2.0) or an ``FmuInstance3`` (FMI 3.0), by its FMU's
+fmiVersion (``instance_class``); both have one interface, so a system may mix the versions.
 
 Clock (cosim.options): t_k from the integer k on the chosen clock, doStep(t_k, h_k); the default
 ``step-count`` is t_k = start + k h, never accumulated.
@@ -37,13 +40,20 @@ import numpy as np
 
 from .errors import ConfigurationError, CosimError, Interrupted
 from .fmu_instance import FmuInstance, extract_fmu
+from .fmu_instance3 import FmuInstance3
 from .options import check_run_options, time_grid
 from .results import Result, check_table_fits
 from .supervisor import (ISOLATIONS, Monitor, SharedTable, StopRequest, outcome_error,
                          run_here, run_in_child)
 from .system import System, check_system
 
-__all__ = ["simulate", "Plan", "plan"]
+__all__ = ["simulate", "Plan", "plan", "instance_class"]
+
+
+def instance_class(info) -> type:
+    """FmuInstance3 for an FMI 3.0 FMU, FmuInstance for FMI 2.0 (the only two model_info
+    accepts)."""
+    return FmuInstance3 if info.fmi_version == "3.0" else FmuInstance
 
 #: Progress is reported at every tenth of the run and at least this often [s of wall time].
 PROGRESS_S = 1.0
@@ -176,8 +186,9 @@ def execute(p: Plan, data: np.ndarray, monitor: Monitor, reporter: _Progress | N
     n_steps = len(steps)
     index = {c: i - 1 for i, c in enumerate(p.columns) if i}
     current = np.zeros(len(p.columns) - 1)
-    slaves = {inst.name: FmuInstance(inst.name, infos[inst.name], dict(inst.parameters), current,
-                                     slice(*p.offsets[inst.name])) for inst in system.instances}
+    slaves = {inst.name: instance_class(infos[inst.name])(
+        inst.name, infos[inst.name], dict(inst.parameters), current,
+        slice(*p.offsets[inst.name])) for inst in system.instances}
     for name, slave in slaves.items():
         conns = [c for c in system.connections if c.dst == name]
         if conns:

@@ -1,10 +1,15 @@
 """The system description: FMU instances, their parameters, the connections and the step order.
 
 A ``System`` is plain data (paths, names, numbers) so that it can be written to JSON or to an SSP
-file unchanged. ``check_system`` reads every FMU's modelDescription.xml (fmpy) and checks every
+file unchanged. ``check_system`` reads every FMU's modelDescription.xml (fmpy; FMI 2.0 or 3.0) and checks every
 instance, parameter, connection and the step order against it; it reports every problem at once
 as one ``ConfigurationError`` (a ValueError) whose ``problems`` list names, for each, the
 instance, the variable and the FMU.
+
+An FMI 3.0 FMU's variables appear under FMI 2.0-style scalar names: an array ``q`` of
+dimension 4 is ``q[1]`` ... ``q[4]`` (``Element`` views, each with the array's value reference
+and its element index), so connections, result columns and parameter overrides are written
+the same way for both versions (``ModelInfo.native`` keeps fmpy's own description).
 
 This module knows FMUs, variables and connections only; the dual-arm robot's own system is
 cosim.dualarm_system.
@@ -12,6 +17,7 @@ cosim.dualarm_system.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import zipfile
@@ -83,14 +89,83 @@ class System:
 
 @dataclass(frozen=True)
 class ModelInfo:
-    """What the master needs from one modelDescription.xml."""
+    """What the master needs from one modelDescription.xml.
+
+    ``description.modelVariables`` and ``variables`` hold scalars: fmpy's for FMI 2.0, the
+    ``Element`` views of the arrays for FMI 3.0 (module docstring); ``native`` is fmpy's
+    description as read (for FMI 2.0 the same object as ``description``).
+    """
 
     path: Path
     description: Any  # fmpy.model_description.ModelDescription
-    variables: Mapping[str, Any]  # name -> fmpy ScalarVariable
+    variables: Mapping[str, Any]  # name -> fmpy ScalarVariable or Element
+    native: Any = None
+
+    @property
+    def fmi_version(self) -> str:
+        return self.description.fmiVersion
 
     def names(self, causality: str) -> list:
         return [v.name for v in self.description.modelVariables if v.causality == causality]
+
+
+#: FMI 3.0 variable types as the FMI 2.0 type names the checks and the master use.
+FMI3_TYPES = {"Float64": "Real", "Float32": "Real", "Int8": "Integer", "UInt8": "Integer",
+              "Int16": "Integer", "UInt16": "Integer", "Int32": "Integer",
+              "UInt32": "Integer", "Int64": "Integer", "UInt64": "Integer",
+              "Boolean": "Boolean", "String": "String", "Enumeration": "Enumeration"}
+
+
+@dataclass(frozen=True)
+class Element:
+    """One scalar of an FMI 3.0 variable under its FMI 2.0-style name (``q[2]``).
+
+    ``valueReference`` is the array's, ``index`` the 0-based element (None for a scalar
+    variable), ``size`` the array's number of elements (1 for a scalar), ``fmi3_type`` the
+    FMI 3.0 type (``type`` its FMI 2.0 name, ``Real`` for Float64).
+    """
+
+    name: str
+    type: str
+    causality: str
+    variability: str
+    valueReference: int
+    start: Any
+    description: str | None
+    unit: str | None
+    index: int | None
+    size: int
+    fmi3_type: str
+
+
+def _elements(var: Any) -> list:
+    """The Element views of one fmpy FMI 3.0 variable (ConfigurationError for arrays whose
+    size is a structural parameter)."""
+    sizes = [d.start for d in var.dimensions]
+    if any(s is None for s in sizes):
+        raise ConfigurationError(f"variable {var.name} has a dimension set by a structural "
+                                 f"parameter, which cosim does not support")
+    size = math.prod(int(s) for s in sizes)
+    kind = FMI3_TYPES.get(var.type, var.type)
+    common = dict(type=kind, causality=var.causality, variability=var.variability,
+                  valueReference=var.valueReference, description=var.description,
+                  unit=getattr(var, "unit", None), size=size, fmi3_type=var.type)
+    if not var.dimensions:
+        return [Element(var.name, start=var.start, index=None, **common)]
+    starts = str(var.start).split() if var.start is not None else []
+    if len(sizes) > 1:
+        raise ConfigurationError(f"variable {var.name} has {len(sizes)} dimensions; cosim "
+                                 f"supports vectors only")
+    return [Element(f"{var.name}[{i + 1}]", index=i,
+                    start=starts[i] if i < len(starts) else (starts[-1] if starts else None),
+                    **common) for i in range(size)]
+
+
+def _scalar_view(md: Any) -> Any:
+    """A shallow copy of an FMI 3.0 description whose modelVariables are the Elements."""
+    view = copy.copy(md)
+    view.modelVariables = [e for v in md.modelVariables for e in _elements(v)]
+    return view
 
 
 def _archive_files(path: str) -> set:
@@ -125,15 +200,17 @@ def _read(path: str, mtime_ns: int, size: int) -> ModelInfo:
     name = Path(path).name
     files = _folder_files(path) if Path(path).is_dir() else _archive_files(path)
     md = read_model_description(path)
-    if md.fmiVersion != "2.0" or md.coSimulation is None:
-        raise ConfigurationError(f"{name} is not an FMI 2.0 co-simulation FMU")
-    binary = (f"binaries/{fmpy.platform}/{md.coSimulation.modelIdentifier}"
+    if md.fmiVersion not in ("2.0", "3.0") or md.coSimulation is None:
+        raise ConfigurationError(f"{name} is not an FMI 2.0 or 3.0 co-simulation FMU")
+    platform = fmpy.platform if md.fmiVersion == "2.0" else fmpy.platform_tuple
+    binary = (f"binaries/{platform}/{md.coSimulation.modelIdentifier}"
               f"{fmpy.sharedLibraryExtension}")
     if binary not in files:
         found = sorted(f for f in files if f.startswith("binaries/") and not f.endswith("/"))
         raise ConfigurationError(f"{name} has no binary for this platform: {binary} is "
                                  f"missing (it has {', '.join(found) or 'no binaries'})")
-    return ModelInfo(Path(path), md, {v.name: v for v in md.modelVariables})
+    view = md if md.fmiVersion == "2.0" else _scalar_view(md)
+    return ModelInfo(Path(path), view, {v.name: v for v in view.modelVariables}, md)
 
 
 def model_info(fmu: Path | str) -> ModelInfo:
@@ -141,8 +218,9 @@ def model_info(fmu: Path | str) -> ModelInfo:
 
     ``fmu`` is an FMU file or the folder of an unzipped FMU (modelDescription.xml at its top,
     as fmpy extracts it). The FMU is checked first, each problem one ConfigurationError naming
-    it: not a zip, a member that fails its CRC, no modelDescription.xml, not FMI 2.0
-    co-simulation, no binary of this platform for the model identifier.
+    it: not a zip, a member that fails its CRC, no modelDescription.xml, not FMI 2.0 or 3.0
+    co-simulation, no binary of this platform for the model identifier. FMI 3.0 variables
+    appear as scalars (module docstring).
     """
     path = Path(fmu)
     if not path.exists():

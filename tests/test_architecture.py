@@ -19,7 +19,8 @@ from cosim.errors import (ConfigurationError, CosimError, Interrupted, MissingFm
                           OutputError, exit_status)
 
 REPO = Path(__file__).resolve().parents[1]
-GENERIC = ("errors", "options", "system", "fmu_instance", "interrupts", "supervisor", "master",
+GENERIC = ("errors", "options", "system", "fmu_instance", "fmu_instance3", "interrupts",
+           "supervisor", "master",
            "libcosim_engine", "ssp", "results", "outputs", "host_env")
 ROBOT = ("dualarm_system", "api", "plots", "report", "report_html", "cli", "testing",
          "sweep_report", "sweep", "sweep_spec", "sweep_exec", "sweep_dask", "sweep_cli")

@@ -174,3 +174,90 @@ def test_plant_moves_under_torque(fmi3_paths, tmp_path):
     out = run_fmu(fmi3_paths["DualArmRobot"], tmp_path)
     assert out["first"][:4] != out["last"][:4]
     assert out["log"] == []
+
+
+# --- the master: FMI 3.0 systems and mixed systems ------------------------------------------
+
+from cosim.dualarm_system import default_system  # noqa: E402
+from cosim.master import simulate  # noqa: E402
+from cosim.system import model_info  # noqa: E402
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_model_info_shows_arrays_as_fmi2_scalar_names(fmi3_paths, fmu_paths, name):
+    """q of dimension 4 is q[1]..q[4] (the array's value reference, element 0..3): the names
+    of every causality are those of the FMI 2.0 FMU, in the same order."""
+    info3, info2 = model_info(fmi3_paths[name]), model_info(fmu_paths[name])
+    assert info3.fmi_version == "3.0" and info2.fmi_version == "2.0"
+    for causality in ("input", "output", "parameter"):
+        assert info3.names(causality) == info2.names(causality), causality
+    for n, v2 in info2.variables.items():
+        v3 = info3.variables[n]
+        assert (v3.type, v3.causality) == (v2.type, v2.causality), n
+        assert float(v3.start) == float(v2.start) if v2.type == "Real" else True
+    if name == "DualArmRobot":
+        q = [info3.variables[f"q[{i}]"] for i in range(1, 5)]
+        assert len({v.valueReference for v in q}) == 1
+        assert [v.index for v in q] == [0, 1, 2, 3] and q[0].size == 4
+        assert info3.variables["x_load"].index is None
+
+
+def _pair(fmu_dir, fmi3_dir, case=2, controller="fnn-bsmc", overrides=None, stop=1.0,
+          algorithm="gauss-seidel", mixed=False):
+    s2 = default_system(case, controller, fmu_dir, overrides)
+    if mixed:       # the FMI 3.0 controller in the FMI 2.0 system
+        ctrl = fmi3_dir / by_model_identifier(
+            {"fnn-bsmc": "FnnBsmcController", "bsmc": "BsmcController"}[controller]).file
+        s3 = default_system(case, ctrl, fmu_dir, overrides)
+    else:
+        s3 = default_system(case, controller, fmi3_dir, overrides, fmi=3)
+    return (simulate(s2, stop, 1e-3, algorithm=algorithm),
+            simulate(s3, stop, 1e-3, algorithm=algorithm))
+
+
+def _assert_identical(r2, r3):
+    assert r2.status == r3.status == "ok"
+    assert r2.columns == r3.columns
+    assert r2.data.shape == r3.data.shape
+    diff = r2.data != r3.data
+    assert not diff.any(), f"first difference in {r2.columns[diff.any(axis=0).argmax()]}"
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+@pytest.mark.parametrize("controller", ["fnn-bsmc", "bsmc"])
+@pytest.mark.parametrize("case", [1, 2])
+def test_fmi3_system_equals_fmi2_bit_for_bit(fmu_dir, fmi3_dir, case, controller, algorithm):
+    _assert_identical(*_pair(fmu_dir, fmi3_dir, case, controller, algorithm=algorithm))
+
+
+def test_overrides_of_array_elements_reach_the_fmi3_fmus(fmu_dir, fmi3_dir):
+    """plant.m[1] sets element 0 of the array m, the other elements keep their starts."""
+    overrides = {"plant.m[1]": 1.3, "plant.b[3]": 0.25, "controller.gamma": 3.0,
+                 "plant.n_substeps": 2, "controller.fuzzy": False, "*.t_grasp": 1.5}
+    r2, r3 = _pair(fmu_dir, fmi3_dir, overrides=overrides, stop=2.0)
+    _assert_identical(r2, r3)
+    plain, _ = _pair(fmu_dir, fmi3_dir, stop=2.0)
+    assert (plain["plant.q[1]"] != r3["plant.q[1]"]).any()
+
+
+@pytest.mark.parametrize("controller", ["fnn-bsmc", "bsmc"])
+def test_mixed_system_fmi3_controller_in_fmi2_system(fmu_dir, fmi3_dir, controller):
+    _assert_identical(*_pair(fmu_dir, fmi3_dir, controller=controller, mixed=True,
+                             algorithm="jacobi" if controller == "bsmc" else "gauss-seidel"))
+
+
+def test_default_system_fmi_keyword(fmi3_dir, tmp_path, monkeypatch):
+    from cosim.errors import ConfigurationError, MissingFmuError
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(MissingFmuError, match="build/fmus3"):
+        default_system(2, fmi=3)
+    with pytest.raises(ConfigurationError, match="fmi=4 is invalid"):
+        default_system(2, fmi=4)
+    system = default_system(2, fmu_dir=fmi3_dir, fmi=3)
+    assert {model_info(i.fmu).fmi_version for i in system.instances} == {"3.0"}
+
+
+@pytest.mark.slow
+def test_fmi3_case2_8s_equals_fmi2(fmu_dir, fmi3_dir):
+    r2, r3 = _pair(fmu_dir, fmi3_dir, stop=8.0)
+    _assert_identical(r2, r3)
