@@ -95,6 +95,11 @@ def simulate(system: System, stop_time: float, step_size: float, ssp_path: str |
     n_steps = check_run_options(stop_time, step_size, LIBCOSIM_ALGORITHM, LIBCOSIM_CLOCK)
     _libcosim()
     infos = check_system(system)
+    fmi3 = [name for name, info in infos.items() if info.fmi_version != "2.0"]
+    if fmi3:            # libcosim has no FMI 3.0 (loading one crashes it: docs/fmi_notes.md §3)
+        raise ConfigurationError(f"the libcosim engine runs FMI 2.0 FMUs only: "
+                                 f"{', '.join(fmi3)} {'is' if len(fmi3) == 1 else 'are'} "
+                                 f"FMI 3.0 (use the fmpy master)")
     columns, series = ["time"], []
     for inst in system.instances:
         info = infos[inst.name]

@@ -261,3 +261,76 @@ def test_default_system_fmi_keyword(fmi3_dir, tmp_path, monkeypatch):
 def test_fmi3_case2_8s_equals_fmi2(fmu_dir, fmi3_dir):
     r2, r3 = _pair(fmu_dir, fmi3_dir, stop=8.0)
     _assert_identical(r2, r3)
+
+
+# --- bad inputs behave as in FMI 2.0 --------------------------------------------------------
+
+from cosim.errors import ConfigurationError, CosimError  # noqa: E402
+
+
+@pytest.mark.parametrize("overrides, stop, phase", [
+    ({"plant.m[1]": -1}, 0.1, "initialization"),          # a rejected parameter
+    ({"controller.n_neurons": 0}, 0.1, "initialization"),
+    ({"plant.max_joint_speed": 0.05}, 0.5, "step"),       # a failing doStep
+])
+def test_failures_read_as_in_fmi2(fmu_dir, fmi3_dir, overrides, stop, phase):
+    errors = []
+    for fmi, folder in ((2, fmu_dir), (3, fmi3_dir)):
+        with pytest.raises(CosimError) as info:
+            simulate(default_system(2, "fnn-bsmc", folder, overrides, fmi=fmi), stop, 1e-3)
+        errors.append(info.value)
+    e2, e3 = errors
+    assert str(e3) == str(e2) and e3.phase == e2.phase == phase
+    assert "\n" not in str(e3) and e3.instance in str(e3)
+    assert e3.result.data.shape == e2.result.data.shape
+
+
+_FAIL_TEN_TIMES = textwrap.dedent("""
+    import gc, sys, tempfile
+    from fmpy import extract, read_model_description
+    from fmpy.fmi3 import FMU3Slave
+    path = sys.argv[1]
+    md = read_model_description(path)
+    folder = extract(path, tempfile.mkdtemp())
+    var = {v.name: v for v in md.modelVariables}
+    failures = 0
+    for i in range(10):
+        s = FMU3Slave(guid=md.guid, unzipDirectory=folder, instanceName=f"x{i}",
+                      modelIdentifier=md.coSimulation.modelIdentifier)
+        s.instantiate(loggingOn=True, logMessage=lambda e, st, c, m: None)
+        if i % 2:
+            s.setFloat64([var["m"].valueReference], [-1.0, 1.0, 1.0, 1.0])
+        s.enterInitializationMode(startTime=0.0)
+        try:
+            s.exitInitializationMode()
+            s.doStep(0.5, 1e-3)         # not the expected communication point
+        except Exception:
+            failures += 1
+        if i % 3 == 0:
+            try:
+                s.reset()
+            except Exception:
+                pass
+        s.freeInstance()
+        gc.collect()
+    print("ok", failures)
+""")
+
+
+def test_failing_calls_do_not_crash_the_host(fmi3_paths, tmp_path):
+    """pythonfmu3 0.3.4 over-releases the class, the instance and the log queue on every
+    failed call, like pythonfmu 0.7 (dualarm_fmi3.workarounds): without the pre-payment this
+    script segfaults (exit -11) at a later garbage collection."""
+    p = subprocess.run([sys.executable, "-c", _FAIL_TEN_TIMES,
+                        str(fmi3_paths["DualArmRobot"])], cwd=tmp_path, capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 0, (p.returncode, p.stderr[-2000:])
+    assert p.stdout.split() == ["ok", "10"]
+
+
+def test_libcosim_refuses_fmi3(fmu_dir, fmi3_dir):
+    pytest.importorskip("libcosimpy")
+    from cosim import libcosim_engine
+    ctrl = fmi3_dir / by_model_identifier("FnnBsmcController").file
+    with pytest.raises(ConfigurationError, match=r"FMI 2.0 FMUs only: controller is FMI 3.0"):
+        libcosim_engine.simulate(default_system(2, ctrl, fmu_dir), 0.1, 1e-3)
