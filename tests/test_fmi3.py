@@ -334,3 +334,41 @@ def test_libcosim_refuses_fmi3(fmu_dir, fmi3_dir):
     ctrl = fmi3_dir / by_model_identifier("FnnBsmcController").file
     with pytest.raises(ConfigurationError, match=r"FMI 2.0 FMUs only: controller is FMI 3.0"):
         libcosim_engine.simulate(default_system(2, ctrl, fmu_dir), 0.1, 1e-3)
+
+
+_STATE = textwrap.dedent("""
+    import json, sys, tempfile
+    from fmpy import extract, read_model_description
+    from fmpy.fmi3 import FMU3Slave
+    path = sys.argv[1]
+    md = read_model_description(path)
+    s = FMU3Slave(guid=md.guid, unzipDirectory=extract(path, tempfile.mkdtemp()),
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="c")
+    s.instantiate()
+    s.enterInitializationMode(startTime=0.0)
+    s.exitInitializationMode()
+    var = {v.name: v for v in md.modelVariables}
+    s.setFloat64([var["q"].valueReference], [0.1, 0.2, 0.3, 0.4])
+    for k in range(10):
+        s.doStep(k * 1e-3, 1e-3)
+    state = s.getFMUState()
+    data = s.serializeFMUState(state)
+    def rest():
+        for k in range(10, 20):
+            s.doStep(k * 1e-3, 1e-3)
+        return s.getFloat64([var["tau"].valueReference], 4)
+    first = rest()
+    s.setFMUState(state)
+    again = rest()
+    restored = s.deserializeFMUState(data)
+    s.setFMUState(restored)
+    print(json.dumps([first, again, rest()]))
+""")
+
+
+def test_fmu_state_get_set_and_serialize(fmi3_paths, tmp_path):
+    p = subprocess.run([sys.executable, "-c", _STATE, str(fmi3_paths["FnnBsmcController"])],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    first, again, restored = json.loads(p.stdout.strip().splitlines()[-1])
+    assert first == again == restored
