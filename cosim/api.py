@@ -208,7 +208,7 @@ def run(case: int = 2, controller: str | Path = "fnn-bsmc", stop_time: float = 8
         overrides: Mapping[str, Any] | None = None, out: str | Path | None = None,
         fmu_dir: str | Path | None = None, quiet: bool = True,
         clock: str = "step-count", engine: str = "fmpy", isolation: str = "process",
-        plots: bool = True, command: str | None = None) -> Result:
+        plots: bool = True, command: str | None = None, fmi: int = 2) -> Result:
     """Run the interface's system (docs/interface.md) and return its ``Result``.
 
     Parameters mirror ``python -m cosim run``: case 1 or 2; controller 'fnn-bsmc', 'bsmc' or a
@@ -216,7 +216,8 @@ def run(case: int = 2, controller: str | Path = "fnn-bsmc", stop_time: float = 8
     'gauss-seidel' or 'jacobi' (None: the engine's default, gauss-seidel for fmpy); engine
     'fmpy' or 'libcosim' (Jacobi only, on its nanosecond clock; ``clock`` is then ignored);
     overrides {"plant.m[1]": 1.2}; out: folder for result.csv, metrics.json, plots and
-    report.html (None: no files); fmu_dir: the built FMUs (default build/fmus); isolation
+    report.html (None: no files); fmu_dir: the built FMUs (default build/fmus, build/fmus3
+    with fmi=3); fmi: 2 or 3, the FMI version of the FMUs in fmu_dir; isolation
     'process' (a supervised child runs the FMUs, default) or 'none'; plots False skips them.
 
     Raises ConfigurationError (a ValueError) for invalid options, MissingFmuError when the FMUs
@@ -225,8 +226,8 @@ def run(case: int = 2, controller: str | Path = "fnn-bsmc", stop_time: float = 8
     SIGINT/SIGTERM.
     """
     algorithm = _check_common(case, stop_time, step_size, algorithm, engine, clock)
-    system = robot.default_system(case, controller, fmu_dir, overrides)
-    metadata = _metadata(system, controller, overrides)
+    system = robot.default_system(case, controller, fmu_dir, overrides, fmi=fmi)
+    metadata = _metadata(system, controller, overrides) | {"fmi": fmi}
     _warn(metadata["warnings"], quiet)
     return run_system(system, stop_time, step_size, algorithm, out=out, quiet=quiet,
                       clock=clock, label=f"case {case} {robot.controller_name(controller)}",
@@ -247,7 +248,7 @@ def compare(case: int = 2, controllers: tuple = robot.CONTROLLER_CHOICES, stop_t
             overrides: Mapping[str, Any] | None = None, out: str | Path | None = None,
             fmu_dir: str | Path | None = None, quiet: bool = True,
             engine: str = "fmpy", clock: str = "step-count", isolation: str = "process",
-            plots: bool = True, command: str | None = None) -> dict:
+            plots: bool = True, command: str | None = None, fmi: int = 2) -> dict:
     """Run each controller on the same scenario; return {controller: Result}.
 
     Unlike ``run``, a failed run does not raise: its partial Result has ``status`` != "ok"
@@ -261,15 +262,17 @@ def compare(case: int = 2, controllers: tuple = robot.CONTROLLER_CHOICES, stop_t
     controllers = tuple(dict.fromkeys(str(c) for c in controllers))
     if not controllers:
         raise ConfigurationError("compare needs at least one controller")
+    fmu_dir = robot.default_fmu_dir(fmi) if fmu_dir is None else fmu_dir
     per_controller, notes = robot.controller_overrides(controllers, overrides, fmu_dir)
     _warn(notes, quiet)
-    systems = {c: robot.default_system(case, c, fmu_dir, per_controller[c])
+    systems = {c: robot.default_system(case, c, fmu_dir, per_controller[c], fmi=fmi)
                for c in controllers}
     names = [robot.controller_name(c) for c in controllers]
     if len(set(names)) < len(names):
         raise ConfigurationError(f"two compared controllers have one name ({', '.join(names)})"
                                  f": their output folders would clash")
-    metadata = {c: _metadata(systems[c], c, per_controller[c], notes) for c in controllers}
+    metadata = {c: _metadata(systems[c], c, per_controller[c], notes) | {"fmi": fmi}
+                for c in controllers}
     for c in controllers:
         _warn(metadata[c]["warnings"][len(notes):], quiet)
     n_rows = check_run_options(stop_time, step_size, algorithm, clock) + 1

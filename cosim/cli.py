@@ -17,7 +17,7 @@ import math
 import sys
 from pathlib import Path
 
-from .dualarm_system import CONTROLLER_CHOICES, DEFAULT_FMU_DIR
+from .dualarm_system import CONTROLLER_CHOICES, DEFAULT_FMU_DIR, DEFAULT_FMU_DIRS
 from .errors import ConfigurationError, CosimError, Interrupted, OutputError, exit_status
 from .options import ALGORITHMS, CLOCKS, ENGINES
 from .report import summary_line
@@ -99,8 +99,12 @@ def build_parser() -> argparse.ArgumentParser:
                                 "a controller setting goes to the controllers that have it"))
         p.add_argument("--out", type=Path, default=Path("results"),
                        help="output folder (default results/)")
-        p.add_argument("--fmu-dir", type=Path, default=DEFAULT_FMU_DIR,
-                       help=f"folder of the built FMUs (default {DEFAULT_FMU_DIR})")
+        p.add_argument("--fmu-dir", type=Path, default=None,
+                       help=f"folder of the built FMUs (default {DEFAULT_FMU_DIR}, "
+                            f"{DEFAULT_FMU_DIRS[3]} with --fmi 3)")
+        p.add_argument("--fmi", type=int, choices=(2, 3), default=2,
+                       help="FMI version of the FMUs: 2 (default) or 3 (python build_fmus.py "
+                            "--fmi 3 builds them)")
         p.add_argument("--no-plots", action="store_true",
                        help="skip the PNG plots (result.csv, metrics.json, report.html only)")
         p.add_argument("--in-process", action="store_true",
@@ -123,7 +127,7 @@ def _execute(args) -> int:
     overrides = dict(args.set)
     common = dict(case=args.case, stop_time=args.stop_time, step_size=args.step_size,
                   algorithm=args.algorithm, overrides=overrides, out=args.out,
-                  fmu_dir=args.fmu_dir, quiet=args.quiet, clock=args.clock,
+                  fmu_dir=args.fmu_dir, fmi=args.fmi, quiet=args.quiet, clock=args.clock,
                   engine=args.engine, plots=not args.no_plots,
                   isolation="none" if args.in_process else "process",
                   command=_command_line(args.argv))

@@ -372,3 +372,18 @@ def test_fmu_state_get_set_and_serialize(fmi3_paths, tmp_path):
     assert p.returncode == 0, p.stderr
     first, again, restored = json.loads(p.stdout.strip().splitlines()[-1])
     assert first == again == restored
+
+
+def test_command_line_fmi3_run_equals_fmi2_byte_for_byte(fmu_dir, fmi3_dir, tmp_path):
+    import json
+    import subprocess
+    import sys
+    for fmi, folder in ((2, fmu_dir), (3, fmi3_dir)):
+        p = subprocess.run([sys.executable, "-m", "cosim", "run", "--fmi", str(fmi),
+                            "--fmu-dir", str(folder), "--stop-time", "0.5", "--no-plots",
+                            "--quiet", "--out", f"out{fmi}"], cwd=tmp_path,
+                           capture_output=True, text=True, timeout=120)
+        assert p.returncode == 0, p.stderr
+        assert json.loads((tmp_path / f"out{fmi}" / "metrics.json").read_text())["fmi"] == fmi
+    assert (tmp_path / "out2" / "result.csv").read_bytes() == \
+        (tmp_path / "out3" / "result.csv").read_bytes()
