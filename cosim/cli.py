@@ -177,9 +177,14 @@ def main(argv: list | None = None) -> int:
         return _fail(130, "interrupted", debug)
 
 
-def _fail(code: int, line: str, debug: bool) -> int:
+def fail(code: int, line: str, debug: bool, prog: str = "python -m cosim") -> int:
+    """Print the one-line error (its whitespace folded; the traceback too with --debug) and
+    return the exit status ``code``."""
     if debug:
         import traceback
         traceback.print_exc()
-    sys.stderr.write("python -m cosim: " + " ".join(line.split()) + "\n")
+    sys.stderr.write(f"{prog}: " + " ".join(line.split()) + "\n")
     return code
+
+
+_fail = fail

@@ -154,8 +154,5 @@ def main(argv: list | None = None) -> int:
 
 
 def _fail(code: int, line: str, debug: bool) -> int:
-    if debug:
-        import traceback
-        traceback.print_exc()
-    sys.stderr.write("python -m cosim sweep: " + " ".join(line.split()) + "\n")
-    return code
+    from .cli import fail
+    return fail(code, line, debug, prog="python -m cosim sweep")

@@ -5,8 +5,8 @@
 ``build``, ``start``, ``advance``, ``object_state``, ``set_object_state``). It imports no FMI
 library, so build_fmus.py bundles this module, with ``controller.py``, ``source.py`` and
 ``state_codec.py``, into the FMI 3.0 glue too (``dualarm_fmi3``): the sampling, the
-communication-point rule and the state format are then one code for both FMI versions. The
-FMI 2.0 slave (slave.py) has the same logic inline; both are tested to agree bit for bit.
+communication-point rule and the state format are then one code for both FMI versions (the
+FMI 2.0 slave, slave.py, and the FMI 3.0 one both inherit it).
 """
 
 from __future__ import annotations

@@ -33,7 +33,6 @@ over-releases three objects; see that module).
 
 from __future__ import annotations
 
-import copy
 import math
 from typing import Any, Iterable
 
@@ -43,14 +42,10 @@ from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variab
 from dualarm.interface import FmuDefinition, Port
 from dualarm.params import flat_variables
 
-from . import state_codec
+from .core import FmiUsageError, SlaveCore
 from .workarounds import Real, fmi_entry as _fmi_entry, keep_namespace
 
 __all__ = ["DualArmSlave", "FmiUsageError", "keep_namespace"]
-
-
-class FmiUsageError(ValueError):
-    """The host called the FMU out of order or with an invalid communication point."""
 
 
 _FMI_TYPE = {bool: Boolean, int: Integer, float: Real}
@@ -61,7 +56,7 @@ def _with_unit(description: str) -> str:
     return description if "[" in description else f"{description} [1]"
 
 
-class DualArmSlave(Fmi2Slave):
+class DualArmSlave(SlaveCore, Fmi2Slave):
     """Base class of the wrappers (see the module docstring for the hooks)."""
 
     #: The FMU's interface; a wrapper sets it.
@@ -233,39 +228,12 @@ class DualArmSlave(Fmi2Slave):
 
     @_fmi_entry
     def exit_initialization_mode(self) -> None:
-        self.build(dict(self.flat))
-        self.start(self.t0)
-        self.t_next = self.t0
-        self.h_last = None
-        self.initialized = True
+        self.initialize_now()
 
     @_fmi_entry
     def do_step(self, current_time: float, step_size: float) -> bool:
-        self.check_communication_point(current_time, step_size)
-        self.advance(current_time, step_size)
-        self.t_next = current_time + step_size
-        self.h_last = step_size
+        self.step_now(current_time, step_size)
         return True
-
-    def check_communication_point(self, t: float, h: float) -> None:
-        """Raise FmiUsageError unless ``t`` is the expected point and ``h`` > 0.
-
-        The tolerance (1e-6 of the previous step, at least a few ulp) accepts a master that
-        computes t_k = k h from an integer count while the FMU expected t_(k-1) + h: both
-        differ in the last bit only. The FMU then continues from the t it was given.
-        """
-        if not self.initialized:
-            raise FmiUsageError(f"doStep at t={t!r} s before exitInitializationMode")
-        if not (h > 0.0 and math.isfinite(h)):
-            raise FmiUsageError(f"doStep at t={t!r} s: step size h={h!r} s must be > 0 and "
-                                "finite")
-        expected = self.t_next
-        tol = 8.0 * math.ulp(max(abs(expected), 1.0))
-        if self.h_last is not None:
-            tol = max(tol, 1e-6 * self.h_last)
-        if not abs(t - expected) <= tol:
-            raise FmiUsageError(f"doStep: expected currentCommunicationPoint = {expected!r} s "
-                                f"but was {t!r} s (step size {h!r} s)")
 
     @_fmi_entry
     def set_real(self, vrs, values):
@@ -299,49 +267,11 @@ class DualArmSlave(Fmi2Slave):
 
     @_fmi_entry
     def _get_fmu_state(self) -> dict:
-        return {
-            "model": type(self).__name__,
-            "flat": dict(self.flat),
-            "inputs": {k: v.copy() for k, v in self.inputs.items()},
-            "outputs": {k: v.copy() for k, v in self.outputs.items()},
-            "t0": self.t0, "t_next": self.t_next, "h_last": self.h_last,
-            "initialized": self.initialized,
-            "object": copy.deepcopy(self.object_state()) if self.initialized else None,
-        }
+        return self.state_now()
 
     @_fmi_entry
     def _set_fmu_state(self, state: dict) -> None:
-        if "invalid" in state:
-            raise state_codec.StateFormatError(state["invalid"])
-        if state.get("model") != type(self).__name__:
-            raise state_codec.StateFormatError(
-                f"FMU state belongs to model {state.get('model')!r}, not {type(self).__name__!r}")
-        if set(state["flat"]) != set(self.flat) or set(state["inputs"]) != set(self.inputs) \
-                or set(state["outputs"]) != set(self.outputs):
-            raise state_codec.StateFormatError("FMU state does not match this FMU's variables")
-        if state["initialized"] and (not self.initialized or state["flat"] != self.flat):
-            self.build(dict(state["flat"]))
-        self.flat = dict(state["flat"])
-        for group, saved in (("inputs", state["inputs"]), ("outputs", state["outputs"])):
-            for key, values in saved.items():
-                getattr(self, group)[key][:] = values   # in place: views into the buffers
-        self.t0, self.t_next, self.h_last = state["t0"], state["t_next"], state["h_last"]
-        self.initialized = state["initialized"]
-        if self.initialized:
-            self.set_object_state(copy.deepcopy(state["object"]))
+        self.restore_now(state)
 
-    # pythonfmu calls these two on the class, not on the instance: static, and the model
-    # name travels inside the state (checked by _set_fmu_state).
-    @staticmethod
-    def _fmu_state_to_bytes(state: dict) -> bytes:
-        return state_codec.to_bytes(state)
-
-    @staticmethod
-    def _fmu_state_from_bytes(data: bytes) -> dict:
-        # Called on the class: an exception here would hit pythonfmu's error path without an
-        # instance to protect (module docstring), so bad bytes fail in _set_fmu_state instead.
-        try:
-            return state_codec.from_bytes(data)
-        except state_codec.StateFormatError as exc:
-            return {"invalid": str(exc)}
-
+    # pythonfmu calls _fmu_state_to_bytes / _fmu_state_from_bytes on the class, not on the
+    # instance: SlaveCore's static methods (the model name travels inside the state).
