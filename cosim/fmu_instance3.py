@@ -23,6 +23,7 @@ return (not allowed at instantiation) fail the step. The logger is one callback 
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import logging
 import math
@@ -37,10 +38,13 @@ from .system import ModelInfo, coerce_value
 
 _log = logging.getLogger(__name__)
 _c_double_p = ctypes.POINTER(ctypes.c_double)
-_SETTERS = {"Float64": "setFloat64", "Float32": "setFloat32", "Int32": "setInt32",
-            "Int64": "setInt64", "Boolean": "setBoolean", "String": "setString"}
-_GETTERS = {"Int32": "getInt32", "Int64": "getInt64", "Boolean": "getBoolean",
-            "Float32": "getFloat32"}
+_INTS = ("Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64")
+#: fmpy's setter and getter of each FMI 3.0 type (an Enumeration is an Int64 in FMI 3.0).
+_SETTERS = {"Float64": "setFloat64", "Float32": "setFloat32", "Boolean": "setBoolean",
+            "String": "setString", "Enumeration": "setInt64",
+            **{t: f"set{t}" for t in _INTS}}
+_GETTERS = {"Float32": "getFloat32", "Boolean": "getBoolean", "Enumeration": "getInt64",
+            **{t: f"get{t}" for t in _INTS}}
 
 
 def _parse_start(element, value):
@@ -118,13 +122,17 @@ class FmuInstance3(FmuInstance):
                              instanceName=self.name)
         try:
             self.fmu.instantiate(loggingOn=True, logMessage=self._on_log3)
+            if not self.fmu.component:
+                raise CosimError(self.name, "instantiate", start,
+                                 self.last_message or "fmi3InstantiateCoSimulation returned "
+                                 "NULL", phase="initialization")
         except Exception as exc:
+            with contextlib.suppress(Exception):   # free() will not: there is no component
+                self.fmu.freeLibrary()
+            if isinstance(exc, CosimError):
+                raise
             raise CosimError(self.name, "instantiate", start, self.reason(exc),
                              phase="initialization") from None
-        if not self.fmu.component:
-            raise CosimError(self.name, "instantiate", start,
-                             self.last_message or "fmi3InstantiateCoSimulation returned NULL",
-                             phase="initialization")
         self.component = self.fmu.component
         functions = self.fmu._functions
         self._set = functions["fmi3SetFloat64"]
@@ -150,6 +158,10 @@ class FmuInstance3(FmuInstance):
                 arrays[e.valueReference] = (name.partition("[")[0], e, starts)
             arrays[e.valueReference][2][e.index] = value
         for vr, (label, e, values) in arrays.items():
+            if e.fmi3_type not in _SETTERS:
+                raise CosimError(self.name, f"set({label})", t, f"parameters of type "
+                                 f"{e.fmi3_type} are not supported by cosim",
+                                 phase="parameter")
             setter = getattr(self.fmu, _SETTERS[e.fmi3_type])
             self.call(f"{_SETTERS[e.fmi3_type]}({label})", t, setter, [vr], values,
                       phase="parameter")

@@ -110,6 +110,12 @@ class ModelInfo:
 
 
 #: FMI 3.0 variable types as the FMI 2.0 type names the checks and the master use.
+#: Value range of each FMI 3.0 integer type (FMI 2.0 Integer and Enumeration: Int32).
+INT_RANGES = {f"{u}Int{n}": ((0, 2 ** n - 1, f"unsigned {n}-bit") if u else
+                             (-2 ** (n - 1), 2 ** (n - 1) - 1, f"{n}-bit"))
+              for n in (8, 16, 32, 64) for u in ("", "U")}
+INT_RANGES["Enumeration"] = (-2 ** 63, 2 ** 63 - 1, "64-bit")
+
 FMI3_TYPES = {"Float64": "Real", "Float32": "Real", "Int8": "Integer", "UInt8": "Integer",
               "Int16": "Integer", "UInt16": "Integer", "Int32": "Integer",
               "UInt32": "Integer", "Int64": "Integer", "UInt64": "Integer",
@@ -247,8 +253,10 @@ def coerce_value(var: Any, value: Any, label: str) -> Any:
             v = float(value) if not isinstance(value, int) else value
             if isinstance(v, float) and not v.is_integer():
                 raise ValueError("not an integer")
-            if not INT32_MIN <= int(v) <= INT32_MAX:
-                raise ValueError(f"outside the 32-bit range {INT32_MIN}..{INT32_MAX}")
+            kind = getattr(var, "fmi3_type", None)      # FMI 3.0: the integer's own width
+            lo, hi, what = INT_RANGES.get(kind, (INT32_MIN, INT32_MAX, "32-bit"))
+            if not lo <= int(v) <= hi:
+                raise ValueError(f"outside the {what} range {lo}..{hi}")
             return int(v)
         if var.type == "Boolean":
             if isinstance(value, str):
