@@ -25,7 +25,8 @@ Decisions (each documented in docs/sweeps.md):
 - Controllers: ``[base].controller`` is one choice or a list; every sample runs with each. A
   key ``controller.VARIABLE`` goes to the controllers that have it (the others' cell is
   empty), ``NAME:INSTANCE.VARIABLE`` to controller NAME only; ``*.VARIABLE`` to every
-  instance that has it. A varied value wins over ``[base].set``.
+  instance that has it. A varied value wins over ``[base].set``; two axes that set one
+  variable of one controller (``plant.m[1]`` and ``*.m[1]``) are a SpecError.
 - Relative controller paths are taken from the spec file's folder (from the working folder for
   a spec given as a dict).
 """
@@ -360,7 +361,11 @@ def plan(spec: SweepSpec, fmu_dir: Path | str | None = None) -> Plan:
         systems[name] = robot.default_system(spec.base["case"], ref, fmu_dir, per_base[ref])
         infos[name] = {i.name: model_info(i.fmu) for i in systems[name].instances}
         aliases[name] = {ref, name, Path(infos[name][robot.CONTROLLER].path).stem}
-    targets = {a.name: _targets(a, refs, infos, aliases) for a in spec.vary}
+    targets, claimed = {a.name: _targets(a, refs, infos, aliases) for a in spec.vary}, {}
+    for a in spec.vary:             # one axis per variable of a controller's system
+        for n, k in ((n, k) for n, keys in targets[a.name].items() for k in keys):
+            if (first := claimed.setdefault((n, k), a.name)) != a.name:
+                raise SpecError(f"[vary] {first} and {a.name} both set {k} (controller {n})")
     variables = {(a.name, n): variable(k.partition(".")[0], infos[n][k.partition(".")[0]],
                                        k.partition(".")[2], "parameter")
                  for a in spec.vary for n, keys in targets[a.name].items() for k in keys}

@@ -192,6 +192,28 @@ def test_controller_keys_go_to_the_controllers_that_have_them(toy_dir, crash_fmu
     assert jobs["bsmc"].overrides["plant.t_grasp"] == 1.5
 
 
+def test_two_axes_on_one_variable_are_refused_and_a_varied_value_wins_over_set(toy_dir):
+    # Two spellings of one variable would each write its own column, and only one value runs.
+    for vary, message in (
+            ({"plant.m[1]": "grid([1.5])", "*.m[1]": "grid([2.5])"},
+             "[vary] plant.m[1] and *.m[1] both set plant.m[1] (controller fnn-bsmc)"),
+            ({"controller.kp": "grid([80])", "bsmc:controller.kp": "grid([90])"},
+             "[vary] controller.kp and bsmc:controller.kp both set controller.kp "
+             "(controller bsmc)")):
+        with pytest.raises(SpecError) as err:
+            plan(load_spec({"base": {"controller": ["fnn-bsmc", "bsmc"]}, "vary": vary}),
+                 toy_dir)
+        assert str(err.value) == message
+    from cosim.dualarm_system import default_system
+    from cosim.system import parameter_value
+    spec = load_spec({"base": {"set": {"*.m[1]": 5.0, "controller.kp": 70}},
+                      "vary": {"plant.m[1]": "grid([1.5])", "*.kp": "grid([90])"}})
+    [job] = plan(spec, toy_dir).jobs
+    system = default_system(2, job.ref, toy_dir, job.overrides)
+    assert parameter_value(system, "plant", "m[1]") == 1.5
+    assert parameter_value(system, "controller", "kp") == 90.0
+
+
 # --- runs -------------------------------------------------------------------------------------
 def test_same_runs_with_every_executor_and_number_of_workers(toy_dir, tmp_path):
     spec = _spec(tmp_path, TOY_SPEC)
