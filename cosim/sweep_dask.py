@@ -44,8 +44,9 @@ from .sweep_spec import SpecError
 
 def fmu_bundle(fmu_files: Mapping[str, Path], controllers: Mapping[str, str]) -> dict:
     """{"hash", "files": {name: bytes}, "controllers": {ref: name}}: every FMU of the sweep
-    (an unzipped controller folder is zipped into NAME.fmu); hash = sha256 of the names and
-    their contents."""
+    under its plan's unique name (sweep_spec's ``Plan.fmu_files``; an unzipped controller
+    folder is zipped), and the file of each controller given as a path; hash = sha256 of the
+    names and their contents."""
     files = {}
     for name, path in fmu_files.items():
         path = Path(path)
@@ -55,18 +56,14 @@ def fmu_bundle(fmu_files: Mapping[str, Path], controllers: Mapping[str, str]) ->
                 for f in sorted(path.rglob("*")):
                     if f.is_file():
                         zf.write(f, f.relative_to(path).as_posix())
-            name, data = f"{path.name}.fmu", buf.getvalue()
+            files[name] = buf.getvalue()
         else:
-            data = path.read_bytes()
-        if name in files and files[name] != data:
-            raise ConfigurationError(f"two different FMUs are named {name}: the dask workers "
-                                     f"could not tell them apart (rename one)")
-        files[name] = data
+            files[name] = path.read_bytes()
     digest = hashlib.sha256()
     for name in sorted(files):
         digest.update(name.encode() + b"\0" + hashlib.sha256(files[name]).digest())
-    refs = {ref: (f"{Path(ref).name}.fmu" if Path(ref).is_dir() else Path(ref).name)
-            for ref in controllers.values() if Path(ref).is_absolute()}
+    names = {str(path): name for name, path in fmu_files.items()}
+    refs = {ref: names[ref] for ref in controllers.values() if ref in names}
     return {"hash": digest.hexdigest(), "files": files, "controllers": refs}
 
 

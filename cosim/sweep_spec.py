@@ -7,28 +7,18 @@ is a ``SpecError`` (a ConfigurationError: exit status 2) with one line naming it
 
 Decisions (each documented in docs/sweeps.md):
 
-- Samples. Grid axes form a full factorial in spec order (the last grid axis varies fastest,
-  as ``itertools.product``); each grid point gets ``samples`` random draws (one when no axis
-  is random). Sample (grid point g, draw d) has index ``run = g * n_draws + d`` and its random
-  values come from its own generator, ``numpy.random.default_rng([seed, g, d])``: the random
-  axes are drawn in spec order, one call each (``uniform(-r, r)`` for relative(r),
-  ``uniform(lo, hi)``, ``normal(mu, sigma)``, ``integers(len)`` for choice). So a sample's
-  values depend on the seed, its grid point, its draw and the random axes, never on the
-  executor, the workers or which other samples run.
-- relative(r) is ``base * (1 + U(-r, r))`` where base is the ``[base].set`` value, else the
-  FMU's start value, of that controller's system (controllers' start values may differ; the
-  factor is the same for all, so the comparison stays paired). ``*.VARIABLE`` takes the base
-  of its first holder in instance order.
+- Samples: the grid axes' full factorial in spec order (the last fastest, as itertools.product)
+  times ``samples`` draws d per grid point g (one without random axes), ``run = g * n_draws +
+  d``, drawn by ``numpy.random.default_rng([seed, g, d])``, one call per random axis in spec
+  order (``Axis.draw``): a sample's values depend on the seed, g, d and the random axes only.
+- relative(r) is ``base * (1 + U(-r, r))``, base the ``[base].set`` value, else the start
+  value, in each controller's system (one factor for all); ``*.VARIABLE``: its first holder's.
 - Types: an Integer variable gets ``round(x)`` (half to even) of a drawn real number; choice
-  and grid values are kept and must already fit the variable's type (1.5 for an Integer is a
-  bad spec). A Boolean or String variable takes only choice or grid.
-- Controllers: ``[base].controller`` is one choice or a list; every sample runs with each. A
-  key ``controller.VARIABLE`` goes to the controllers that have it (the others' cell is
-  empty), ``NAME:INSTANCE.VARIABLE`` to controller NAME only; ``*.VARIABLE`` to every
-  instance that has it. A varied value wins over ``[base].set``; two axes that set one
-  variable of one controller (``plant.m[1]`` and ``*.m[1]``) are a SpecError.
-- Relative controller paths are taken from the spec file's folder (from the working folder for
-  a spec given as a dict).
+  and grid values must already fit. Boolean and String variables take only choice or grid.
+- Controllers: ``controller.VARIABLE`` goes to the controllers that have it (the others' cell
+  is empty), ``NAME:INSTANCE.VARIABLE`` to NAME only, ``*.VARIABLE`` to every instance that
+  has it. A varied value wins over ``[base].set``; two axes on one variable are a SpecError.
+- Relative controller paths are taken from the spec file's folder (a dict's: the working one).
 """
 
 from __future__ import annotations
@@ -118,10 +108,9 @@ class Axis:
             values = args[0]
             if not isinstance(values, (list, tuple)) or not values:
                 raise SpecError(f"{where}: {kind} takes a non-empty list, e.g. {kind}([1, 2])")
-            for v in values:
-                if not isinstance(v, (int, float, str, bool)) or \
-                        (isinstance(v, float) and not math.isfinite(v)):
-                    raise SpecError(f"{where}: {v!r} is not a number, a string or a boolean")
+            if bad := [v for v in values if not isinstance(v, (int, float, str, bool))
+                       or (isinstance(v, float) and not math.isfinite(v))]:
+                raise SpecError(f"{where}: {bad[0]!r} is not a number, a string or a boolean")
             return cls(name, kind, (tuple(values),))
         nums = tuple(_number(a, where) for a in args)
         if kind == "relative" and nums[0] < 0:
@@ -177,8 +166,7 @@ class SweepSpec:
         rand = bool(self.random_axes)
         return {"samples": self.samples if rand else None, "seed": self.seed if rand else None,
                 "base": {**self.base, "controller": list(self.base["controller"])},
-                "set": dict(sorted(self.set.items())),
-                "vary": {a.name: a.text for a in self.vary}}
+                "set": dict(sorted(self.set.items())), "vary": {a.name: a.text for a in self.vary}}
 
     @property
     def hash(self) -> str:
@@ -197,10 +185,8 @@ def _flatten(table: Mapping, prefix: str = "") -> dict:
 
 
 def _known(table: Mapping, keys: tuple, where: str) -> None:
-    unknown = sorted(set(table) - set(keys))
-    if unknown:
-        raise SpecError(f"unknown key {unknown[0]!r} in {where} (expected "
-                        f"{', '.join(keys)})")
+    if unknown := sorted(set(table) - set(keys)):
+        raise SpecError(f"unknown key {unknown[0]!r} in {where} (expected {', '.join(keys)})")
 
 
 def load_spec(source: str | Path | Mapping, samples: int | None = None,
@@ -228,13 +214,12 @@ def load_spec(source: str | Path | Mapping, samples: int | None = None,
                                                      isinstance(value, int) or value < low):
             raise SpecError(f"{key} = {value!r}: must be a whole number >= {low}")
     base_in, vary_in = data.get("base", {}), data.get("vary", {})
-    for name, table in (("base", base_in), ("vary", vary_in)):
-        if not isinstance(table, Mapping):
-            raise SpecError(f"{name} must be a table ([{name}])")
+    if bad := [n for n, t in (("base", base_in), ("vary", vary_in)) if not isinstance(t, Mapping)]:
+        raise SpecError(f"{bad[0]} must be a table ([{bad[0]}])")
     _known(base_in, tuple(BASE_DEFAULTS), "[base]")
     base = {**BASE_DEFAULTS, **{k: v for k, v in base_in.items() if k != "set"}}
-    controllers = base["controller"]
-    controllers = [controllers] if isinstance(controllers, str) else controllers
+    controllers = [base["controller"]] if isinstance(base["controller"], str) else \
+        base["controller"]
     if not isinstance(controllers, list) or not controllers or \
             not all(isinstance(c, str) and c for c in controllers):
         raise SpecError(f"[base] controller = {base['controller']!r}: expected a name, an FMU "
@@ -253,8 +238,7 @@ def load_spec(source: str | Path | Mapping, samples: int | None = None,
         base["case"] = robot.check_case_option(base["case"])
         base["algorithm"] = resolve_algorithm(base["engine"], base["algorithm"])
         base["clock"] = resolve_clock(base["engine"], base["clock"])
-        check_run_options(base["stop_time"], base["step_size"], base["algorithm"],
-                          base["clock"])
+        check_run_options(base["stop_time"], base["step_size"], base["algorithm"], base["clock"])
     except ConfigurationError as exc:
         raise SpecError(f"[base]: {exc}") from None
     overrides = base_in.get("set", {})
@@ -287,8 +271,8 @@ class Job:
 @dataclass(frozen=True)
 class Plan:
     """The checked sweep: its jobs in (run, controller) order, the varied columns, the
-    controllers {name: ref}, the FMU files every job reads {file name: path} and the
-    (absolute) FMU folder."""
+    controllers {name: ref}, the FMUs every job reads {bundle name: path} (``_bundle_names``)
+    and the (absolute) FMU folder."""
 
     spec: SweepSpec
     jobs: tuple
@@ -296,6 +280,17 @@ class Plan:
     controllers: Mapping[str, str]
     fmu_files: Mapping[str, Path]
     fmu_dir: Path
+
+
+def _bundle_names(paths, fmu_dir: Path) -> dict:
+    """{name: path} of each FMU once: its file name (a folder's NAME.fmu), those of ``fmu_dir``
+    first (a worker finds them by name); a later clash "<sha8 of the path>-NAME"."""
+    out = {}
+    for path in sorted(dict.fromkeys(map(Path, paths)), key=lambda p: p.parent != fmu_dir):
+        name = path.name + (".fmu" if path.is_dir() else "")
+        out[name if name not in out else
+            f"{hashlib.sha256(str(path).encode()).hexdigest()[:8]}-{name}"] = path
+    return out
 
 
 def _controller_ref(choice: str, root: Path) -> str:
@@ -345,9 +340,7 @@ def _value(axis: Axis, raw: Any, var: Any, base: Any, label: str) -> Any:
         raise SpecError(f"[vary] {axis.name} is a {var.type} variable: use choice([...]) or "
                         f"grid([...])")
     value = base * raw if axis.kind == "relative" else raw
-    if var.type != "Real":
-        value = round(value)
-    return coerce_value(var, value, label)
+    return coerce_value(var, value if var.type == "Real" else round(value), label)
 
 
 def plan(spec: SweepSpec, fmu_dir: Path | str | None = None) -> Plan:
@@ -366,12 +359,11 @@ def plan(spec: SweepSpec, fmu_dir: Path | str | None = None) -> Plan:
         for n, k in ((n, k) for n, keys in targets[a.name].items() for k in keys):
             if (first := claimed.setdefault((n, k), a.name)) != a.name:
                 raise SpecError(f"[vary] {first} and {a.name} both set {k} (controller {n})")
-    variables = {(a.name, n): variable(k.partition(".")[0], infos[n][k.partition(".")[0]],
-                                       k.partition(".")[2], "parameter")
-                 for a in spec.vary for n, keys in targets[a.name].items() for k in keys}
+    variables = {(a.name, n): variable(i, infos[n][i], v, "parameter")
+                 for a in spec.vary for n, keys in targets[a.name].items()
+                 for i, v in (k.split(".", 1) for k in keys)}
     bases = {(a.name, n): parameter_value(systems[n], *keys[0].split(".", 1))
-             for a in spec.vary if a.kind == "relative"
-             for n, keys in targets[a.name].items()}
+             for a in spec.vary if a.kind == "relative" for n, keys in targets[a.name].items()}
     jobs, grid_axes, random_axes = [], spec.grid_axes, spec.random_axes
     for g, point in enumerate(spec.grid_points()):
         for d in range(spec.n_draws):
@@ -381,10 +373,7 @@ def plan(spec: SweepSpec, fmu_dir: Path | str | None = None) -> Plan:
             raw.update((a.name, a.draw(rng)) for a in random_axes)
             for name, ref in refs.items():
                 values, overrides = {}, dict(per_base[ref])
-                for axis in spec.vary:
-                    keys = targets[axis.name].get(name)
-                    if keys is None:
-                        continue
+                for axis in (a for a in spec.vary if name in targets[a.name]):
                     label = f"[vary] {axis.name} (run {run}, {name})"
                     try:
                         value = _value(axis, raw[axis.name], variables[axis.name, name],
@@ -392,7 +381,7 @@ def plan(spec: SweepSpec, fmu_dir: Path | str | None = None) -> Plan:
                     except ConfigurationError as exc:
                         raise SpecError(str(exc)) from None
                     values[axis.name] = value
-                    overrides.update((k, value) for k in keys)
+                    overrides.update((k, value) for k in targets[axis.name][name])
                 jobs.append(Job(run, name, ref, values, overrides))
-    files = {Path(i.fmu).name: Path(i.fmu) for s in systems.values() for i in s.instances}
+    files = _bundle_names((i.fmu for s in systems.values() for i in s.instances), fmu_dir)
     return Plan(spec, tuple(jobs), tuple(a.name for a in spec.vary), refs, files, fmu_dir)

@@ -16,6 +16,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import textwrap
 import time
 from pathlib import Path
@@ -212,6 +213,44 @@ def test_two_axes_on_one_variable_are_refused_and_a_varied_value_wins_over_set(t
     system = default_system(2, job.ref, toy_dir, job.overrides)
     assert parameter_value(system, "plant", "m[1]") == 1.5
     assert parameter_value(system, "controller", "kp") == 90.0
+
+
+def test_two_fmus_of_one_file_name_are_both_kept_and_sent(toy_dir, crash_fmu, tmp_path,
+                                                           monkeypatch):
+    # bsmc is toy_dir/BsmcController.fmu; another file of that name is a controller of its own.
+    from cosim.sweep_dask import fmu_bundle, fmu_cache
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))      # the worker's cache
+    other = tmp_path / "other"
+    other.mkdir()
+    shutil.copy(toy_dir / "BsmcController.fmu", other)
+    spec = {"base": {"controller": ["bsmc", str(other / "BsmcController.fmu")]},
+            "vary": {"plant.m[1]": "grid([1.0])"}}
+    p = plan(load_spec(spec), toy_dir)
+    assert set(p.controllers) == {"bsmc", "BsmcController"}
+    assert sorted(map(str, p.fmu_files.values())) == sorted(
+        [str(other / "BsmcController.fmu")] + [str(toy_dir / f) for f in (
+            "DualArmRobot.fmu", "TrajectoryGenerator.fmu", "BsmcController.fmu",
+            "DisturbanceSource.fmu")])
+    assert p.fmu_files["BsmcController.fmu"] == toy_dir / "BsmcController.fmu"
+    table = sweep(spec, out=tmp_path / "out", executor="serial", fmu_dir=toy_dir, report=False)
+    assert sorted(table["controller"]) == ["BsmcController", "bsmc"]
+    assert set(table["status"]) == {"ok"}
+    fmus = json.loads((tmp_path / "out" / "sweep.json").read_text())["fmus"]
+    assert len(fmus) == 5 and len(set(fmus.values())) == 4        # the two copies are equal
+    # The Dask bundle: each controller finds its own file (another FMU here, to tell them
+    # apart) in the worker's cache, as sweep_exec.execute looks it up.
+    shutil.copy(crash_fmu, other / "BsmcController.fmu")
+    p = plan(load_spec(spec), toy_dir)
+    bundle = fmu_bundle(p.fmu_files, p.controllers)
+    assert len(bundle["files"]) == 5
+    cache = fmu_cache(bundle)
+    for name, ref in p.controllers.items():
+        used = cache / bundle["controllers"].get(ref, "BsmcController.fmu")
+        source = other / "BsmcController.fmu" if name == "BsmcController" else \
+            toy_dir / "BsmcController.fmu"
+        assert used.read_bytes() == source.read_bytes(), name
+    assert (other / "BsmcController.fmu").read_bytes() != \
+        (toy_dir / "BsmcController.fmu").read_bytes()
 
 
 # --- runs -------------------------------------------------------------------------------------
