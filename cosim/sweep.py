@@ -178,10 +178,14 @@ class _Folder:
                 self._lock.close()
                 raise SpecError(f"the sweep folder {str(self.out)!r} is in use by another "
                                 f"sweep") from None
-        self.rows = self._resume()
-        self._fd = os.open(self.runs, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-        if os.fstat(self._fd).st_size == 0:
-            self._write(self.header)
+        try:
+            self.rows = self._resume()
+            self._fd = os.open(self.runs, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+            if os.fstat(self._fd).st_size == 0:
+                self._write(self.header)
+        except BaseException:       # a refused folder is not left locked for the next sweep
+            self.__exit__()
+            raise
         return self
 
     def __exit__(self, *exc) -> None:

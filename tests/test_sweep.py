@@ -321,6 +321,23 @@ def test_real_fmus_paired_and_rejected_values(fmu_dir, tmp_path):
     assert np.array_equal(m[0::2], m[1::2])          # the same plant for both controllers
 
 
+def test_a_refused_folder_is_not_left_locked(toy_dir, tmp_path):
+    # Another seed is another sweep: refused, and the folder is free again for the right one.
+    spec = {"samples": 1, "seed": 1, "base": {"stop_time": 0.5},
+            "vary": {"plant.m[1]": "uniform(0.9, 1.1)"}}
+    out, kw = tmp_path / "out", dict(executor="serial", fmu_dir=toy_dir, report=False)
+    first = sweep(spec, out=out, **kw)
+    with pytest.raises(SpecError, match="holds another sweep") as refused:
+        sweep(spec, out=out, seed=2, **kw)
+    _same(first, sweep(spec, out=out, **kw))           # resumed: every run was done
+    (out / "sweep.json").write_text("{not json")
+    with pytest.raises(SpecError, match="cannot read") as unreadable:
+        sweep(spec, out=out, **kw)
+    shutil.rmtree(out)
+    _same(first, sweep(spec, out=out, **kw))
+    assert refused.value and unreadable.value          # their frames stay alive until here
+
+
 # --- the command line: stop, kill, resume -----------------------------------------------------
 def _command(spec, out, fmus, *extra):
     return [sys.executable, "-m", "cosim", "sweep", str(spec), "--out", str(out),
