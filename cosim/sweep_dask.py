@@ -7,8 +7,12 @@
 - The FMUs travel as bytes: the client reads every FMU of the sweep (``fmu_bundle``: plant,
   trajectory, disturbance, each controller; an unzipped controller folder is zipped) and
   scatters them as one object, broadcast to the workers; a task writes them once per host to
-  ``<tempdir>/cosim-fmu-cache/<sha256 of the bundle>/`` (``fmu_cache``, atomic by rename) and
-  runs from there. The workers need the project installed, and no shared file system.
+  ``<tempdir>/cosim-fmu-cache-<uid>/<sha256 of the bundle>/`` (``fmu_cache``, atomic by rename)
+  and runs from there. That folder is this user's (mode 0o700; one another user owns or
+  others may write is not used: a private one of the process instead), a copy is used only
+  while every file has its sha256 of the bundle's manifest (else it is written again), and
+  copies unused for ``CACHE_MAX_AGE_S`` go when a new one is written. The workers need the
+  project installed, and no shared file system.
 - A Dask worker runs threads, and forking a threaded process is unsafe (docs/design.md,
   "Isolation"), so a task does not run the FMUs in the worker: each worker thread has a helper
   process of its own (``python -c``, single-threaded; one run at a time), which runs
@@ -19,6 +23,7 @@
 
 from __future__ import annotations
 
+import atexit
 import hashlib
 import io
 import logging
@@ -27,10 +32,12 @@ import pickle
 import shutil
 import signal
 import socket
+import stat
 import subprocess
 import sys
 import tempfile
 import threading
+import time
 import uuid
 import zipfile
 from dataclasses import replace
@@ -41,12 +48,16 @@ from .errors import ConfigurationError, Interrupted
 from .sweep_exec import RunContext, died_row, row_for
 from .sweep_spec import SpecError
 
+#: A cached copy of the FMUs unused for this long goes when another is written [s].
+CACHE_MAX_AGE_S = 7 * 24 * 3600.0
+_private: dict = {}         # {unsafe cache root: this process's own folder instead}
+
 
 def fmu_bundle(fmu_files: Mapping[str, Path], controllers: Mapping[str, str]) -> dict:
-    """{"hash", "files": {name: bytes}, "controllers": {ref: name}}: every FMU of the sweep
-    under its plan's unique name (sweep_spec's ``Plan.fmu_files``; an unzipped controller
-    folder is zipped), and the file of each controller given as a path; hash = sha256 of the
-    names and their contents."""
+    """{"hash", "files": {name: bytes}, "sha256": {name: hex digest}, "controllers": {ref:
+    name}}: every FMU of the sweep under its plan's unique name (sweep_spec's
+    ``Plan.fmu_files``; an unzipped controller folder is zipped), and the file of each
+    controller given as a path; hash = sha256 of the names and their contents."""
     files = {}
     for name, path in fmu_files.items():
         path = Path(path)
@@ -59,30 +70,78 @@ def fmu_bundle(fmu_files: Mapping[str, Path], controllers: Mapping[str, str]) ->
             files[name] = buf.getvalue()
         else:
             files[name] = path.read_bytes()
-    digest = hashlib.sha256()
+    digest, sums = hashlib.sha256(), {n: hashlib.sha256(files[n]).hexdigest() for n in files}
     for name in sorted(files):
-        digest.update(name.encode() + b"\0" + hashlib.sha256(files[name]).digest())
+        digest.update(name.encode() + b"\0" + bytes.fromhex(sums[name]))
     names = {str(path): name for name, path in fmu_files.items()}
     refs = {ref: names[ref] for ref in controllers.values() if ref in names}
-    return {"hash": digest.hexdigest(), "files": files, "controllers": refs}
+    return {"hash": digest.hexdigest(), "files": files, "sha256": sums, "controllers": refs}
+
+
+def _cache_root() -> Path:
+    """``<tempdir>/cosim-fmu-cache-<uid>``, made with mode 0o700; if it is not a folder, or
+    another user owns it, or others may write it, a private folder of this process instead."""
+    uid = os.getuid() if hasattr(os, "getuid") else None
+    root = Path(tempfile.gettempdir()) / ("cosim-fmu-cache" if uid is None else
+                                          f"cosim-fmu-cache-{uid}")
+    try:
+        root.mkdir(mode=0o700)
+    except FileExistsError:
+        pass
+    st = os.lstat(root)
+    if stat.S_ISDIR(st.st_mode) and (uid is None or (st.st_uid == uid
+                                                     and not st.st_mode & 0o022)):
+        return root
+    if root not in _private:
+        _private[root] = Path(tempfile.mkdtemp(prefix="cosim-fmu-cache-private-"))
+        atexit.register(shutil.rmtree, _private[root], True)
+    return _private[root]
+
+
+def _intact(dest: Path, bundle: dict) -> bool:
+    """Whether ``dest`` is complete and each file has the sha256 of the bundle's manifest."""
+    try:
+        return (dest / ".complete").is_file() and all(
+            hashlib.sha256((dest / n).read_bytes()).hexdigest() == h
+            for n, h in bundle["sha256"].items())
+    except OSError:
+        return False
+
+
+def _prune(root: Path, keep: Path) -> None:
+    """Remove the copies (and partial writes) of ``root`` unused for CACHE_MAX_AGE_S."""
+    cutoff = time.time() - CACHE_MAX_AGE_S
+    for entry in root.iterdir():
+        marker = entry / ".complete"
+        try:
+            used = (marker if marker.exists() else entry).stat().st_mtime
+        except OSError:
+            continue
+        if entry != keep and used < cutoff:
+            shutil.rmtree(entry, ignore_errors=True)
 
 
 def fmu_cache(bundle: dict) -> Path:
-    """The worker's folder of ``bundle``'s FMUs, written once (atomically) per content hash."""
-    root = Path(tempfile.gettempdir()) / "cosim-fmu-cache"
+    """The worker's folder of ``bundle``'s FMUs (module docstring): checked against the
+    bundle's sha256 on every use, written (atomically, by rename) when missing or damaged."""
+    root = _cache_root()
     dest = root / bundle["hash"]
-    if (dest / ".complete").exists():
-        return dest
-    root.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=".partial-", dir=root))
-    for name, data in bundle["files"].items():
-        (tmp / name).write_bytes(data)
-    (tmp / ".complete").touch()
-    try:
-        os.rename(tmp, dest)
-    except OSError:              # another process of this host wrote it first
-        shutil.rmtree(tmp, ignore_errors=True)
-    return dest
+    for _ in range(3):
+        if _intact(dest, bundle):
+            os.utime(dest / ".complete")        # in use: not pruned
+            return dest
+        _prune(root, dest)
+        tmp = Path(tempfile.mkdtemp(prefix=".partial-", dir=root))
+        for name, data in bundle["files"].items():
+            (tmp / name).write_bytes(data)
+        (tmp / ".complete").touch()
+        if dest.exists() and not _intact(dest, bundle):     # damaged: replaced
+            shutil.rmtree(dest, ignore_errors=True)
+        try:
+            os.rename(tmp, dest)
+        except OSError:              # another process of this host wrote it first
+            shutil.rmtree(tmp, ignore_errors=True)
+    raise OSError(f"cannot write an intact copy of the FMUs to {dest}")
 
 
 class HelperDied(RuntimeError):

@@ -462,10 +462,47 @@ def test_dask_cluster_of_processes_gets_the_fmus_as_bytes(toy_dir, crash_fmu, tm
         for r in table.rows:
             want = "crashed" if r["controller.crash_time"] == 0.3 else "ok"
             assert r["status"] == want, r
-        assert list(cache.glob("cosim-fmu-cache/*/CrashPd.fmu"))
+        assert list(cache.glob(f"cosim-fmu-cache-{os.getuid()}/*/CrashPd.fmu"))
     finally:
         for proc in procs:
             _reap(proc)
+
+
+@pytest.mark.skipif(not hasattr(os, "getuid"), reason="POSIX owners and modes")
+def test_the_workers_fmu_cache_is_private_checked_and_pruned(toy_dir, tmp_path, monkeypatch):
+    import stat
+
+    from cosim.sweep_dask import CACHE_MAX_AGE_S, fmu_bundle, fmu_cache
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    p = plan(load_spec({"vary": {"plant.m[1]": "grid([1.0])"}}), toy_dir)
+    bundle = fmu_bundle(p.fmu_files, p.controllers)
+    root, dest = tmp_path / f"cosim-fmu-cache-{os.getuid()}", fmu_cache(bundle)
+    assert dest == root / bundle["hash"] and stat.S_IMODE(root.stat().st_mode) == 0o700
+    assert {f.name: f.read_bytes() for f in dest.glob("*.fmu")} == bundle["files"]
+    # A file changed behind .complete (a planted binary) is not trusted: written again.
+    (dest / "FnnBsmcController.fmu").write_bytes(b"planted")
+    assert fmu_cache(bundle) == dest
+    assert (dest / "FnnBsmcController.fmu").read_bytes() == \
+        bundle["files"]["FnnBsmcController.fmu"]
+    # Copies unused for longer than CACHE_MAX_AGE_S go when another one is written.
+    old, recent = root / ("0" * 64), root / ("1" * 64)
+    for folder, age in ((old, CACHE_MAX_AGE_S + 60), (recent, CACHE_MAX_AGE_S - 60)):
+        (folder / ".complete").parent.mkdir()
+        (folder / ".complete").touch()
+        os.utime(folder / ".complete", (time.time() - age,) * 2)
+    assert fmu_cache({**bundle, "hash": "2" * 64}) == root / ("2" * 64)
+    assert not old.exists() and recent.exists() and dest.exists()
+    # A cache folder that others may write, or another user's, is not used.
+    os.chmod(root, 0o777)
+    for check in ("writable", "owner") if os.getuid() == 0 else ("writable",):
+        if check == "owner":
+            os.chmod(root, 0o700)
+            os.chown(root, 4242, -1)
+        private = fmu_cache(bundle)
+        assert root not in private.parents and private.parent.stat().st_uid == os.getuid()
+        assert stat.S_IMODE(private.parent.stat().st_mode) == 0o700
+        assert (private / "FnnBsmcController.fmu").read_bytes() == \
+            bundle["files"]["FnnBsmcController.fmu"]
 
 
 # --- bad specs: exit 2, one line, no run ------------------------------------------------------
