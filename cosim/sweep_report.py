@@ -6,9 +6,10 @@ peak |tau|, per joint and over the joints; each controller's five worst runs wit
 parameters; the unfinished runs), ``sweep_distributions.png`` (ECDFs), ``sweep_sensitivity.png``
 (``_2``, ...: the metrics against each varied variable, with Spearman's rho) and, with two grid
 axes or more, ``sweep_heatmap.png``. The varied variables are the keys of ``spec["vary"]``
-(``grid(...)``: a grid axis), else the columns between ``controller`` and ``status``. Figures
-show maxima over the joints; statistics use the ok runs only; an empty settling time of an ok
-run (not settled at the grasp) counts as infinite. Percentiles are numpy's (linear).
+(``grid(...)``: a grid axis), else the columns between ``controller`` and ``status``. The
+controllers are in sweep.json's order (``base.controller``), any others sorted. Figures show
+maxima over the joints; statistics use the ok runs only; an empty settling time of an ok run
+(not settled at the grasp) counts as infinite. Percentiles are numpy's (linear).
 """
 
 from __future__ import annotations
@@ -71,7 +72,9 @@ class Sweep:
         self.distribution = {v: str(vary.get(v, "")) for v in self.varied}
         self.grid_axes = [v for v in self.varied
                           if self.distribution[v].replace(" ", "").startswith("grid(")]
-        self.controllers = list(dict.fromkeys(r.get("controller", "") for r in self.rows))
+        named = [Path(str(c)).stem for c in (self.spec.get("base") or {}).get("controller", ())]
+        self.controllers = sorted({r.get("controller", "") for r in self.rows}, key=lambda c: (
+            named.index(c) if c in named else len(named), c))   # sweep.json's order, then sorted
         self.n_joints = {m: sum(c.startswith(f"{m}[") for c in self.columns)
                          for m, _, _ in KEY_METRICS if f"{m}[1]" in self.columns}
         self.metrics, self.joint, self.worst = list(self.n_joints), {}, {}
@@ -101,9 +104,8 @@ def percentile(values, p: float):
     if x.size == 0:
         return None
     n_finite = int(np.isfinite(x).sum())
-    if math.ceil(p / 100.0 * (x.size - 1)) >= n_finite:
-        return math.inf
-    return float(np.percentile(np.where(np.isfinite(x), x, x[n_finite - 1]), p))
+    return math.inf if math.ceil(p / 100.0 * (x.size - 1)) >= n_finite else \
+        float(np.percentile(np.where(np.isfinite(x), x, x[n_finite - 1]), p))
 
 
 def _show(value, digits: int = 3) -> str:
@@ -261,9 +263,8 @@ def _rho(sweep: Sweep, xs: dict, name: str, controller: str):
     pairs = [(xs[id(r)], sweep.worst[id(r)][name]) for r in sweep.ok(controller)
              if sweep.worst[id(r)][name] is not None and xs[id(r)] is not None]
     x, y = zip(*pairs) if pairs else ((), ())
-    if len(x) < 3 or len(set(x)) < 2 or len(set(y)) < 2:
-        return None
-    return float(spearmanr(x, y).statistic)
+    return None if len(x) < 3 or len(set(x)) < 2 or len(set(y)) < 2 else \
+        float(spearmanr(x, y).statistic)
 
 
 def _scatter(ax, sweep: Sweep, xs: dict, m: str, step, rng) -> None:
@@ -377,8 +378,7 @@ def heatmap_figure(sweep: Sweep, path: Path) -> Path | None:
 # --- the entry point -------------------------------------------------------------------------
 def load_sweep(source: str | Path) -> Sweep:
     """The sweep of a runs.csv path or its folder (with the sweep.json beside it, if any)."""
-    source = Path(source)
-    csv_path = source / "runs.csv" if source.is_dir() else source     # open() says if missing
+    csv_path = Path(source) / "runs.csv" if Path(source).is_dir() else Path(source)
     spec = csv_path.parent / "sweep.json"
     return Sweep(csv_path, json.loads(spec.read_text("utf-8")).get("spec") if spec.is_file()
                  else None)
@@ -393,7 +393,7 @@ def write_sweep_report(source: str | Path, out_dir: str | Path) -> list[Path]:
     if not sweep.ok() or "max_abs_error_carry" not in sweep.metrics:
         return [summary]
     with rc_context(_STYLE):
-        paths = [summary, distributions_figure(sweep, out_dir / "sweep_distributions.png")]
-        paths += sensitivity_figures(sweep, out_dir)
-        paths.append(heatmap_figure(sweep, out_dir / "sweep_heatmap.png"))
+        paths = [summary, distributions_figure(sweep, out_dir / "sweep_distributions.png"),
+                 *sensitivity_figures(sweep, out_dir),
+                 heatmap_figure(sweep, out_dir / "sweep_heatmap.png")]
     return [p for p in paths if p is not None]

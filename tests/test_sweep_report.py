@@ -17,7 +17,7 @@ import random
 
 import pytest
 
-from cosim.sweep_report import STATUSES, write_sweep_report
+from cosim.sweep_report import STATUSES, load_sweep, summary_text, write_sweep_report
 
 JOINTS = (1, 2, 3, 4)
 METRICS = ("max_abs_error_carry", "rmse_carry", "settling_time", "peak_torque",
@@ -223,3 +223,27 @@ def test_no_ok_run_gives_the_summary_only(tmp_path):
     assert [p.name for p in paths] == ["summary.md"]
     text = paths[0].read_text()
     assert "No ok run." in text and "| fnn-bsmc | 2 | 0 | 2 | 0 | 0 | 0.0 % |" in text
+
+
+def _order(text: str) -> list:
+    """The controllers of summary.md's runs table, in its order."""
+    part = text.split("## Runs\n")[1].split("##")[0]
+    return [line.split(" | ")[0].strip("| ") for line in part.splitlines()
+            if line.startswith("| ") and not line.startswith("| controller")]
+
+
+def test_controllers_follow_the_spec_not_the_order_the_rows_finished(tmp_path):
+    rows = _rows()
+    late_first = [r for r in rows if r["controller"] == "bsmc"] + \
+        [r for r in rows if r["controller"] == "fnn-bsmc"]
+    text = summary_text(load_sweep(_write(tmp_path / "a", late_first)))
+    assert _order(text) == ["fnn-bsmc", "bsmc"]
+    assert _table_row(text, "metric")[::3] == ["fnn-bsmc median", "bsmc median"]
+    # An FMU path is its stem in runs.csv; without sweep.json the names are sorted.
+    folder = _write(tmp_path / "b", rows)
+    doc = json.loads((folder / "sweep.json").read_text())
+    doc["spec"]["base"]["controller"] = ["/x/bsmc.fmu", "fnn-bsmc"]
+    (folder / "sweep.json").write_text(json.dumps(doc))
+    assert _order(summary_text(load_sweep(folder))) == ["bsmc", "fnn-bsmc"]
+    assert _order(summary_text(load_sweep(_write(tmp_path / "c", rows, spec_file=False)))) == \
+        ["bsmc", "fnn-bsmc"]
