@@ -1,15 +1,15 @@
 """A parameter sweep's summary.md and figures, from its runs.csv and sweep.json.
 
-``write_sweep_report(source, out_dir)`` writes ``summary.md`` (ok / failed / crashed per
-controller; median, 95th percentile and worst of carry max |e|, carry RMSE, settling time and
-peak |tau|, per joint and over the joints; each controller's five worst runs with their
-parameters; the unfinished runs), ``sweep_distributions.png`` (ECDFs), ``sweep_sensitivity.png``
-(``_2``, ...: the metrics against each varied variable, with Spearman's rho) and, with two grid
-axes or more, ``sweep_heatmap.png``. The varied variables are the keys of ``spec["vary"]``
-(``grid(...)``: a grid axis), else the columns between ``controller`` and ``status``. The
-controllers are in sweep.json's order (``base.controller``), any others sorted. Figures show
-maxima over the joints; statistics use the ok runs only; an empty settling time of an ok run
-(not settled at the grasp) counts as infinite. Percentiles are numpy's (linear).
+``write_sweep_report(source, out_dir)`` writes ``summary.md`` (runs per status and controller;
+median, 95th percentile and worst of carry max |e|, carry RMSE, settling time and peak |tau|,
+per joint and over the joints, of each controller's ok runs and, with two controllers or more,
+of the samples where all are ok; each controller's five worst runs; the unfinished runs),
+``sweep_distributions.png`` (ECDFs), ``sweep_sensitivity.png`` (``_2``, ...: the metrics against
+each varied variable, with Spearman's rho) and, with two grid axes or more, sweep_heatmap.png.
+Varied variables: the keys of ``spec["vary"]`` (``grid(...)``: a grid axis), else the columns
+between ``controller`` and ``status``; controllers in sweep.json's order, others sorted. Figures
+show maxima over the joints and ok runs; an empty settling time of an ok run (not settled at
+the grasp) counts as infinite. Percentiles are numpy's (linear).
 """
 
 from __future__ import annotations
@@ -30,8 +30,7 @@ from .report import fmt
 
 #: (runs.csv base name, label, unit) of the key metrics, per joint as ``name[j]``.
 KEY_METRICS = (("max_abs_error_carry", "carry max |e|", "rad"),
-               ("rmse_carry", "carry RMSE", "rad"),
-               ("settling_time", "settling time", "s"),
+               ("rmse_carry", "carry RMSE", "rad"), ("settling_time", "settling time", "s"),
                ("peak_torque", "peak |tau|", "N m"))
 #: The metrics of the sensitivity figures; the first orders the variables.
 FIGURE_METRICS = ("max_abs_error_carry", "settling_time", "peak_torque")
@@ -86,14 +85,14 @@ class Sweep:
             self.worst[id(r)] = {m: max((v for v in per[m] if v is not None), default=None)
                                  for m in self.metrics}
 
-    def ok(self, controller: str | None = None) -> list:
-        return [r for r in self.rows if r.get("status") == "ok"
-                and controller in (None, r.get("controller", ""))]
+    def ok(self, controller: str | None = None, runs: set | None = None) -> list:
+        return [r for r in self.rows if r.get("status") == "ok" and (runs is None or r.get("run")
+                in runs) and controller in (None, r.get("controller", ""))]
 
-    def values(self, controller: str, name: str, joint: int | None = None) -> list:
-        """The metric of the controller's ok runs (maximum over the joints if joint is None)."""
+    def values(self, controller: str, name: str, joint: int | None = None, runs=None) -> list:
+        """The metric of the controller's ok runs (of ``runs``; max over joints if joint None)."""
         out = [self.worst[id(r)][name] if joint is None else self.joint[id(r)][name][joint]
-               for r in self.ok(controller)] if name in self.metrics else []
+               for r in self.ok(controller, runs)] if name in self.metrics else []
         return [v for v in out if v is not None]
 
 
@@ -101,11 +100,9 @@ def percentile(values, p: float):
     """numpy's p-th percentile of floats that may hold inf (None when empty); inf when the
     interpolation reaches an infinite value (e.g. more than 5 % of the runs not settled)."""
     x = np.sort(np.asarray([v for v in values if v is not None], dtype=float))
-    if x.size == 0:
-        return None
     n_finite = int(np.isfinite(x).sum())
-    return math.inf if math.ceil(p / 100.0 * (x.size - 1)) >= n_finite else \
-        float(np.percentile(np.where(np.isfinite(x), x, x[n_finite - 1]), p))
+    return None if x.size == 0 else math.inf if math.ceil(p / 100.0 * (x.size - 1)) >= n_finite \
+        else float(np.percentile(np.where(np.isfinite(x), x, x[n_finite - 1]), p))
 
 
 def _show(value, digits: int = 3) -> str:
@@ -133,30 +130,35 @@ def summary_text(sweep: Sweep) -> str:
         n = [sum(r.get("status") == s for r in rows) for s in STATUSES]
         counts.append([c, len(rows), *n, f"{100.0 * n[0] / len(rows):.1f} %"])
     lines = [f"# Sweep summary: {sweep.name}", "", "; ".join(facts) + ".", "", "## Runs", ""]
-    lines += _table(["controller", "runs", *STATUSES, "success rate"], counts)
-    lines += ["Statistics below are over the ok runs only. \"not settled\": the joint's error "
-              "was still outside the settling band at the grasp (counted as infinite).", ""]
-    return "\n".join(lines + _metric_table(sweep) + _worst_runs(sweep) + _unfinished(sweep))
+    lines += _table(["controller", "runs", *STATUSES, "success rate"], counts) + [
+        "Statistics below are over the ok runs only. \"not settled\": the joint's error was still "
+        "outside the settling band at the grasp (counted as infinite).", "",
+        "## Key metrics (ok runs): median, 95th percentile, worst", ""] + _metric_table(sweep)
+    ok_runs = [{r.get("run") for r in sweep.ok(c)} for c in sweep.controllers]
+    if len(ok_runs) > 1:        # paired: the samples (runs) where every controller is ok
+        paired, n = set.intersection(*ok_runs), len({r.get("run") for r in sweep.rows})
+        lines += [f"## Key metrics, paired: the {len(paired)} samples where every controller is "
+                  f"ok", "", f"{n - len(paired)} of {n} samples are left out: a controller did "
+                  f"not finish them ok. Above, each controller's own ok runs favour one that "
+                  f"fails on the hard samples; here all have the same samples.", ""] + \
+            _metric_table(sweep, paired)
+    return "\n".join(lines + _worst_runs(sweep) + _unfinished(sweep))
 
 
-def _metric_table(sweep: Sweep) -> list:
-    rows = []
+def _metric_table(sweep: Sweep, runs: set | None = None) -> list:
+    """The key metrics of each controller's ok runs (of ``runs`` only, if given)."""
+    rows, kind = [], "ok" if runs is None else "paired"
     for name, label, unit in KEY_METRICS:
         for j in [None, *range(sweep.n_joints.get(name, 0))] if name in sweep.metrics else []:
-            row = [f"{label}, max over joints [{unit}]" if j is None
-                   else f"{label} joint {j + 1} [{unit}]"]
-            for c in sweep.controllers:
-                values = sweep.values(c, name, j)
-                row += [_show(percentile(values, 50)), _show(percentile(values, 95)),
-                        _show(max(values, default=None))]
-            rows.append(row)
-    head = ["metric"] + [f"{c} {s}" for c in sweep.controllers
-                         for s in ("median", "95th pct", "worst")]
-    lines = ["## Key metrics (ok runs): median, 95th percentile, worst", ""] + _table(head, rows)
+            row = [f"{label}{', max over joints' if j is None else f' joint {j + 1}'} [{unit}]"]
+            rows.append(row + [_show(percentile(sweep.values(c, name, j, runs), q))  # 100: worst
+                               for c in sweep.controllers for q in (50, 95, 100)])
+    lines = _table(["metric"] + [f"{c} {s}" for c in sweep.controllers
+                                 for s in ("median", "95th pct", "worst")], rows)
     for c in sweep.controllers:
-        if unsettled := sweep.values(c, "settling_time").count(math.inf):
-            lines += [f"{c}: {unsettled} of {len(sweep.ok(c))} ok runs did not settle on at "
-                      f"least one joint.", ""]
+        if unsettled := sweep.values(c, "settling_time", None, runs).count(math.inf):
+            lines += [f"{c}: {unsettled} of {len(sweep.ok(c, runs))} {kind} runs did not settle "
+                      f"on at least one joint.", ""]
     return lines
 
 
@@ -241,8 +243,7 @@ def distributions_figure(sweep: Sweep, path: Path) -> Path:
             ax.axhline(level, color="0.5", lw=0.8, ls=":")
             ax.text(1.0, level, f" {text}", transform=ax.get_yaxis_transform(), va="center",
                     color="0.35")
-        if name != "settling_time":
-            _maybe_log(ax, "x", every)
+        _maybe_log(ax, "x", every if name != "settling_time" else [])
         ax.set(ylim=(0, 1.02), xlabel=_LABEL[name].replace("[", "(max over joints) ["),
                ylabel="fraction of ok runs")
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, frameon=False)
@@ -275,8 +276,7 @@ def _scatter(ax, sweep: Sweep, xs: dict, m: str, step, rng) -> None:
         x = np.array([xs[id(r)] for r in ok], dtype=float)
         if step is not None:
             x += step * (0.3 * (i - (n - 1) / 2) / n + rng.uniform(-0.06, 0.06, len(x)))
-        y = np.array([sweep.worst[id(r)][m] for r in ok], dtype=float)
-        done = np.isfinite(y)
+        done = np.isfinite(y := np.array([sweep.worst[id(r)][m] for r in ok], dtype=float))
         ax.scatter(x[done], y[done], s=9, alpha=0.6, color=colour, lw=0, label=c)
         if (~done).any():       # not settled: open triangles at the top of the panel
             ax.plot(x[~done], np.full((~done).sum(), 0.97), "^", ms=4, mfc="none",

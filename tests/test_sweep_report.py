@@ -247,3 +247,42 @@ def test_controllers_follow_the_spec_not_the_order_the_rows_finished(tmp_path):
     assert _order(summary_text(load_sweep(folder))) == ["bsmc", "fnn-bsmc"]
     assert _order(summary_text(load_sweep(_write(tmp_path / "c", rows, spec_file=False)))) == \
         ["bsmc", "fnn-bsmc"]
+
+
+def test_paired_statistics_over_the_samples_where_every_controller_is_ok(tmp_path):
+    # bsmc fails on fnn-bsmc's hardest sample: fnn-bsmc's own ok runs keep it, the paired
+    # table leaves that sample out for both, as the samples where any controller is not ok.
+    rows, key = _rows(), "max_abs_error_carry"
+    hard = max((r for r in rows if r["controller"] == "fnn-bsmc" and r["status"] == "ok"),
+               key=lambda r: _worst(r, key))["run"]
+    for r in rows:
+        if (r["run"], r["controller"]) == (hard, "bsmc"):
+            r.update(status="failed", message="diverged")
+    text = summary_text(load_sweep(_write(tmp_path / "s", rows)))
+    dropped = {run for run, _ in BAD} | {hard}
+    paired = text.split("## Key metrics, paired: ")[1].split("## The 5 worst runs")[0]
+    assert paired.startswith(f"the {24 - len(dropped)} samples where every controller is ok\n")
+    assert f"{len(dropped)} of 24 samples are left out" in paired
+    for name, label, unit in (("max_abs_error_carry", "carry max \\|e\\|", "rad"),
+                              ("settling_time", "settling time", "s")):
+        for joint in (None, *JOINTS):
+            first = f"{label}, max over joints [{unit}]" if joint is None else \
+                f"{label} joint {joint} [{unit}]"
+            cells = _table_row(paired, first)
+            for k, c in enumerate(("fnn-bsmc", "bsmc")):
+                ok = [r for r in rows if r["controller"] == c and r["status"] == "ok"
+                      and r["run"] not in dropped]
+                values = [_worst(r, name) if joint is None else math.inf if
+                          r[f"{name}[{joint}]"] is None else r[f"{name}[{joint}]"] for r in ok]
+                assert cells[3 * k:3 * k + 3] == [_shown(ref_percentile(values, 50)),
+                                                  _shown(ref_percentile(values, 95)),
+                                                  _shown(max(values))], (first, c)
+    # fnn-bsmc's own worst is the sample bsmc failed on; paired, its worst is a lesser one.
+    own = _table_row(text, "carry max \\|e\\|, max over joints [rad]")[2]
+    hardest = next(r for r in rows if (r["run"], r["controller"]) == (hard, "fnn-bsmc"))
+    assert own == _shown(_worst(hardest, key)) != _table_row(
+        paired, "carry max \\|e\\|, max over joints [rad]")[2]
+    # One controller: no paired table (it would be the same).
+    alone = summary_text(load_sweep(_write(tmp_path / "one", [r for r in rows
+                                                              if r["controller"] == "bsmc"])))
+    assert "paired" not in alone
