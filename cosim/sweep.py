@@ -49,7 +49,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .errors import Interrupted, OutputError
-from .sweep_exec import EXECUTORS, METRIC_COLUMNS, RunContext, execute, run_jobs
+from .sweep_exec import EXECUTORS, METRIC_COLUMNS, RunContext, available_cores, execute, run_jobs
 from .sweep_spec import Plan, SpecError, SweepSpec, load_spec, plan
 
 try:
@@ -312,8 +312,9 @@ def sweep(spec: str | os.PathLike | Mapping | SweepSpec, out: str | os.PathLike 
     """Run the sweep ``spec`` (a TOML file, its dict, or a SweepSpec) and return its table.
 
     ``out``: folder of runs.csv and sweep.json (None: no files, no resume). ``executor``
-    'serial', 'processes' (one worker per core or ``workers``) or 'dask' (a LocalCluster of
-    ``workers`` processes, or the scheduler at ``scheduler``, 'tcp://HOST:PORT').
+    'serial', 'processes' (``workers``, default one per core this process may use: its CPU
+    affinity) or 'dask' (a LocalCluster of as many processes, or the scheduler at
+    ``scheduler``, 'tcp://HOST:PORT').
     ``samples``/``seed`` replace the spec's. ``keep_runs`` keeps each run's result.csv and
     metrics.json in ``out/runs/<run>-<controller>/``. ``quiet=False`` shows a progress bar on
     stderr. ``report`` writes cosim.sweep_report's summary.md and plots into ``out`` at the
@@ -373,7 +374,7 @@ def sweep(spec: str | os.PathLike | Mapping | SweepSpec, out: str | os.PathLike 
                 bar.update(1)
 
             if todo:
-                n = min(workers or os.cpu_count() or 1, len(todo))
+                n = min(workers or available_cores(), len(todo))    # the local pool or cluster
                 run_jobs(executor, todo, ctx, n, scheduler, on_row, p.fmu_files,
                          p.controllers)
         except Interrupted as exc:

@@ -1,9 +1,10 @@
 """The sweep's dask executor, ``run_dask`` (cosim.sweep_exec runs serial and processes).
 
-- The cluster: ``distributed.LocalCluster`` (one single-threaded worker process per core, or
-  ``workers``) without a scheduler address, else ``Client(scheduler)``. The local cluster's
-  scheduler gets ``allowed-failures = 0`` so that our retry is the only one; a scheduler of
-  your own keeps its setting (default 3 more attempts before ``KilledWorker``).
+- The cluster: ``distributed.LocalCluster`` (``workers`` single-threaded worker processes;
+  cosim.sweep's default is one per core this process may use, sweep_exec's
+  ``available_cores``) without a scheduler address, else ``Client(scheduler)``. The local
+  cluster's scheduler gets ``allowed-failures = 0`` so that our retry is the only one; a
+  scheduler of your own keeps its setting (default 3 more attempts before ``KilledWorker``).
 - The FMUs travel as bytes: the client reads every FMU of the sweep (``fmu_bundle``: plant,
   trajectory, disturbance, each controller; an unzipped controller folder is zipped) and
   scatters them as one object, broadcast to the workers; a task writes them once per host to

@@ -16,9 +16,10 @@ called in the caller's thread for each finished row, in completion order):
 
 - ``serial``: in this process, one run after the other.
 - ``processes``: ``ProcessPoolExecutor`` (spawn: the caller may run threads) with one run in
-  flight per worker. A worker that dies breaks the pool: every run that was in flight is
-  retried once, alone, in a new pool, so a run that kills its worker again is ``crashed`` and
-  the others complete. Workers ignore SIGINT between runs (a run's own handler stops it).
+  flight per worker (cosim.sweep's default: one per core of ``available_cores``). A worker
+  that dies breaks the pool: every run that was in flight is retried once, alone, in a new
+  pool, so a run that kills its worker again is ``crashed`` and the others complete. Workers
+  ignore SIGINT between runs (a run's own handler stops it).
 - ``dask``: cosim.sweep_dask (the FMUs travel to the workers as bytes).
 """
 
@@ -140,6 +141,15 @@ def execute(job, ctx: RunContext) -> dict:
     if ctx.keep and result is not None:
         row["_files"] = _files(result)
     return row
+
+
+def available_cores() -> int:
+    """The cores this process may run on: its CPU affinity (a SLURM allocation, a cgroup
+    cpuset, taskset) where there is one, else ``os.cpu_count()``; at least 1."""
+    try:
+        return len(os.sched_getaffinity(0)) or 1
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
 
 
 def died_row(job, why: str) -> dict:

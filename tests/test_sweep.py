@@ -338,6 +338,25 @@ def test_a_refused_folder_is_not_left_locked(toy_dir, tmp_path):
     assert refused.value and unreadable.value          # their frames stay alive until here
 
 
+def test_default_workers_are_the_cores_this_process_may_use(toy_dir, monkeypatch):
+    # A SLURM job or taskset allows 2 of the machine's 64 cores: 2 workers, not 64.
+    module = sys.modules["cosim.sweep"]            # cosim.sweep is also the function
+    seen, real = [], module.run_jobs
+
+    def record(executor, jobs, ctx, workers, *rest):
+        seen.append(workers)
+        real("serial", jobs, ctx, workers, *rest)
+    monkeypatch.setattr(module, "run_jobs", record)
+    monkeypatch.setattr(os, "cpu_count", lambda: 64)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    spec = {"base": {"stop_time": 0.1}, "vary": {"plant.m[1]": "grid([1.0, 1.1, 1.2])"}}
+    assert len(sweep(spec, fmu_dir=toy_dir, report=False)) == 3
+    monkeypatch.delattr(os, "sched_getaffinity")         # no affinity: os.cpu_count()
+    sweep(spec, fmu_dir=toy_dir, report=False)
+    sweep(spec, workers=1, fmu_dir=toy_dir, report=False)
+    assert seen == [2, 3, 1]
+
+
 # --- the command line: stop, kill, resume -----------------------------------------------------
 def _command(spec, out, fmus, *extra):
     return [sys.executable, "-m", "cosim", "sweep", str(spec), "--out", str(out),
