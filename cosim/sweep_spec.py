@@ -13,8 +13,9 @@ Decisions (each documented in docs/sweeps.md):
   order (``Axis.draw``): a sample's values depend on the seed, g, d and the random axes only.
 - relative(r) is ``base * (1 + U(-r, r))``, base the ``[base].set`` value, else the start
   value, in each controller's system (one factor for all); ``*.VARIABLE``: its first holder's.
-- Types: an Integer variable gets ``round(x)`` (half to even) of a drawn real number; choice
-  and grid values must already fit. Boolean and String variables take only choice or grid.
+- Types: uniform(lo, hi) of an Integer variable (for every controller) draws a whole number
+  (``Axis.draw``); otherwise an Integer gets ``round(x)`` (half to even) of a drawn real
+  number. choice and grid values must already fit. Boolean and String take only those two.
 - Controllers: ``controller.VARIABLE`` goes to the controllers that have it (the others' cell
   is empty), ``NAME:INSTANCE.VARIABLE`` to NAME only, ``*.VARIABLE`` to every instance that
   has it. A varied value wins over ``[base].set``; two axes on one variable are a SpecError.
@@ -121,13 +122,16 @@ class Axis:
             raise SpecError(f"{where}: normal(mu, sigma) needs sigma >= 0, got {nums[1]!r}")
         return cls(name, kind, nums)
 
-    def draw(self, rng: np.random.Generator) -> Any:
-        """One random draw (exactly one generator call); relative gives the factor 1 + u."""
+    def draw(self, rng: np.random.Generator, integer: bool = False) -> Any:
+        """One random draw (exactly one generator call); relative gives the factor 1 + u;
+        ``integer``: uniform(lo, hi) gives each whole number of [lo, hi] with equal chance."""
         a = self.args
         if self.kind == "choice":
             return a[0][int(rng.integers(len(a[0])))]
         if self.kind == "normal":
             return float(rng.normal(*a))
+        if integer and self.kind == "uniform":
+            return int(rng.integers(math.ceil(a[0]), math.floor(a[1]) + 1))
         u = float(rng.uniform(*((-a[0], a[0]) if self.kind == "relative" else a)))
         return 1.0 + u if self.kind == "relative" else u
 
@@ -362,6 +366,10 @@ def plan(spec: SweepSpec, fmu_dir: Path | str | None = None) -> Plan:
     variables = {(a.name, n): variable(i, infos[n][i], v, "parameter")
                  for a in spec.vary for n, keys in targets[a.name].items()
                  for i, v in (k.split(".", 1) for k in keys)}
+    ints = {a.name for a in spec.random_axes if a.kind == "uniform" and all(
+        variables[a.name, n].type in ("Integer", "Enumeration") for n in targets[a.name])}
+    if bad := [a for a in spec.random_axes if a.name in ints and math.ceil(a.args[0]) > a.args[1]]:
+        raise SpecError(f"[vary] {bad[0].name}: {bad[0].text} holds no whole number")
     bases = {(a.name, n): parameter_value(systems[n], *keys[0].split(".", 1))
              for a in spec.vary if a.kind == "relative" for n, keys in targets[a.name].items()}
     jobs, grid_axes, random_axes = [], spec.grid_axes, spec.random_axes
@@ -370,7 +378,7 @@ def plan(spec: SweepSpec, fmu_dir: Path | str | None = None) -> Plan:
             run = g * spec.n_draws + d
             rng = np.random.default_rng([spec.seed, g, d])
             raw = dict(zip((a.name for a in grid_axes), point))
-            raw.update((a.name, a.draw(rng)) for a in random_axes)
+            raw.update((a.name, a.draw(rng, a.name in ints)) for a in random_axes)
             for name, ref in refs.items():
                 values, overrides = {}, dict(per_base[ref])
                 for axis in (a for a in spec.vary if name in targets[a.name]):

@@ -180,6 +180,26 @@ def test_grid_times_random_and_sample_values(toy_dir, tmp_path):
     assert {j.run for j in preflight_jobs(p3)} == {0, 4, 5}   # every grid value once
 
 
+def test_integer_uniform_gives_each_whole_number_the_same_chance(toy_dir):
+    # Rounding U(1, 3) would give 1 and 3 a quarter each and 2 a half.
+    spec = load_spec({"samples": 900, "seed": 3, "vary": {"disturbance.scenario": "uniform(1, 3)",
+                                                        "plant.m[1]": "uniform(1, 3)"}})
+    jobs = plan(spec, toy_dir).jobs
+    counts = {k: [j.values["disturbance.scenario"] for j in jobs].count(k) for k in (1, 2, 3)}
+    assert sum(counts.values()) == 900 and all(250 <= n <= 350 for n in counts.values()), counts
+    for j in jobs[:50]:          # one generator call per axis in spec order, as documented
+        rng = np.random.default_rng([3, 0, j.run])
+        assert j.values["disturbance.scenario"] == int(rng.integers(1, 4))
+        assert j.values["plant.m[1]"] == float(rng.uniform(1, 3))
+    # relative and normal still round (half to even); a range without a whole number is refused
+    rel = plan(load_spec({"samples": 50, "base": {"set": {"disturbance.scenario": 2}},
+                          "vary": {"disturbance.scenario": "relative(0.4)"}}), toy_dir).jobs
+    assert {j.values["disturbance.scenario"] for j in rel} <= {1, 2, 3}
+    with pytest.raises(SpecError, match=r"uniform\(0.2, 0.8\) holds no whole number"):
+        plan(load_spec({"samples": 2, "vary": {"disturbance.scenario": "uniform(0.2, 0.8)"}}),
+             toy_dir)
+
+
 def test_controller_keys_go_to_the_controllers_that_have_them(toy_dir, crash_fmu):
     spec = load_spec({"base": {"controller": ["bsmc", str(crash_fmu)]},
                       "vary": {"controller.crash_time": "grid([5.0])",
