@@ -199,12 +199,14 @@ def _processes(jobs, ctx, workers: int, on_row) -> None:
                         on_row(future.result())
                     continue
             suspects = []                     # the pool is gone: settle every run in flight
-            for future, job in inflight.items():
+            for future in list(inflight):
+                job = inflight.pop(future)      # before on_row: _stop_pool must not write it again
                 try:
-                    on_row(future.result())
+                    row = future.result()
                 except BrokenProcessPool as exc:
                     suspects.append((job, exc))
-            inflight.clear()
+                    continue
+                on_row(row)
             pool.shutdown(wait=True)
             pool = new_pool()
             for job, exc in suspects:

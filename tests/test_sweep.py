@@ -318,6 +318,43 @@ def test_failed_and_crashed_runs_are_rows_and_the_rest_complete(toy_dir, crash_f
         assert json.loads((kept / "metrics.json").read_text())["status"] != "ok"
 
 
+def test_a_row_settled_after_the_pool_broke_is_written_once(monkeypatch):
+    # The pool breaks with two runs in flight: one finished, one killed its worker. Writing
+    # the finished row fails (a full disk): the stop must not write that row again.
+    import concurrent.futures
+    from concurrent.futures import Future
+    from concurrent.futures.process import BrokenProcessPool
+
+    from cosim.errors import OutputError
+    from cosim.sweep_exec import _processes, row_for
+    from cosim.sweep_spec import Job
+
+    class Pool:                        # every run is done or broken as soon as submitted
+        def __init__(self, **kw):
+            pass
+
+        def submit(self, fn, job, ctx):
+            future = Future()
+            if job.run == 0:
+                future.set_result(row_for(job, "ok", ""))
+            else:
+                future.set_exception(BrokenProcessPool("a worker died"))
+            return future
+
+        def shutdown(self, wait=True, cancel_futures=False):
+            pass
+    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", Pool)
+    written = []
+
+    def on_row(row):
+        written.append((row["run"], row["status"]))
+        if len(written) == 1:
+            raise OutputError("disk full")
+    with pytest.raises(OutputError):
+        _processes([Job(run, "bsmc", "bsmc", {}, {}) for run in (0, 1)], None, 2, on_row)
+    assert written == [(0, "ok")]
+
+
 def test_real_fmus_paired_and_rejected_values(fmu_dir, tmp_path):
     # c1_nominal <= 0 is refused by the controllers at initialization: a seed whose draw 0
     # is valid (the preflight passes) and one later draw is not.
