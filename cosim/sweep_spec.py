@@ -352,12 +352,16 @@ def plan(spec: SweepSpec, fmu_dir: Path | str | None = None) -> Plan:
     fmu_dir = Path(robot.DEFAULT_FMU_DIR if fmu_dir is None else fmu_dir).resolve()
     refs = {robot.controller_name(c): _controller_ref(c, spec.root)
             for c in spec.base["controller"]}
-    per_base, _ = robot.controller_overrides(list(refs.values()), spec.set, fmu_dir)
-    systems, infos, aliases = {}, {}, {}
-    for name, ref in refs.items():
-        systems[name] = robot.default_system(spec.base["case"], ref, fmu_dir, per_base[ref])
-        infos[name] = {i.name: model_info(i.fmu) for i in systems[name].instances}
-        aliases[name] = {ref, name, Path(infos[name][robot.CONTROLLER].path).stem}
+    try:
+        per_base, _ = robot.controller_overrides(list(refs.values()), spec.set, fmu_dir)
+        systems = {n: robot.default_system(spec.base["case"], r, fmu_dir, per_base[r])
+                   for n, r in refs.items()}
+    except ConfigurationError as exc:       # the set's, unless the FMUs fail without it too
+        for ref in refs.values():
+            robot.default_system(spec.base["case"], ref, fmu_dir)
+        raise SpecError(f"[base] set: {exc}") from None
+    infos = {n: {i.name: model_info(i.fmu) for i in s.instances} for n, s in systems.items()}
+    aliases = {n: {r, n, Path(infos[n][robot.CONTROLLER].path).stem} for n, r in refs.items()}
     targets, claimed = {a.name: _targets(a, refs, infos, aliases) for a in spec.vary}, {}
     for a in spec.vary:             # one axis per variable of a controller's system
         for n, k in ((n, k) for n, keys in targets[a.name].items() for k in keys):
