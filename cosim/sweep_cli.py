@@ -9,7 +9,8 @@ Exit status: 0 when every run has its row (failed runs are rows, not a failed sw
 one line for a bad spec or option (unknown variable or distribution, lo > hi, samples <= 0, a
 value the FMUs refuse, an unreachable scheduler, a folder holding another sweep) before any
 run; 1 when runs.csv cannot be written; 130 (SIGINT) or 143 (SIGTERM) after keeping every
-finished row, with the command that resumes. ``--out`` defaults to ``sweeps/<spec stem>``.
+finished row, with the command that resumes. ``--out`` defaults to ``results/<spec stem>``
+(as ``run`` writes to ``results/``).
 """
 
 from __future__ import annotations
@@ -62,7 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("spec", nargs="?", type=Path, help="the sweep spec (TOML)")
     p.add_argument("--out", type=Path, default=None,
                    help="output folder; the same folder and spec resume (default "
-                        "sweeps/<spec stem>)")
+                        "results/<spec stem>)")
     p.add_argument("--executor", choices=EXECUTORS, default="processes",
                    help="serial (this process), processes (default: a local pool) or dask")
     p.add_argument("--workers", type=_positive_int, default=None,
@@ -117,7 +118,7 @@ def _execute(args, argv: list) -> int:
         return _replot(args.replot)
     if args.spec is None:
         raise _UsageError("the sweep spec (SPEC.toml) is missing")
-    out = args.out if args.out is not None else Path("sweeps") / args.spec.stem
+    out = args.out if args.out is not None else Path("results") / args.spec.stem
     try:
         table = sweep(args.spec, out=out, executor=args.executor, workers=args.workers,
                       scheduler=args.scheduler, samples=args.samples, seed=args.seed,
