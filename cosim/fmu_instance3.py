@@ -213,16 +213,5 @@ class FmuInstance3(FmuInstance):
             raise CosimError(self.name, call, t, "non-finite output "
                              + (", ".join(bad[:3]) if bad else "(sum overflows)"), phase=phase)
 
-    def free(self) -> None:
-        if self.fmu is None or self.component is None:
-            return
-        try:
-            if self.initialized:
-                self.fmu.terminate()
-        except Exception as exc:
-            _log.debug("%s.terminate: %s", self.name, exc)
-        try:
-            self.fmu.freeInstance()
-        except Exception as exc:
-            _log.debug("%s.freeInstance: %s", self.name, exc)
-        self.component = None
+    # free(): FmuInstance's (terminate if initialized, then freeInstance; FMI 3.0 instances
+    # are not in the FMI 2.0 logger registry, which it also clears).

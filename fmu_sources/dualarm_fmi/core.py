@@ -25,6 +25,26 @@ class FmiUsageError(ValueError):
 class SlaveCore:
     """Initialisation, stepping and state over the slave's buffers (module docstring)."""
 
+    # --- the hooks a wrapper implements (controller.py, source.py, the plant's wrapper)
+    def build(self, flat: dict) -> None:  # pragma: no cover - abstract
+        """Create the wrapped object from flat parameter values (may raise ParameterError)."""
+        raise NotImplementedError
+
+    def start(self, t0: float) -> None:  # pragma: no cover - abstract
+        """Publish the outputs at the start time ``t0``."""
+        raise NotImplementedError
+
+    def advance(self, t: float, h: float) -> None:  # pragma: no cover - abstract
+        """Perform the communication step [t, t + h)."""
+        raise NotImplementedError
+
+    def object_state(self) -> Any:
+        """State of the wrapped object (default: none, for pure functions of t)."""
+        return None
+
+    def set_object_state(self, state: Any) -> None:
+        """Restore what :meth:`object_state` returned."""
+
     def initialize_now(self) -> None:
         """exitInitializationMode: build the object from the parameters, publish at t0."""
         self.build(dict(self.flat))

@@ -196,26 +196,7 @@ class DualArmSlave(SlaveCore, Fmi2Slave):
         _, buffer, index = plan
         return (buffer[index] if type(index) is slice else buffer.take(index)).tolist()
 
-    # --- hooks ----------------------------------------------------------------------------
-
-    def build(self, flat: dict) -> None:  # pragma: no cover - abstract
-        """Create the wrapped object from flat parameter values (may raise ParameterError)."""
-        raise NotImplementedError
-
-    def start(self, t0: float) -> None:  # pragma: no cover - abstract
-        """Publish the outputs at the start time ``t0``."""
-        raise NotImplementedError
-
-    def advance(self, t: float, h: float) -> None:  # pragma: no cover - abstract
-        """Perform the communication step [t, t + h)."""
-        raise NotImplementedError
-
-    def object_state(self) -> Any:
-        """State of the wrapped object (default: none, for pure functions of t)."""
-        return None
-
-    def set_object_state(self, state: Any) -> None:
-        """Restore what :meth:`object_state` returned."""
+    # The hooks (build, start, advance, object_state, set_object_state) are SlaveCore's.
 
     # --- FMI calls ------------------------------------------------------------------------
 

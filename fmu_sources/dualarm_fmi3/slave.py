@@ -292,19 +292,4 @@ class DualArmSlave(SlaveCore, Fmi3Slave):
     def _set_fmu_state(self, state: dict) -> None:
         self.restore_now(state)
 
-    # --- hooks ----------------------------------------------------------------------------
-
-    def build(self, flat: dict) -> None:  # pragma: no cover - abstract
-        raise NotImplementedError
-
-    def start(self, t0: float) -> None:  # pragma: no cover - abstract
-        raise NotImplementedError
-
-    def advance(self, t: float, h: float) -> None:  # pragma: no cover - abstract
-        raise NotImplementedError
-
-    def object_state(self) -> Any:
-        return None
-
-    def set_object_state(self, state: Any) -> None:
-        """Restore what :meth:`object_state` returned."""
+    # The hooks (build, start, advance, object_state, set_object_state) are SlaveCore's.
