@@ -1,10 +1,12 @@
 """Build the dual-arm robot's co-simulation FMUs: FMI 2.0 (pythonfmu) and FMI 3.0 (pythonfmu3).
 
-    python build_fmus.py [--fmi 2|3|all] [--dest DIR] [--ssp-dest DIR] [--no-ssp] [--doc FILE.md]
+    python build_fmus.py [--fmi 2|3|all] [--dest DIR] [--ssp-dest DIR] [--no-ssp] [--no-me] [--doc FILE.md]
 
 FMUs go to ``--dest`` (default <repo>/build/fmus for FMI 2.0, <repo>/build/fmus3 for FMI 3.0;
 with ``--fmi all`` a given ``--dest`` gets the FMI 2.0 FMUs and ``<dest>3`` the FMI 3.0 ones):
-the five of ``dualarm.interface.FMUS``, each from its wrapper script in ``fmu_sources/``.
+the five of ``dualarm.interface.FMUS``, each from its wrapper script in ``fmu_sources/``; FMI 3.0
+also the Model Exchange plant ``DualArmRobotME.fmu`` (``PLANT_ME``; ``--no-me`` leaves it out,
+``build_all(..., me=True)`` builds it).
 
 **One interface, two exporters.** Both versions build from the same wrapper scripts, the same
 math package and the same interface definitions. An FMI 2.0 FMU bundles the glue
@@ -58,6 +60,10 @@ BUILD_OPTIONS = {"canGetAndSetFMUstate": True, "canSerializeFMUstate": True}
 #: pythonfmu3 0.3.4 writes it with the value of its last common option otherwise.
 BUILD_OPTIONS3 = {"canGetAndSetFMUState": True, "canSerializeFMUState": True,
                   "canHandleVariableCommunicationStepSize": True}
+#: The Model Exchange plant's options; needsCompletedIntegratorStep is given for the same
+#: pythonfmu3 bug (it would get the value of the last common option).
+BUILD_OPTIONS_ME = {"canGetAndSetFMUState": True, "canSerializeFMUState": True,
+                    "needsCompletedIntegratorStep": False}
 
 #: SSP file stem -> (case, controller); the system itself is cosim's default_system.
 SSP_FILES = {"case1": (1, "fnn-bsmc"), "case2": (2, "fnn-bsmc"),
@@ -65,8 +71,10 @@ SSP_FILES = {"case1": (1, "fnn-bsmc"), "case2": (2, "fnn-bsmc"),
 SSP_STEP_SIZE = 1e-3   # [s], the master's default step
 SSP_STOP_TIME = 8.0    # [s], the master's default stop time
 
-#: ``from dualarm... import`` / ``import dualarm_fmi...`` at the start of a line.
-_IMPORT = re.compile(r"^(\s*(?:from|import)\s+)(dualarm_fmi|dualarm)\b", re.MULTILINE)
+#: ``from dualarm... import`` / ``import dualarm_fmi...`` at the start of a line
+#: (``dualarm_fmi3``: the FMI 3.0-only Model Exchange wrapper imports its glue by that name).
+_IMPORT = re.compile(r"^(\s*(?:from|import)\s+)(dualarm_fmi3|dualarm_fmi|dualarm)\b",
+                     re.MULTILINE)
 
 
 def _interface():
@@ -80,7 +88,8 @@ def _interface():
 def _bundled_sources() -> list[Path]:
     files = [p for package in PACKAGES + (FMI3_GLUE,)
              for p in sorted((SOURCES / package).rglob("*.py"))]
-    return files + [SOURCES / fmu.script for fmu in _interface().FMUS]
+    interface = _interface()
+    return files + [SOURCES / fmu.script for fmu in interface.FMUS + (interface.PLANT_ME,)]
 
 
 def source_tag() -> str:
@@ -97,9 +106,9 @@ _CLASS = re.compile(r"^class (\w+)\(([^)]*)\):", re.MULTILINE)
 
 
 def _renamed(text: str, tag: str, fmi: int = 2) -> str:
-    glue = "dualarm_fmi" if fmi == 2 else "dualarm_fmi3"
-    return _IMPORT.sub(lambda m: f"{m.group(1)}{glue if m.group(2) == 'dualarm_fmi' else 'dualarm'}"
-                       f"_{tag}", text)
+    names = {"dualarm": "dualarm", "dualarm_fmi3": "dualarm_fmi3",
+             "dualarm_fmi": "dualarm_fmi" if fmi == 2 else "dualarm_fmi3"}
+    return _IMPORT.sub(lambda m: f"{m.group(1)}{names[m.group(2)]}_{tag}", text)
 
 
 def _fmi3_script(text: str, name: str) -> str:
@@ -116,7 +125,8 @@ def _copy_module(src: Path, dst: Path, tag: str, fmi: int) -> None:
     dst.write_text(_renamed(src.read_text(encoding="utf-8"), tag, fmi), encoding="utf-8")
 
 
-def _stage(staging: Path, tag: str, fmi: int = 2) -> tuple[list[Path], dict[str, Path]]:
+def _stage(staging: Path, tag: str, fmi: int = 2,
+           me: bool = False) -> tuple[list[Path], dict[str, Path]]:
     """Copy the packages and scripts under their tagged names, imports rewritten; return
     (package folders, {model identifier: staged script}). FMI 3.0: the math package, the
     FMI 3.0 glue with SHARED_GLUE, the wrappers as ``<stem>3_<tag>`` (module docstring)."""
@@ -132,7 +142,8 @@ def _stage(staging: Path, tag: str, fmi: int = 2) -> tuple[list[Path], dict[str,
         if target not in packages:
             packages.append(target)
     scripts = {}
-    for fmu in _interface().FMUS:
+    fmus = _interface().FMUS + ((_interface().PLANT_ME,) if me and fmi == 3 else ())
+    for fmu in fmus:
         src = SOURCES / fmu.script
         dst = staging / (f"{src.stem}_{tag}.py" if fmi == 2 else f"{src.stem}3_{tag}.py")
         text = _renamed(src.read_text(encoding="utf-8"), tag, fmi)
@@ -151,18 +162,20 @@ def build_fmu(name: str, script: Path, dest: Path, project_files: list[Path],
         from pythonfmu3.builder import FmuBuilder
 
     # pythonfmu prints nothing useful on success; keep the one-line-per-FMU output clean.
+    options = BUILD_OPTIONS if fmi == 2 else \
+        BUILD_OPTIONS_ME if name == _interface().PLANT_ME.model_identifier else BUILD_OPTIONS3
     with contextlib.redirect_stdout(io.StringIO()):
-        path = FmuBuilder.build_FMU(script, dest=dest, project_files=project_files,
-                                    **(BUILD_OPTIONS if fmi == 2 else BUILD_OPTIONS3))
+        path = FmuBuilder.build_FMU(script, dest=dest, project_files=project_files, **options)
     path = Path(path)
     if path.name != f"{name}.fmu":
         raise RuntimeError(f"{script.name} built {path.name}, expected {name}.fmu")
     return path
 
 
-def build_all(dest: Path, fmi: int = 2) -> dict[str, Path]:
+def build_all(dest: Path, fmi: int = 2, me: bool = False) -> dict[str, Path]:
     """Build every FMU of the interface into ``dest`` as FMI ``fmi`` (2 or 3) co-simulation
-    FMUs; return {model identifier: path}."""
+    FMUs, and with ``me`` (FMI 3.0 only) the Model Exchange plant DualArmRobotME too; return
+    {model identifier: path}."""
     if fmi not in (2, 3):
         raise ValueError(f"fmi={fmi!r}: expected 2 or 3")
     dest = Path(dest).resolve()
@@ -170,7 +183,7 @@ def build_all(dest: Path, fmi: int = 2) -> dict[str, Path]:
     tag = source_tag()
     built = {}
     with tempfile.TemporaryDirectory(prefix="dualarm_fmus_") as staging:
-        project_files, scripts = _stage(Path(staging), tag, fmi)
+        project_files, scripts = _stage(Path(staging), tag, fmi, me)
         # The builder imports each staged script by its stem (it puts the script's folder on
         # sys.path); the script imports the tagged packages from the same folder.
         # pythonfmu3's builder imports from its own temporary copy, deleted after each FMU:
@@ -242,13 +255,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--ssp-dest", type=Path, default=None,
                         help="folder for the SSP files (default: ssp next to the FMU folder)")
     parser.add_argument("--no-ssp", action="store_true", help="build the FMUs only")
+    parser.add_argument("--no-me", action="store_true",
+                        help="FMI 3.0: leave out the Model Exchange plant DualArmRobotME.fmu")
     parser.add_argument("--doc", type=Path, default=None,
                         help="also write the Markdown table of the FMUs' variables here")
     args = parser.parse_args(argv)
     versions = (2, 3) if args.fmi == "all" else (int(args.fmi),)
     for fmi in versions:
         dest = fmu_dest(args.dest, fmi, both=len(versions) > 1)
-        built = build_all(dest, fmi)
+        built = build_all(dest, fmi, me=fmi == 3 and not args.no_me)
         for name, path in built.items():
             print(f"built {name}{' (FMI 3.0)' if fmi == 3 else ''}: {path}")
         if fmi == 2 and not args.no_ssp:

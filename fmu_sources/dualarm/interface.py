@@ -221,6 +221,15 @@ DISTURBANCE = FmuDefinition(
 #: Every FMU, in build order.
 FMUS = (PLANT, TRAJECTORY, BSMC, FNN_BSMC, DISTURBANCE)
 
+#: The plant as an FMI 3.0 Model Exchange FMU (docs/fmi3.md, "The Model Exchange plant"): the
+#: plant's variables without n_substeps (the host integrates). Not in FMUS: FMI 3.0 only, and
+#: no co-simulation system uses it.
+PLANT_ME = PLANT._replace(
+    model_identifier="DualArmRobotME", script="dual_arm_robot_me_fmu.py",
+    description=("Planar dual-arm robot (two 2-link arms) carrying a load held by friction; "
+                 "Model Exchange: continuous states q, qd, the grasp at t_grasp a time event"),
+    extra=())
+
 #: The built-in controller choices of the command line and the API, first = default.
 CONTROLLERS = {"fnn-bsmc": FNN_BSMC, "bsmc": BSMC}
 

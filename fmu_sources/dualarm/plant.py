@@ -226,9 +226,40 @@ class RobotPlant:
                                   f"overflowed inside the step ({exc})") from exc
         self._q, self._qd = q, qd
 
-    def _outputs(self, t, q, qd, u, m, guess) -> None:
-        """qdd, F and slip_margin at t for the state (q, qd) and u = tau - tau_dist."""
-        grasped = t >= self._grasp_from
+    def grasped_at(self, t: float) -> bool:
+        """Whether the grasp forces act at time t (the time-event rule of ``step``)."""
+        return t >= self._grasp_from
+
+    def evaluate(self, t: float, q, qd, tau, tau_dist, load_mass: float,
+                 grasped: bool) -> list:
+        """Model exchange: make (q, qd) the state at t, compute the outputs there, and return
+        the state derivative [qd, qdd] (8 floats).
+
+        qdd is the forward dynamics every RK4 stage of ``step`` solves, warm-started by the last
+        solved qdd. ``grasped`` is given by the caller (the ME FMU's discrete state, switched
+        by its time event at t_grasp), not by the time rule, so an integrator that evaluates
+        at t_grasp before the event sees the dynamics without the grasp.
+        Raises InputError (non-finite values) and DivergenceError as ``step`` does.
+        """
+        t = float(t)
+        q, qd = _input_vector("q", q), _input_vector("qd", qd)
+        tau = _input_vector("tau", tau)
+        tau_dist = _input_vector("tau_dist", tau_dist)
+        m = _load_mass(load_mass)
+        u = [a - b for a, b in zip(tau, tau_dist)]
+        try:
+            self._check_state(t, q, qd)
+            self._outputs(t, q, qd, u, m, self._qdd, bool(grasped))
+        except DivergenceError as exc:
+            raise DivergenceError(f"plant evaluate at t={t!r} s: {exc}") from exc
+        self._q, self._qd = q, qd
+        return [*qd, *self._qdd]
+
+    def _outputs(self, t, q, qd, u, m, guess, grasped=None) -> None:
+        """qdd, F and slip_margin at t for the state (q, qd) and u = tau - tau_dist (grasped:
+        by the time rule unless given)."""
+        if grasped is None:
+            grasped = t >= self._grasp_from
         qdd, F, _ = forward_dynamics_values(self._c.values, q, qd, u, m, grasped, guess)
         if not math.isfinite(math.fsum(qdd) + math.fsum(F)):
             raise DivergenceError(f"acceleration or grasp force is not finite at t={t!r} s "

@@ -3,6 +3,8 @@
 - ``Float64``: pythonfmu3 writes a Float64 start value as ``f"{v:.16g}"``, which is not always
   the same double (pi/2 becomes 1.570796326794897), and cuts an array's start text longer than
   1000 characters to its first character. ``repr`` of every element is exact and never cut.
+- ``Float64`` also writes the ``derivative`` attribute (a value reference), which pythonfmu3
+  passes through the start-value formatter and so iterates for an array (TypeError).
 - Arrays: pythonfmu3's default array setter calls ``numpy.reshape(v, newshape=...)``, a
   keyword numpy 2.4 removed, and its ``set_float64`` calls a Python setter per variable. The
   glue therefore gives every variable its own getter and setter and serves fmi3GetFloat64 /
@@ -35,7 +37,17 @@ class Float64(_PythonfmuFloat64):
     """A Float64 whose start value in modelDescription.xml round-trips exactly."""
 
     def to_xml(self):
-        node = super().to_xml()
+        # pythonfmu3 formats ``derivative`` (a value reference) like a start value, iterating
+        # it when the variable is an array: hide it from the base class, write it here.
+        attrs = self._Float64__attrs
+        derivative = attrs["derivative"]
+        attrs["derivative"] = None
+        try:
+            node = super().to_xml()
+        finally:
+            attrs["derivative"] = derivative
+        if derivative is not None:
+            node.set("derivative", str(int(derivative)))
         if self.start is not None:
             values = list(self.start) if self.dimensions else [self.start]
             node.set("start", " ".join(repr(float(v)) for v in values))
