@@ -387,3 +387,13 @@ def test_command_line_fmi3_run_equals_fmi2_byte_for_byte(fmu_dir, fmi3_dir, tmp_
         assert json.loads((tmp_path / f"out{fmi}" / "metrics.json").read_text())["fmi"] == fmi
     assert (tmp_path / "out2" / "result.csv").read_bytes() == \
         (tmp_path / "out3" / "result.csv").read_bytes()
+
+
+def test_variable_table_covers_both_versions(fmu_paths, fmi3_paths):
+    """docs/fmus.md's generator: the FMI 2.0 scalars, then the FMI 3.0 arrays."""
+    text = _build_module().variable_table(fmu_paths, fmi3_paths)
+    fmi2, _, fmi3 = text.partition("\n# FMI 3.0\n")
+    assert "| `tau[1]` | Real | 0.0 | joint torque tau [N m] |" in fmi2
+    assert "| `tau` | Float64[4] | 0.0 0.0 0.0 0.0 | joint torque tau [N m] |" in fmi3
+    for name in NAMES:
+        assert f"## {name}.fmu\n" in fmi2 and f"## {name}.fmu (FMI 3.0)\n" in fmi3
