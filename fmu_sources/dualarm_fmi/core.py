@@ -15,7 +15,14 @@ import copy
 import math
 from typing import Any
 
+import numpy as np
+
 from . import state_codec
+
+
+def with_unit(description: str) -> str:
+    """Every description carries a unit in brackets; dimensionless ones get ``[1]``."""
+    return description if "[" in description else f"{description} [1]"
 
 
 class FmiUsageError(ValueError):
@@ -44,6 +51,16 @@ class SlaveCore:
 
     def set_object_state(self, state: Any) -> None:
         """Restore what :meth:`object_state` returned."""
+
+    def _pack(self, group: str) -> np.ndarray:
+        """One flat array of the group's values; the per-name arrays become views of it."""
+        arrays = getattr(self, group)
+        flat = np.concatenate(list(arrays.values())) if arrays else np.zeros(0)
+        offset = 0
+        for name, a in arrays.items():
+            arrays[name] = flat[offset:offset + a.size]
+            offset += a.size
+        return flat
 
     def initialize_now(self) -> None:
         """exitInitializationMode: build the object from the parameters, publish at t0."""

@@ -42,18 +42,13 @@ from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variab
 from dualarm.interface import FmuDefinition, Port
 from dualarm.params import flat_variables
 
-from .core import FmiUsageError, SlaveCore
+from .core import FmiUsageError, SlaveCore, with_unit
 from .workarounds import Real, fmi_entry as _fmi_entry, keep_namespace
 
 __all__ = ["DualArmSlave", "FmiUsageError", "keep_namespace"]
 
 
 _FMI_TYPE = {bool: Boolean, int: Integer, float: Real}
-
-
-def _with_unit(description: str) -> str:
-    """Every description carries a unit in brackets; dimensionless ones get ``[1]``."""
-    return description if "[" in description else f"{description} [1]"
 
 
 class DualArmSlave(SlaveCore, Fmi2Slave):
@@ -121,7 +116,7 @@ class DualArmSlave(SlaveCore, Fmi2Slave):
         convert = {Real: float, Integer: int, Boolean: bool}[kind]
         self.register_variable(kind(
             name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
-            description=_with_unit(description),
+            description=with_unit(description),
             getter=lambda n=name: self.flat[n],
             setter=lambda value, n=name, c=convert: self._set_parameter(n, c(value))))
 
@@ -151,16 +146,6 @@ class DualArmSlave(SlaveCore, Fmi2Slave):
                            getter=lambda n=port.name, i=i: self.outputs[n][i])
             self.register_variable(var)
             self._io_vrs[group].append(var.value_reference)
-
-    def _pack(self, group: str) -> np.ndarray:
-        """One flat array of the group's values; the per-name arrays become views of it."""
-        arrays = getattr(self, group)
-        flat = np.concatenate(list(arrays.values())) if arrays else np.zeros(0)
-        offset = 0
-        for name, a in arrays.items():
-            arrays[name] = flat[offset:offset + a.size]
-            offset += a.size
-        return flat
 
     # --- fast value access (module docstring, "Speed") --------------------------------------
 

@@ -34,7 +34,7 @@ from pythonfmu3 import (Boolean, Dimension, Fmi3Causality, Fmi3Initial, Fmi3Slav
 from dualarm.interface import FmuDefinition, Port
 from dualarm.params import flat_variables
 
-from .core import FmiUsageError, SlaveCore
+from .core import FmiUsageError, SlaveCore, with_unit
 from .units import unit_definition, unit_of
 from .workarounds import Float64, fmi_entry as _fmi_entry, keep_namespace
 
@@ -42,10 +42,6 @@ __all__ = ["DualArmSlave", "FmiUsageError", "keep_namespace"]
 
 _FMI_TYPE = {bool: Boolean, int: Int32, float: Float64}
 _ELEMENT = re.compile(r"(.+)\[(\d+)\]")
-
-
-def _with_unit(description: str) -> str:
-    return description if "[" in description else f"{description} [1]"
 
 
 class DualArmSlave(SlaveCore, Fmi3Slave):
@@ -118,7 +114,7 @@ class DualArmSlave(SlaveCore, Fmi3Slave):
         array = len(names) > 1 or _ELEMENT.fullmatch(names[0]) is not None
         name = _ELEMENT.fullmatch(names[0]).group(1) if array else names[0]
         names = tuple(names)
-        description = _with_unit(description)
+        description = with_unit(description)
         extra = {}
         if array:
             extra["dimensions"] = [Dimension(start=str(len(names)))]
@@ -170,16 +166,6 @@ class DualArmSlave(SlaveCore, Fmi3Slave):
         self.register_variable(var)
         self._sizes[var.value_reference] = port.length
         self._spans[var.value_reference] = (group, first, first + port.length)
-
-    def _pack(self, group: str) -> np.ndarray:
-        """One flat array of the group's values; the per-name arrays become views of it."""
-        arrays = getattr(self, group)
-        flat = np.concatenate(list(arrays.values())) if arrays else np.zeros(0)
-        offset = 0
-        for name, a in arrays.items():
-            arrays[name] = flat[offset:offset + a.size]
-            offset += a.size
-        return flat
 
     # --- Float64 access (module docstring) --------------------------------------------------
 
