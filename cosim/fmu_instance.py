@@ -22,7 +22,9 @@ import atexit
 import ctypes
 import logging
 import math
+import os
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 from typing import Callable
@@ -66,6 +68,23 @@ def extract_fmu(path: Path) -> str:
     return _EXTRACTED[key]
 
 
+def forget_vanished_modules() -> None:
+    """Drop the modules whose source file is gone from ``sys.modules``.
+
+    A host that extracts each FMU into a temporary folder of its own and deletes it after the
+    run (libcosim, and libcosimpy used directly in this process) leaves behind the modules
+    pythonfmu imported from there. A package whose folder is gone cannot import its remaining
+    submodules, so a later run of an FMU bundling the same package (our FMUs share the
+    content-tagged ``dualarm_<tag>``) would fail with ModuleNotFoundError. The master calls
+    this before every run (one stat per module, about a millisecond), the libcosim engine
+    after its own.
+    """
+    for name, module in list(sys.modules.items()):
+        path = getattr(module, "__file__", None)
+        if path and not os.path.exists(path):
+            del sys.modules[name]
+
+
 class FmuInstance:
     """One instantiated FMU: value references, preallocated buffers, FMI calls checked here.
 
@@ -74,13 +93,7 @@ class FmuInstance:
 
     def __init__(self, name: str, info: ModelInfo, parameters: dict, outputs: np.ndarray,
                  out_slice: slice):
-        self.name = name
-        self.info = info
-        self.parameters = parameters
-        self.last_message = ""
-        self.fmu: FMU2Slave | None = None
-        self.component = None
-        self.initialized = False
+        self._identify(name, info, parameters)
         md = info.description
         self.out_names = [v.name for v in md.modelVariables if v.causality == "output"]
         self.out_types = [info.variables[n].type for n in self.out_names]
@@ -108,6 +121,23 @@ class FmuInstance:
         # wrappers add a Python call, argument logging hooks and a status check per call,
         # about a third of the cost of a small FMU's step; the status is checked here instead.
         self._set_real = self._do_step = self._get_real = None
+
+    def _identify(self, name: str, info: ModelInfo, parameters: dict) -> None:
+        """What every instance starts with, of either FMI version: not instantiated yet."""
+        self.name = name
+        self.info = info
+        self.parameters = parameters
+        self.last_message = ""
+        self.fmu = None
+        self.component = None
+        self.initialized = False
+
+    def non_finite(self, call: str, t: float, phase: str) -> CosimError:
+        """The CosimError of a non-finite output (the first three named)."""
+        bad = [f"{n} = {v!r}" for n, v in zip(self.out_names, self.outputs.tolist())
+               if not math.isfinite(v)]
+        return CosimError(self.name, call, t, "non-finite output "
+                          + (", ".join(bad[:3]) if bad else "(sum overflows)"), phase=phase)
 
     # --- wiring
     def set_inputs_from(self, names: list, src_index: list) -> None:
@@ -202,10 +232,7 @@ class FmuInstance:
         except FMICallException as exc:
             raise CosimError(self.name, "getReal", t, self.reason(exc), phase=phase) from None
         if not math.isfinite(self.outputs.sum()):
-            bad = [f"{n} = {v!r}" for n, v in zip(self.out_names, self.outputs.tolist())
-                   if not math.isfinite(v)]
-            raise CosimError(self.name, call, t, "non-finite output "
-                             + (", ".join(bad[:3]) if bad else "(sum overflows)"), phase=phase)
+            raise self.non_finite(call, t, phase)
 
     def free(self) -> None:
         if self.fmu is None or self.component is None:

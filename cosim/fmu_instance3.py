@@ -56,13 +56,7 @@ class FmuInstance3(FmuInstance):
 
     def __init__(self, name: str, info: ModelInfo, parameters: dict, outputs: np.ndarray,
                  out_slice: slice):
-        self.name = name
-        self.info = info
-        self.parameters = parameters
-        self.last_message = ""
-        self.fmu: FMU3Slave | None = None
-        self.component = None
-        self.initialized = False
+        self._identify(name, info, parameters)
         elements = [v for v in info.description.modelVariables if v.causality == "output"]
         self.out_names = [e.name for e in elements]
         self.outputs = outputs[out_slice]
@@ -208,10 +202,7 @@ class FmuInstance3(FmuInstance):
             except (FMICallException, KeyError) as exc:
                 raise CosimError(self.name, "get", t, self.reason(exc), phase=phase) from None
         if not math.isfinite(self.outputs.sum()):
-            bad = [f"{n} = {v!r}" for n, v in zip(self.out_names, self.outputs.tolist())
-                   if not math.isfinite(v)]
-            raise CosimError(self.name, call, t, "non-finite output "
-                             + (", ".join(bad[:3]) if bad else "(sum overflows)"), phase=phase)
+            raise self.non_finite(call, t, phase)
 
     # free(): FmuInstance's (terminate if initialized, then freeInstance; FMI 3.0 instances
     # are not in the FMI 2.0 logger registry, which it also clears).

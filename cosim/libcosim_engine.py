@@ -23,9 +23,7 @@ cosim.options) says ``pip install .[libcosim]``.
 from __future__ import annotations
 
 import logging
-import os
 import re
-import sys
 import tempfile
 import time as _time
 from pathlib import Path
@@ -34,12 +32,12 @@ from typing import Callable
 import numpy as np
 
 from .errors import ConfigurationError, CosimError, Interrupted
-from .fmu_instance import last_line
+from .fmu_instance import forget_vanished_modules, last_line
 from .options import (LIBCOSIM_ALGORITHM, LIBCOSIM_CLOCK, LibcosimUnavailable,
                       check_run_options)
 from .results import Result, check_table_fits
 from .ssp import write_ssp
-from .supervisor import (ISOLATIONS, Monitor, StopRequest, outcome_error, run_here,
+from .supervisor import (Monitor, StopRequest, check_isolation, outcome_error, run_here,
                          run_in_child)
 from .system import System, check_system
 
@@ -89,9 +87,7 @@ def simulate(system: System, stop_time: float, step_size: float, ssp_path: str |
     ``.result``, the rows up to the failure) when libcosim fails to load or to step or crashes,
     ``Interrupted`` (with the rows so far) on a stop request.
     """
-    if isolation not in ISOLATIONS:
-        raise ConfigurationError(f"isolation={isolation!r} is invalid: expected one of "
-                                 f"{', '.join(ISOLATIONS)}")
+    check_isolation(isolation)
     n_steps = check_run_options(stop_time, step_size, LIBCOSIM_ALGORITHM, LIBCOSIM_CLOCK)
     _libcosim()
     infos = check_system(system)
@@ -226,21 +222,6 @@ def _run(system: System, columns: list, series: list, n_steps: int, h_ns: int,
         error.result = result
         raise error
     return result
-
-
-def forget_vanished_modules() -> None:
-    """Drop the modules whose source file is gone from ``sys.modules``.
-
-    libcosim extracts each FMU into a temporary folder of its own and deletes it with the
-    execution. pythonfmu imported the FMU's Python code from there into this interpreter; a
-    package whose folder is gone cannot import its remaining submodules, so a later run (or
-    another FMU bundling the same code) would fail with ModuleNotFoundError. Forgetting them
-    lets the next run import its own extracted copy.
-    """
-    for name, module in list(sys.modules.items()):
-        path = getattr(module, "__file__", None)
-        if path and not os.path.exists(path):
-            del sys.modules[name]
 
 
 def _read_series(observer, refs: list, n_done: int, h_ns: int) -> np.ndarray:

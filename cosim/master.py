@@ -38,12 +38,12 @@ from typing import Callable
 
 import numpy as np
 
-from .errors import ConfigurationError, CosimError, Interrupted
-from .fmu_instance import FmuInstance, extract_fmu
+from .errors import CosimError, Interrupted
+from .fmu_instance import FmuInstance, extract_fmu, forget_vanished_modules
 from .fmu_instance3 import FmuInstance3
 from .options import check_run_options, time_grid
 from .results import Result, check_table_fits
-from .supervisor import (ISOLATIONS, Monitor, SharedTable, StopRequest, outcome_error,
+from .supervisor import (Monitor, SharedTable, StopRequest, check_isolation, outcome_error,
                          run_here, run_in_child)
 from .system import System, check_system
 
@@ -96,6 +96,7 @@ def plan(system: System, stop_time: float, step_size: float, algorithm: str = "g
     check_table_fits(n_steps + 1, n_cols + 1)
     times, steps = time_grid(start_time, step_size, n_steps, clock)
     unzipped = {inst.name: extract_fmu(Path(inst.fmu)) for inst in system.instances}
+    forget_vanished_modules()   # another host's deleted FMU folders (fmu_instance)
     return Plan(system, algorithm, infos, columns, offsets, times, steps, unzipped)
 
 
@@ -114,9 +115,7 @@ def simulate(system: System, stop_time: float, step_size: float,
     ``progress(fraction, t, wall_s)`` is called at every tenth of the run and at least every
     PROGRESS_S of wall time.
     """
-    if isolation not in ISOLATIONS:
-        raise ConfigurationError(f"isolation={isolation!r} is invalid: expected one of "
-                                 f"{', '.join(ISOLATIONS)}")
+    check_isolation(isolation)
     if stop is None:            # Ctrl-C of a script or a notebook: Interrupted with the rows
         with StopRequest() as own:
             return simulate(system, stop_time, step_size, algorithm, start_time, clock,

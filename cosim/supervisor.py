@@ -45,11 +45,18 @@ from .errors import ConfigurationError, CosimError, Interrupted
 from .interrupts import StopRequest
 
 __all__ = ["Monitor", "SharedTable", "StopRequest", "run_in_child", "run_here",
-           "outcome_error", "ISOLATIONS", "CALLS"]
+           "outcome_error", "check_isolation", "ISOLATIONS", "CALLS"]
 
 #: ``isolation`` choices: "process" (the default: a supervised child) or "none" (in-process,
 #: for debugging with pdb or a profiler; a crashing FMU then ends the caller's process).
 ISOLATIONS = ("process", "none")
+
+def check_isolation(isolation: str) -> None:
+    """ConfigurationError unless ``isolation`` is one of ISOLATIONS."""
+    if isolation not in ISOLATIONS:
+        raise ConfigurationError(f"isolation={isolation!r} is invalid: expected one of "
+                                 f"{', '.join(ISOLATIONS)}")
+
 
 #: The FMI calls the monitor can name (index = call code).
 CALLS = ("instantiate", "enterInitializationMode", "getReal", "setReal",

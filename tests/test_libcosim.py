@@ -215,6 +215,13 @@ def test_docs_libcosimpy_example_runs(fmu_dir, tmp_path, capsys):
     reference = cosim.run(case=2, stop_time=2.0, fmu_dir=fmu_dir, algorithm="jacobi",
                           clock="libcosim")
     assert namespace["q"] == reference.vector("plant.q[{}]")[-1].tolist()
+    # With the execution gone, libcosimpy deletes its FMU folders, whose modules this process
+    # imported; an FMU that bundles the same package (BSMC: dualarm_<tag>.bsmc was never
+    # imported) still runs.
+    import gc
+    namespace.clear()
+    gc.collect()
+    assert cosim.run(controller="bsmc", stop_time=0.05, fmu_dir=fmu_dir).ok
 
 
 # --- a fresh process, as a user runs it ------------------------------------------------------

@@ -16,7 +16,7 @@ lxml_etree = pytest.importorskip("lxml.etree")
 
 from cosim.ssp import (NS_OSP, NS_SSC, NS_SSD, NS_SSV, OSP_ANNOTATION, PARAMETER_SET,
                        SSD_NAME, write_ssp)
-from cosim.libcosim_engine import forget_vanished_modules
+from cosim.fmu_instance import forget_vanished_modules
 from cosim.system import ConfigurationError
 
 from cosim.dualarm_system import default_system
