@@ -37,7 +37,6 @@ import argparse
 import json
 import math
 import os
-import platform
 import shutil
 import signal
 import socket
@@ -81,18 +80,10 @@ def spec(runs: int, stop_time: float) -> dict:
 
 
 def machine() -> dict:
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    """bench_cosim's description of the machine, with dask's version."""
     import dask
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
-            "numpy": np.__version__, "dask": dask.__version__,
-            "platform": platform.platform()}
+    from bench_cosim import machine as cosim_machine
+    return {**cosim_machine(), "dask": dask.__version__}
 
 
 # --- the separately started Dask cluster ------------------------------------------------------

@@ -10,6 +10,7 @@ without the real FMUs.
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 import re
 import shutil
@@ -23,7 +24,9 @@ DOUBLES = REPO / "tests" / "doubles"
 DOUBLE_NAMES = ("clock", "integrator", "failer", "pd", "toyplant", "toyref", "toydist")
 
 
-def _load_build_module():
+@functools.cache
+def load_build_module():
+    """build_fmus.py (a script, not an installed module), loaded once per session."""
     spec = importlib.util.spec_from_file_location("build_fmus", REPO / "build_fmus.py")
     module = importlib.util.module_from_spec(spec)
     sys.modules.setdefault("build_fmus", module)
@@ -37,7 +40,7 @@ def fmu_paths(tmp_path_factory) -> dict:
     if not (REPO / "build_fmus.py").exists():
         pytest.skip("build_fmus.py does not exist yet")
     dest = tmp_path_factory.mktemp("fmus")
-    return _load_build_module().build_all(dest)
+    return load_build_module().build_all(dest)
 
 
 @pytest.fixture(scope="session")

@@ -8,7 +8,6 @@ pythonfmu3 FMU runs its Python code in the host's interpreter.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import re
 import subprocess
@@ -21,6 +20,7 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
+from conftest import load_build_module
 from dualarm.interface import FMUS, by_model_identifier
 from dualarm.params import flat_variables
 
@@ -28,18 +28,10 @@ REPO = Path(__file__).resolve().parents[1]
 NAMES = [f.model_identifier for f in FMUS]
 
 
-def _build_module():
-    spec = importlib.util.spec_from_file_location("build_fmus", REPO / "build_fmus.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("build_fmus", module)
-    spec.loader.exec_module(module)
-    return module
-
-
 @pytest.fixture(scope="session")
 def fmi3_paths(tmp_path_factory) -> dict:
     """{model identifier: path} of the five FMI 3.0 FMUs, built once per session."""
-    return _build_module().build_all(tmp_path_factory.mktemp("fmus3"), fmi=3)
+    return load_build_module().build_all(tmp_path_factory.mktemp("fmus3"), fmi=3)
 
 
 @pytest.fixture(scope="session")
@@ -57,7 +49,7 @@ def test_validate_fmu_clean(fmi3_paths, name):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_zip_layout_is_self_contained_and_tagged(fmi3_paths, name):
-    tag = _build_module().source_tag()
+    tag = load_build_module().source_tag()
     script = by_model_identifier(name).script.replace(".py", f"3_{tag}.py")
     with zipfile.ZipFile(fmi3_paths[name]) as zf:
         files = set(zf.namelist())
@@ -391,7 +383,7 @@ def test_command_line_fmi3_run_equals_fmi2_byte_for_byte(fmu_dir, fmi3_dir, tmp_
 
 def test_variable_table_covers_both_versions(fmu_paths, fmi3_paths):
     """docs/fmus.md's generator: the FMI 2.0 scalars, then the FMI 3.0 arrays."""
-    text = _build_module().variable_table(fmu_paths, fmi3_paths)
+    text = load_build_module().variable_table(fmu_paths, fmi3_paths)
     fmi2, _, fmi3 = text.partition("\n# FMI 3.0\n")
     assert "| `tau[1]` | Real | 0.0 | joint torque tau [N m] |" in fmi2
     assert "| `tau` | Float64[4] | 0.0 0.0 0.0 0.0 | joint torque tau [N m] |" in fmi3

@@ -9,7 +9,6 @@ runs its Python code in the host's interpreter.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import subprocess
 import sys
@@ -21,6 +20,7 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
+from conftest import load_build_module
 from dualarm.interface import PLANT, PLANT_ME
 
 REPO = Path(__file__).resolve().parents[1]
@@ -28,18 +28,10 @@ REPO = Path(__file__).resolve().parents[1]
 TAU = [0.5, -0.3, 0.4, 0.2]
 
 
-def _build_module():
-    spec = importlib.util.spec_from_file_location("build_fmus", REPO / "build_fmus.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("build_fmus", module)
-    spec.loader.exec_module(module)
-    return module
-
-
 @pytest.fixture(scope="session")
 def me_paths(tmp_path_factory) -> dict:
     """{model identifier: path} of the FMI 3.0 FMUs with the ME plant, built once."""
-    return _build_module().build_all(tmp_path_factory.mktemp("fmus3me"), fmi=3, me=True)
+    return load_build_module().build_all(tmp_path_factory.mktemp("fmus3me"), fmi=3, me=True)
 
 
 def _run(script: str, *args, cwd: Path) -> dict:
@@ -75,7 +67,7 @@ def test_model_exchange_only_with_the_plant_variables(me_paths):
 
 
 def test_cli_fmi3_builds_the_me_plant(tmp_path):
-    assert _build_module().main(["--fmi", "3", "--dest", str(tmp_path)]) == 0
+    assert load_build_module().main(["--fmi", "3", "--dest", str(tmp_path)]) == 0
     assert (tmp_path / "DualArmRobotME.fmu").is_file()
     assert (tmp_path / "DualArmRobot.fmu").is_file()
 
