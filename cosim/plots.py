@@ -50,32 +50,38 @@ DEFAULT_T_GRASP = 2.0
 
 
 # --- data helpers ----------------------------------------------------------------------------
+def _bucketed(y: np.ndarray, buckets: int, min_size: int):
+    """(starts, table) of ``y`` cut into at most ``buckets`` equal rows (the last padded with
+    its final value), or None when a bucket would hold ``min_size`` samples or fewer."""
+    n = len(y)
+    size = -(-n // buckets)
+    if size <= min_size:
+        return None
+    rows = -(-n // size)
+    table = np.concatenate([y, np.full(rows * size - n, y[-1])]).reshape(rows, size)
+    return np.arange(rows) * size, table
+
+
 def envelope(t: np.ndarray, y: np.ndarray, buckets: int = _BUCKETS) -> tuple:
     """(t, y) reduced to each bucket's minimum and maximum sample, in time order."""
-    n = len(t)
-    size = -(-n // buckets)
-    if size <= 2:
+    cut = _bucketed(y, buckets, 2)
+    if cut is None:
         return t, y
-    rows = -(-n // size)
-    pad = rows * size - n
-    yb = np.concatenate([y, np.full(pad, y[-1])]).reshape(rows, size)
-    offsets = np.arange(rows) * size
-    lo = offsets + np.argmin(yb, axis=1)
-    hi = offsets + np.argmax(yb, axis=1)
+    starts, yb = cut
+    lo = starts + np.argmin(yb, axis=1)
+    hi = starts + np.argmax(yb, axis=1)
     idx = np.column_stack([np.minimum(lo, hi), np.maximum(lo, hi)]).ravel()
-    idx = np.minimum(idx, n - 1)
+    idx = np.minimum(idx, len(t) - 1)
     return t[idx], y[idx]
 
 
 def upper_envelope(t: np.ndarray, y: np.ndarray, buckets: int = _BUCKETS) -> tuple:
     """(t, y) reduced to each bucket's maximum sample."""
-    n = len(t)
-    size = -(-n // buckets)
-    if size <= 1:
+    cut = _bucketed(y, buckets, 1)
+    if cut is None:
         return t, y
-    rows = -(-n // size)
-    yb = np.concatenate([y, np.full(rows * size - n, y[-1])]).reshape(rows, size)
-    idx = np.minimum(np.arange(rows) * size + np.argmax(yb, axis=1), n - 1)
+    starts, yb = cut
+    idx = np.minimum(starts + np.argmax(yb, axis=1), len(t) - 1)
     return t[idx], y[idx]
 
 
