@@ -207,6 +207,10 @@ def _processes(jobs, ctx, workers: int, on_row) -> None:
                     suspects.append((job, exc))
                     continue
                 on_row(row)
+            # Python 3.11's pool joins its surviving workers after one died, while a survivor
+            # may be blocked sending its result to a reader that has stopped: kill them first
+            # (their runs are among the suspects above, retried alone).
+            _kill_workers(pool)
             pool.shutdown(wait=True)
             pool = new_pool()
             for job, exc in suspects:
@@ -219,6 +223,15 @@ def _processes(jobs, ctx, workers: int, on_row) -> None:
         _stop_pool(pool, inflight, on_row)
         raise
     pool.shutdown(wait=True)
+
+
+def _kill_workers(pool) -> None:
+    """SIGKILL every worker process still alive in ``pool`` (a broken pool)."""
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        try:
+            proc.kill()
+        except (OSError, AttributeError, ValueError):
+            pass
 
 
 def _stop_pool(pool, inflight: dict, on_row) -> None:
