@@ -49,7 +49,7 @@ SOURCES = REPO / "fmu_sources"
 PACKAGES = ("dualarm", "dualarm_fmi")
 FMI3_GLUE = "dualarm_fmi3"
 #: The modules of dualarm_fmi that import no FMI library, bundled into the FMI 3.0 glue too.
-SHARED_GLUE = ("core.py", "controller.py", "source.py", "state_codec.py")
+SHARED_GLUE = ("core.py", "controller.py", "source.py", "state_codec.py", "exit_guard.py")
 DEFAULT_DEST = REPO / "build" / "fmus"   # fixed, whatever the cwd; a relative --dest is cwd's
 DEFAULT_DEST3 = REPO / "build" / "fmus3"
 FMI_CHOICES = ("2", "3", "all")

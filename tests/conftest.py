@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import importlib.util
+import os
 import re
 import shutil
 import sys
@@ -88,3 +89,11 @@ PROGRESS_LINE = re.compile(r"^.+: \d+% \(t=[-0-9.e+]+ s, [0-9.]+ s wall, .*\)$")
 def message_lines(stderr: str) -> list:
     """The lines of ``stderr`` that are not progress lines (the error, when a run fails)."""
     return [ln for ln in stderr.strip().splitlines() if not PROGRESS_LINE.match(ln)]
+
+
+def missing_tool(reason: str):
+    """Skip, or fail when CI=true: CI installs every tool a test needs (.ci/run), so there a
+    missing one is a failure of the set-up, not a reason to skip."""
+    if os.environ.get("CI") == "true":
+        pytest.fail(f"CI=true and {reason}")
+    pytest.skip(reason)

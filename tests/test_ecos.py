@@ -55,6 +55,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import missing_tool
 from cosim.master import simulate
 from cosim.ssp import PARAMETER_SET, write_ssp
 from cosim.dualarm_system import default_system
@@ -87,13 +88,6 @@ CSV_CONFIG = """<?xml version="1.0" encoding="UTF-8"?>
 """
 
 
-def _missing(reason: str):
-    """Skip, or fail when CI=true: CI must run these tests."""
-    if os.environ.get("CI") == "true":
-        pytest.fail(f"CI=true and {reason}")
-    pytest.skip(reason)
-
-
 def _libpython() -> Path | None:
     """The shared libpython of this interpreter (LIBDIR/LDLIBRARY, else INSTSONAME)."""
     libdir = sysconfig.get_config_var("LIBDIR") or ""
@@ -112,24 +106,24 @@ def ecos(tmp_path_factory) -> dict:
     """{"exe": the ecos program, "env": the environment it needs}; skips (fails in CI) when a
     dependency is missing."""
     if sys.platform != "linux" or platform.machine() not in ("x86_64", "AMD64"):
-        _missing(f"the ecos binary of ecospy is Linux x86-64 (this is {sys.platform} "
+        missing_tool(f"the ecos binary of ecospy is Linux x86-64 (this is {sys.platform} "
                  f"{platform.machine()})")
     try:   # not imported: its import needs libtbb too
         spec = importlib.util.find_spec("ecospy")
     except (ImportError, ValueError):   # ValueError: sys.modules["ecospy"] is None
         spec = None
     if spec is None or not spec.submodule_search_locations:
-        _missing("ecospy is not installed (pip install ecospy==0.7.2)")
+        missing_tool("ecospy is not installed (pip install ecospy==0.7.2)")
     try:
         ctypes.CDLL("libtbb.so.12")
     except OSError:
-        _missing("libtbb.so.12 is missing (Debian: apt-get install -y libtbb12)")
+        missing_tool("libtbb.so.12 is missing (Debian: apt-get install -y libtbb12)")
     libpython = _libpython()
     if libpython is None:
-        _missing("this interpreter has no shared libpython to preload into ecos")
+        missing_tool("this interpreter has no shared libpython to preload into ecos")
     exe = Path(spec.submodule_search_locations[0]) / "binaries" / "ecos"
     if not exe.is_file():
-        _missing(f"ecospy has no {exe}")
+        missing_tool(f"ecospy has no {exe}")
     if not os.access(exe, os.X_OK):   # the wheel ships it without the execute bit
         copy = tmp_path_factory.mktemp("ecos_bin") / "ecos"
         shutil.copy2(exe, copy)

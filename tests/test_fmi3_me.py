@@ -10,6 +10,7 @@ runs its Python code in the host's interpreter.
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -20,7 +21,7 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from conftest import load_build_module
+from conftest import load_build_module, missing_tool
 from dualarm.interface import PLANT, PLANT_ME
 
 REPO = Path(__file__).resolve().parents[1]
@@ -172,3 +173,36 @@ def test_states_event_and_fmu_state_in_fmpy(me_paths, tmp_path):
     assert out["dx_nan"] == ["nan"] * 8 and out["raised"]
     assert any("getContinuousStateDerivatives" in line and "not finite" in line
                for line in out["log"])
+
+
+_LOAD_AND_EXIT = """
+    import sys, tempfile
+    from fmpy import extract, read_model_description
+    from fmpy.fmi3 import FMU3Model, FMU3Slave
+    for path in sys.argv[1:]:
+        md = read_model_description(path)
+        kind, interface = ((FMU3Slave, md.coSimulation) if md.coSimulation else
+                           (FMU3Model, md.modelExchange))
+        fmu = kind(guid=md.guid, unzipDirectory=extract(path, tempfile.mkdtemp()),
+                   modelIdentifier=interface.modelIdentifier, instanceName="x")
+        fmu.instantiate()
+        fmu.freeInstance()                  # fmpy's dlclose: the library stays mapped
+    print("freed")
+"""
+
+
+def test_a_host_that_loaded_the_fmus_exits_without_touching_freed_memory(me_paths, tmp_path):
+    """pythonfmu3's binary releases its interpreter guard twice at exit, the second time in
+    freed memory; that aborted a CI run once ("corrupted double-linked list"). The FMUs
+    release it once themselves (dualarm_fmi3.workarounds.release_interpreter_state_at_exit).
+    Whether the double release aborts depends on the heap; valgrind sees every one of them
+    (2 invalid reads in finalizePythonInterpreter per FMU without the workaround)."""
+    valgrind = shutil.which("valgrind")
+    if valgrind is None:
+        missing_tool("valgrind is not installed (Debian: apt-get install -y valgrind)")
+    p = subprocess.run([valgrind, "-q", "--undef-value-errors=no", sys.executable, "-c",
+                        textwrap.dedent(_LOAD_AND_EXIT), str(me_paths["DualArmRobot"]),
+                        str(me_paths["DualArmRobotME"])],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0 and p.stdout.strip() == "freed", p.stderr[-2000:]
+    assert "finalizePythonInterpreter" not in p.stderr, p.stderr[-4000:]

@@ -43,6 +43,7 @@ from dualarm.interface import FmuDefinition, Port
 from dualarm.params import flat_variables
 
 from .core import FmiUsageError, SlaveCore, with_unit
+from .exit_guard import release_interpreter_state_at_exit
 from .workarounds import Real, fmi_entry as _fmi_entry, keep_namespace
 
 __all__ = ["DualArmSlave", "FmiUsageError", "keep_namespace"]
@@ -63,6 +64,7 @@ class DualArmSlave(SlaveCore, Fmi2Slave):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
+        release_interpreter_state_at_exit(self.resources)
         self.flat: dict[str, Any] = {}          # parameter values by flat FMI name
         self.inputs: dict[str, np.ndarray] = {}
         self.outputs: dict[str, np.ndarray] = {}

@@ -35,6 +35,7 @@ from dualarm.interface import FmuDefinition, Port
 from dualarm.params import flat_variables
 
 from .core import FmiUsageError, SlaveCore, with_unit
+from .exit_guard import release_interpreter_state_at_exit
 from .units import unit_definition, unit_of
 from .workarounds import Float64, fmi_entry as _fmi_entry, keep_namespace
 
@@ -52,6 +53,7 @@ class DualArmSlave(SlaveCore, Fmi3Slave):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
+        release_interpreter_state_at_exit(self.resources)
         self.flat: dict[str, Any] = {}
         self.inputs: dict[str, np.ndarray] = {}
         self.outputs: dict[str, np.ndarray] = {}
