@@ -1,6 +1,7 @@
 """Build the dual-arm robot's co-simulation FMUs: FMI 2.0 (pythonfmu) and FMI 3.0 (pythonfmu3).
 
-    python build_fmus.py [--fmi 2|3|all] [--dest DIR] [--ssp-dest DIR] [--no-ssp] [--no-me] [--doc FILE.md]
+    python build_fmus.py [--fmi 2|3|all] [--dest DIR] [--ssp-dest DIR] [--no-ssp] [--no-me]
+                         [--pure] [--doc FILE.md]
 
 FMUs go to ``--dest`` (default <repo>/build/fmus for FMI 2.0, <repo>/build/fmus3 for FMI 3.0;
 with ``--fmi all`` a given ``--dest`` gets the FMI 2.0 FMUs and ``<dest>3`` the FMI 3.0 ones):
@@ -23,6 +24,13 @@ Each FMU bundles its wrapper script, the math package ``dualarm`` and the FMI gl
 ``dualarm_fmi`` in ``resources/``; the host needs only Python and numpy. The FMUs can get, set
 and serialise their state.
 
+**Compiled math.** Where Cython and a C compiler are present, the hot modules of the bundled
+``dualarm_<tag>`` are also compiled for the building interpreter (compile_math.py) and sit
+beside their ``.py`` files: a host with the same Python imports them, any other host the
+``.py`` files. The build says which path it built; ``--pure`` (``build_all(..., pure=True)``)
+bundles the ``.py`` files only. Compiled modules are cached by content under
+``build/cache/math``, so rebuilding unchanged sources compiles nothing.
+
 **Each build owns its module names.** A pythonfmu FMU runs in the host's interpreter, where
 all FMUs share one ``sys.modules``: two FMUs that bundle a package of one name get whichever
 was imported first. So the bundled copies are named for their content: ``dualarm_<tag>``,
@@ -38,6 +46,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import hashlib
+import importlib.util
 import io
 import re
 import sys
@@ -88,6 +97,7 @@ def _interface():
 def _bundled_sources() -> list[Path]:
     files = [p for package in PACKAGES + (FMI3_GLUE,)
              for p in sorted((SOURCES / package).rglob("*.py"))]
+    files += sorted((SOURCES / "dualarm").glob("*.pxd"))   # the compiled modules' types
     interface = _interface()
     return files + [SOURCES / fmu.script for fmu in interface.FMUS + (interface.PLANT_ME,)]
 
@@ -136,7 +146,8 @@ def _stage(staging: Path, tag: str, fmi: int = 2,
                 (FMI3_GLUE, SOURCES / "dualarm_fmi", SHARED_GLUE)]}[fmi]
     for package, folder, only in [("dualarm", SOURCES / "dualarm", None)] + glue:
         target = staging / f"{package}_{tag}"
-        for src in sorted(folder.rglob("*.py")):
+        # The .pxd files (the compiled modules' types) go along: the compiler reads them.
+        for src in sorted([*folder.rglob("*.py"), *folder.glob("*.pxd")]):
             if only is None or src.name in only:
                 _copy_module(src, target / src.relative_to(folder), tag, fmi)
         if target not in packages:
@@ -172,10 +183,12 @@ def build_fmu(name: str, script: Path, dest: Path, project_files: list[Path],
     return path
 
 
-def build_all(dest: Path, fmi: int = 2, me: bool = False) -> dict[str, Path]:
+def build_all(dest: Path, fmi: int = 2, me: bool = False, pure: bool = False,
+              say=None) -> dict[str, Path]:
     """Build every FMU of the interface into ``dest`` as FMI ``fmi`` (2 or 3) co-simulation
     FMUs, and with ``me`` (FMI 3.0 only) the Model Exchange plant DualArmRobotME too; return
-    {model identifier: path}."""
+    {model identifier: path}. The math is compiled unless ``pure`` or impossible (module
+    docstring); ``say`` (e.g. print) gets the line that tells which."""
     if fmi not in (2, 3):
         raise ValueError(f"fmi={fmi!r}: expected 2 or 3")
     dest = Path(dest).resolve()
@@ -184,6 +197,9 @@ def build_all(dest: Path, fmi: int = 2, me: bool = False) -> dict[str, Path]:
     built = {}
     with tempfile.TemporaryDirectory(prefix="dualarm_fmus_") as staging:
         project_files, scripts = _stage(Path(staging), tag, fmi, me)
+        line = _compile_math(Path(staging) / f"dualarm_{tag}", pure)
+        if say is not None:
+            say(line)
         # The builder imports each staged script by its stem (it puts the script's folder on
         # sys.path); the script imports the tagged packages from the same folder.
         # pythonfmu3's builder imports from its own temporary copy, deleted after each FMU:
@@ -197,6 +213,35 @@ def build_all(dest: Path, fmi: int = 2, me: bool = False) -> dict[str, Path]:
             sys.path.remove(staging)
             _forget(tag)                    # the staging folder is gone
     return built
+
+
+def _compile_math(package: Path, pure: bool) -> str:
+    """Compile the staged math package unless ``pure`` or impossible; the line saying which."""
+    if pure:
+        return "math: pure Python (--pure)"
+    compile_math = _compile_math_module()
+    reason = compile_math.unavailable()
+    if reason is None:
+        try:
+            files, cached = compile_math.compile_package(package)
+        except RuntimeError as exc:
+            reason = str(exc)
+        else:
+            return (f"math: compiled, {len(files)} modules for {compile_math.EXT_SUFFIX[1:-3]}"
+                    f" ({'from the cache' if cached else 'Cython ' + compile_math.CYTHON_VERSION})"
+                    f", with the pure-Python fallback")
+    return f"math: pure Python ({reason})"
+
+
+def _compile_math_module():
+    """compile_math.py of this checkout (also when this file is loaded by path, as by tests)."""
+    spec = importlib.util.spec_from_file_location("compile_math", REPO / "compile_math.py")
+    module = sys.modules.get("compile_math")
+    if module is None or Path(module.__file__).resolve() != REPO / "compile_math.py":
+        module = importlib.util.module_from_spec(spec)
+        sys.modules["compile_math"] = module
+        spec.loader.exec_module(module)
+    return module
 
 
 def _forget(tag: str) -> None:
@@ -277,6 +322,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-ssp", action="store_true", help="build the FMUs only")
     parser.add_argument("--no-me", action="store_true",
                         help="FMI 3.0: leave out the Model Exchange plant DualArmRobotME.fmu")
+    parser.add_argument("--pure", action="store_true",
+                        help="bundle the math as Python only (default: also compiled, when "
+                             "Cython and a C compiler are present)")
     parser.add_argument("--doc", type=Path, default=None,
                         help="also write the Markdown table of the FMUs' variables here")
     args = parser.parse_args(argv)
@@ -284,7 +332,8 @@ def main(argv: list[str] | None = None) -> int:
     tables: dict = {}
     for fmi in versions:
         dest = fmu_dest(args.dest, fmi, both=len(versions) > 1)
-        built = build_all(dest, fmi, me=fmi == 3 and not args.no_me)
+        built = build_all(dest, fmi, me=fmi == 3 and not args.no_me, pure=args.pure,
+                          say=print)
         for name, path in built.items():
             print(f"built {name}{' (FMI 3.0)' if fmi == 3 else ''}: {path}")
         if fmi == 2 and not args.no_ssp:

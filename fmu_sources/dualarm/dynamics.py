@@ -53,7 +53,9 @@ Speed: the plant calls the forward dynamics 17 times per 1 ms communication step
 substeps and the outputs), so the hot path (``forward_dynamics_values``) works on Python floats
 with scalar
 ``math`` on the 2x2 blocks (numpy costs about 1 us per call on arrays this small); the
-matrix-valued functions are for controllers and tests.
+matrix-valued functions are for controllers and tests. ``dynamics.pxd`` beside this file types
+its locals as C doubles for the compiled build (compile_math.py at the repository root); this
+file stays plain Python, and the compiled module gives the same doubles.
 """
 
 from __future__ import annotations
@@ -263,6 +265,7 @@ def forward_dynamics_values(k: tuple, q: Sequence[float], qd: Sequence[float],
     a1, a2, a3, a4, a5, a6, l1, l2, l3, l4, b1, b2, b3, b4, mu, grav, coupling, cor = k
     q1, q2, q3, q4 = q
     qd1, qd2, qd3, qd4 = qd
+    w1, w2, w3, w4 = u
     s2, c2 = sin(q2), cos(q2)
     s4, c4 = sin(q4), cos(q4)
 
@@ -277,10 +280,10 @@ def forward_dynamics_values(k: tuple, q: Sequence[float], qd: Sequence[float],
 
     # r0 = tau - tau_dist - C - beta qd, qdd0 = M^-1 r0
     g2, g4 = a3 * s2, a6 * s4
-    r1 = u[0] + g2 * (cor * qd1 * qd2 + qd2 * qd2) - b1 * qd1
-    r2 = u[1] - g2 * qd1 * qd1 - b2 * qd2
-    r3 = u[2] + g4 * (cor * qd3 * qd4 + qd4 * qd4) - b3 * qd3
-    r4 = u[3] - g4 * qd3 * qd3 - b4 * qd4
+    r1 = w1 + g2 * (cor * qd1 * qd2 + qd2 * qd2) - b1 * qd1
+    r2 = w2 - g2 * qd1 * qd1 - b2 * qd2
+    r3 = w3 + g4 * (cor * qd3 * qd4 + qd4 * qd4) - b3 * qd3
+    r4 = w4 - g4 * qd3 * qd3 - b4 * qd4
     u1 = ia11 * r1 + ia12 * r2
     u2 = ia12 * r1 + ia22 * r2
     u3 = ib11 * r3 + ib12 * r4

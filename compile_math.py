@@ -1,0 +1,145 @@
+"""The ahead-of-time compiled build of the math package ``dualarm`` (Cython 3, pure-Python mode).
+
+The ``.py`` files in ``fmu_sources/dualarm/`` stay the one definition of the math: readable,
+tested, and the fallback. Cython compiles the hot modules (``COMPILED``) from those very files
+into extension modules; a ``.pxd`` beside a module (``dynamics.pxd``, ``grasp.pxd``) types the
+locals of its hot functions as C doubles and changes nothing else. An extension module sits
+beside its ``.py`` and the import system prefers it (extension loaders come before source
+loaders); an extension built for another interpreter has another ABI tag in its file name, so
+such a host imports the ``.py`` instead. ``DUALARM_PURE=1`` in the environment makes the
+package import its ``.py`` files even where extensions exist (``dualarm/__init__.py``).
+
+Two users of this module:
+- ``setup.py`` (``pip install .``): ``extensions("dualarm", ...)``, optional, so an install
+  without a C compiler gets the pure package;
+- ``build_fmus.py``: ``compile_package`` on the FMUs' renamed copy ``dualarm_<tag>``, with a
+  cache keyed by content, so that a rebuild of unchanged sources compiles nothing.
+
+Compiler flags (``CFLAGS``) and why: ``-O2`` (the speed), ``-ffp-contract=off`` (no fused
+multiply-add: CPython rounds after every multiplication, so a contracted ``a * b + c`` could
+give another double; x86-64's baseline has no FMA, but a ``-march`` in the user's CFLAGS would
+allow it), ``-fno-fast-math`` (IEEE semantics: no reassociation, NaN and infinity kept),
+``-g0`` and ``-s`` at the link (no debug symbols: 1.4 MB a module with them, in every FMU). With
+these the compiled modules give the pure path's results bit for bit (tests/test_compiled_math.py).
+``annotation_typing`` is off: an annotation such as ``t: float`` in the ``.py`` files stays a
+hint, so every function outside the ``.pxd`` declarations keeps Python's semantics exactly
+(a bad argument gets the function's own error, not Cython's TypeError).
+
+    python compile_math.py PACKAGE_DIR OUT_DIR     # compile PACKAGE_DIR's COMPILED modules
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.machinery
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+import tempfile
+from pathlib import Path
+
+#: The modules compiled, by stem: the plant's forward dynamics and grasp solve, the integrator,
+#: the controllers and their parts, the reference and the disturbance (everything a step runs).
+COMPILED = ("dynamics", "grasp", "plant", "kinematics", "trajectory", "disturbance", "fuzzy",
+            "rbf", "sliding_mode", "fnn_bsmc", "bsmc", "closed_loop", "vectors")
+CFLAGS = ("-O2", "-ffp-contract=off", "-fno-fast-math", "-g0")
+LDFLAGS = ("-s",)
+DIRECTIVES = {"language_level": 3, "annotation_typing": False, "binding": True}
+#: The Cython version the build was measured with (pyproject.toml pins the same).
+CYTHON_VERSION = "3.3.1"
+EXT_SUFFIX = importlib.machinery.EXTENSION_SUFFIXES[0]      # e.g. .cpython-311-x86_64-linux-gnu.so
+CACHE = Path(__file__).resolve().parent / "build" / "cache" / "math"
+
+
+def extensions(package: str, folder: Path) -> list:
+    """setuptools Extensions of the COMPILED modules of ``folder`` as ``package.<stem>``."""
+    from setuptools import Extension
+    return [Extension(f"{package}.{stem}", [str(Path(folder) / f"{stem}.py")],
+                      extra_compile_args=list(CFLAGS), extra_link_args=list(LDFLAGS),
+                      optional=True) for stem in COMPILED]
+
+
+def unavailable() -> str | None:
+    """Why this machine cannot compile (no Cython, no C compiler), or None when it can."""
+    try:
+        import Cython
+    except ImportError:
+        return "Cython is not installed"
+    if Cython.__version__ != CYTHON_VERSION:
+        return f"Cython {Cython.__version__} is installed, the build needs {CYTHON_VERSION}"
+    cc = (sysconfig.get_config_var("CC") or "cc").split()[0]
+    if shutil.which(cc) is None:
+        return f"no C compiler ({cc!r} is not on PATH)"
+    return None
+
+
+def cache_key(package_dir: Path) -> str:
+    """Content hash of what the compiled modules depend on: sources, .pxd files, Cython, the
+    interpreter's ABI, the flags and directives."""
+    digest = hashlib.sha256()
+    for part in (package_dir.name, EXT_SUFFIX, CYTHON_VERSION, repr(CFLAGS), repr(LDFLAGS),
+                 repr(sorted(DIRECTIVES.items())), sys.version):
+        digest.update(part.encode() + b"\0")
+    for stem in COMPILED:
+        for suffix in (".py", ".pxd"):
+            path = package_dir / f"{stem}{suffix}"
+            if path.is_file():
+                digest.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    return digest.hexdigest()[:16]
+
+
+def compile_package(package_dir: Path, cache: Path = CACHE) -> tuple[list[Path], bool]:
+    """Put the compiled COMPILED modules of ``package_dir`` (a package folder with its
+    ``__init__.py``) beside their ``.py`` files; return (the extension files, whether they came
+    from the cache). Raises RuntimeError with the compiler's last lines when compiling fails."""
+    package_dir = Path(package_dir)
+    entry = Path(cache) / cache_key(package_dir)
+    from_cache = entry.is_dir()
+    if not from_cache:
+        with tempfile.TemporaryDirectory(prefix="dualarm_compile_") as tmp:
+            out = Path(tmp) / "out"
+            p = subprocess.run([sys.executable, __file__, str(package_dir), str(out)],
+                               capture_output=True, text=True)
+            if p.returncode != 0:
+                tail = "\n".join((p.stderr or p.stdout).strip().splitlines()[-12:])
+                raise RuntimeError(f"compiling {package_dir.name} failed:\n{tail}")
+            built = Path(tmp) / "entry"
+            shutil.copytree(out / package_dir.name, built)
+            entry.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                os.replace(built, entry)            # atomic: a concurrent build loses nothing
+            except OSError:
+                if not entry.is_dir():
+                    raise
+    files = []
+    for stem in COMPILED:
+        src = entry / f"{stem}{EXT_SUFFIX}"
+        shutil.copy2(src, package_dir / src.name)
+        files.append(package_dir / src.name)
+    return files, from_cache
+
+
+def _build(package_dir: Path, out: Path) -> None:
+    """Compile in this (child) process: Cython to C, then the C compiler, quietly."""
+    from Cython.Build import cythonize
+    from setuptools import Distribution
+    from setuptools.command.build_ext import build_ext
+
+    package_dir, out = Path(package_dir).resolve(), Path(out).resolve()
+    os.chdir(package_dir.parent)                # Cython names the modules from the package
+    exts = cythonize(extensions(package_dir.name, Path(package_dir.name)), quiet=True,
+                     compiler_directives=DIRECTIVES, build_dir=str(out / "c"))
+    for ext in exts:
+        ext.optional = False                    # here a failure must fail
+    cmd = build_ext(Distribution({"ext_modules": exts}))
+    cmd.build_lib, cmd.build_temp, cmd.parallel = str(out), str(out / "tmp"), os.cpu_count()
+    cmd.ensure_finalized()
+    cmd.run()
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 3:
+        sys.exit(__doc__.strip().splitlines()[-1].strip())
+    _build(Path(sys.argv[1]), Path(sys.argv[2]))

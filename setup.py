@@ -1,0 +1,25 @@
+"""The compiled math for ``pip install .``: setuptools reads the rest from pyproject.toml.
+
+The hot modules of ``dualarm`` are compiled from their ``.py`` files with Cython
+(compile_math.py: the module list, the flags and why). The extensions are optional: without a C
+compiler the install still succeeds, with the pure-Python package, and says so in pip's log.
+"""
+
+import sys
+from pathlib import Path
+
+from setuptools import setup
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import compile_math  # noqa: E402  (this checkout's, beside this file)
+
+try:
+    from Cython.Build import cythonize
+except ImportError:         # pyproject.toml's build requirements bring Cython; without it: pure
+    ext_modules = []
+else:
+    ext_modules = cythonize(compile_math.extensions("dualarm", Path("fmu_sources/dualarm")),
+                            compiler_directives=compile_math.DIRECTIVES, quiet=True,
+                            build_dir="build/cython")
+
+setup(ext_modules=ext_modules)

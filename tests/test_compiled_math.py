@@ -1,0 +1,185 @@
+"""The compiled math (compile_math.py): built where it can be, carried by the FMUs beside the
+``.py`` files, cached, and equal to the pure-Python path bit for bit.
+
+The oracle of the equality tests is the pure path itself: the same ``.py`` files run by
+CPython (``DUALARM_PURE=1``). Results must be identical, not close: the compiled modules do the
+same IEEE double operations in the same order (no fast-math, no FMA contraction; the flags are
+in compile_math.py). Each run is a subprocess, because a process imports one path or the other
+once. The compiled package used is the one inside a built FMU (``dualarm_<tag>``), so these
+tests do not depend on how this checkout was installed.
+
+Where this machine cannot compile (no Cython, no C compiler), the tests that need compiled
+modules skip, and fail when CI=true (.ci/run provides both).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from conftest import REPO, load_build_module, missing_tool
+
+build = load_build_module()
+compile_math = build._compile_math_module()
+
+
+def _require_compiler():
+    reason = compile_math.unavailable()
+    if reason is not None:
+        missing_tool(f"the math cannot be compiled here: {reason}")
+
+
+@pytest.fixture(scope="module")
+def bundled(unzipped) -> tuple[Path, str]:
+    """(resources folder of the unzipped plant FMU, its math package's name dualarm_<tag>)."""
+    _require_compiler()
+    resources = Path(unzipped["DualArmRobot"][0]) / "resources"
+    names = [p.name for p in resources.iterdir() if p.name.startswith("dualarm_")
+             and not p.name.startswith("dualarm_fmi")]
+    assert len(names) == 1, names
+    return resources, names[0]
+
+
+def _python(code: str, *args, env_extra: dict | None = None, path: Path | None = None):
+    env = {k: v for k, v in os.environ.items() if k != "DUALARM_PURE"}
+    env.update(env_extra or {})
+    if path is not None:
+        env["PYTHONPATH"] = str(path)
+    p = subprocess.run([sys.executable, "-c", textwrap.dedent(code), *map(str, args)],
+                       capture_output=True, text=True, timeout=600, env=env)
+    assert p.returncode == 0, p.stderr[-3000:]
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def test_every_fmu_carries_the_compiled_modules_beside_their_sources(fmu_paths, unzipped):
+    _require_compiler()
+    for name in fmu_paths:
+        resources = Path(unzipped[name][0]) / "resources"
+        package = next(p for p in resources.iterdir() if p.name.startswith("dualarm_")
+                       and not p.name.startswith("dualarm_fmi"))
+        for stem in compile_math.COMPILED:
+            assert (package / f"{stem}.py").is_file(), (name, stem)
+            assert (package / f"{stem}{compile_math.EXT_SUFFIX}").is_file(), (name, stem)
+
+
+_MONOLITHIC = """
+    import hashlib, importlib, json, sys
+    package = importlib.import_module(sys.argv[1])
+    closed_loop = importlib.import_module(sys.argv[1] + ".closed_loop")
+    out = {"path": package.math_path()}
+    for controller in ("fnn-bsmc", "bsmc"):
+        for case in (1, 2):
+            r = closed_loop.simulate(controller, case, 8.0)
+            digest = hashlib.sha256()
+            for name in sorted(vars(r)):
+                value = getattr(r, name)
+                if hasattr(value, "tobytes"):
+                    digest.update(name.encode() + value.tobytes())
+            out[f"{controller} {case}"] = [r.status, digest.hexdigest()]
+    print(json.dumps(out))
+"""
+
+
+@pytest.mark.slow
+def test_the_compiled_monolithic_runs_equal_the_pure_ones_bit_for_bit(bundled):
+    """Both controllers, both cases, 8 s, the default sign switching: every array of the
+    result (time, q, qd, qdd, tau, F, references, ...) hashed byte for byte."""
+    resources, package = bundled
+    compiled = _python(_MONOLITHIC, package, path=resources)
+    pure = _python(_MONOLITHIC, package, path=resources, env_extra={"DUALARM_PURE": "1"})
+    assert compiled.pop("path") == "compiled" and pure.pop("path") == "pure"
+    assert len(compiled) == 4 and all(status == "ok" for status, _ in compiled.values())
+    assert compiled == pure
+
+
+@pytest.mark.slow
+def test_gauss_seidel_equals_monolithic_on_the_pure_path_too():
+    """The suite runs tests/test_cosim_vs_monolithic.py on the path users get (compiled where
+    the build compiled); here it runs again with every module pure, FMUs and monolithic."""
+    env = dict(os.environ, DUALARM_PURE="1")
+    p = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                        "tests/test_cosim_vs_monolithic.py", "-k", "bit_for_bit"],
+                       cwd=REPO, capture_output=True, text=True, timeout=900, env=env)
+    assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-2000:]
+    assert "2 passed" in p.stdout, p.stdout[-1000:]
+
+
+_IMPORT_PATH = """
+    import importlib, json, sys
+    package = importlib.import_module(sys.argv[1])
+    plant = importlib.import_module(sys.argv[1] + ".plant")
+    params = importlib.import_module(sys.argv[1] + ".params")
+    p = plant.RobotPlant(params.RobotParams(), n_substeps=4)
+    p.reset()
+    p.initialize(0.0, [0.5, -0.3, 0.4, 0.2], [0.0] * 4, 1.0)
+    p.step(0.0, 1e-3, [0.5, -0.3, 0.4, 0.2], [0.0] * 4, 1.0)
+    print(json.dumps({"path": package.math_path(), "file": plant.__file__,
+                      "out": [float(v) for v in p.output_values()]}))
+"""
+
+
+def test_a_host_of_another_python_falls_back_to_the_sources(bundled, tmp_path):
+    """An extension named for another ABI (here cpython-39) is not an importable module for
+    this interpreter: the package imports its .py files, with the same numbers."""
+    resources, package = bundled
+    copy = tmp_path / "resources"
+    shutil.copytree(resources / package, copy / package)
+    for ext in (copy / package).glob(f"*{compile_math.EXT_SUFFIX}"):
+        ext.rename(ext.with_name(ext.name.replace(sys.implementation.cache_tag, "cpython-39")))
+    other = _python(_IMPORT_PATH, package, path=copy)
+    native = _python(_IMPORT_PATH, package, path=resources)
+    assert other["path"] == "pure" and other["file"].endswith("plant.py")
+    assert native["path"] == "compiled" and native["file"].endswith(compile_math.EXT_SUFFIX)
+    assert other["out"] == native["out"]
+
+
+def test_a_rebuild_takes_the_compiled_modules_from_the_cache(fmu_paths, tmp_path):
+    """The session's FMU build compiled this tag already: staging it again compiles nothing."""
+    _require_compiler()
+    tag = build.source_tag()
+    build._stage(tmp_path, tag)
+    line = build._compile_math(tmp_path / f"dualarm_{tag}", pure=False)
+    assert "from the cache" in line, line
+    assert all((tmp_path / f"dualarm_{tag}" / f"{stem}{compile_math.EXT_SUFFIX}").is_file()
+               for stem in compile_math.COMPILED)
+
+
+def test_pure_builds_and_says_so(tmp_path, capsys):
+    assert build.main(["--pure", "--no-ssp", "--dest", str(tmp_path)]) == 0
+    assert "math: pure Python (--pure)" in capsys.readouterr().out
+    with zipfile.ZipFile(tmp_path / "DualArmRobot.fmu") as z:
+        names = z.namelist()
+    assert not [n for n in names if n.startswith("resources/") and n.endswith(".so")]
+    assert any(n.endswith("/dynamics.py") for n in names)
+
+
+def test_the_cache_key_follows_the_sources_and_the_types(tmp_path):
+    package = tmp_path / "dualarm_x"
+    shutil.copytree(REPO / "fmu_sources" / "dualarm", package,
+                    ignore=shutil.ignore_patterns("__pycache__", "*.so", "*.c"))
+    key = compile_math.cache_key(package)
+    assert compile_math.cache_key(package) == key
+    (package / "dynamics.pxd").write_text((package / "dynamics.pxd").read_text() + "\n")
+    changed = compile_math.cache_key(package)
+    (package / "plant.py").write_text((package / "plant.py").read_text() + "\n")
+    assert len({key, changed, compile_math.cache_key(package)}) == 3
+
+
+def test_the_installed_package_is_compiled_unless_it_is_the_source_tree():
+    """pip install . compiles (setup.py); an editable install imports the source tree, which
+    holds no extensions, and is pure."""
+    import dualarm
+    if Path(dualarm.__file__).resolve().parent == REPO / "fmu_sources" / "dualarm":
+        pytest.skip("an editable install: dualarm is the source tree (pure)")
+    _require_compiler()
+    if os.environ.get("DUALARM_PURE", "") not in ("", "0"):
+        pytest.skip("DUALARM_PURE is set")
+    assert dualarm.math_path() == "compiled"
