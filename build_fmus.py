@@ -219,6 +219,8 @@ def _compile_math(package: Path, pure: bool) -> str:
     """Compile the staged math package unless ``pure`` or impossible; the line saying which."""
     if pure:
         return "math: pure Python (--pure)"
+    if not (REPO / "compile_math.py").is_file():
+        return "math: pure Python (compile_math.py is missing beside build_fmus.py)"
     compile_math = _compile_math_module()
     reason = compile_math.unavailable()
     if reason is None:

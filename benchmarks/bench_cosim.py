@@ -1,8 +1,15 @@
 """Co-simulation speed against the FMI floor (benchmark, not a test: it prints, asserts nothing).
 
-    python benchmarks/bench_cosim.py [--repeats 5] [--stop-time 8] [--cpu 0] [--json FILE]
+    python benchmarks/bench_cosim.py [--path both|compiled|pure] [--repeats 5] [--stop-time 8]
+                                     [--cpu 0] [--json FILE]
 
-All in one process, pinned to one core (``--cpu``), on FMUs built fresh from this checkout:
+``--path both`` (the default) runs everything below twice, each in its own process: on the
+compiled math (compile_math.py) and on the pure-Python math (``DUALARM_PURE=1``), then prints
+the two side by side with the targets of issue 14. The FMUs are built once per process (the
+compiled modules come from the build cache); the monolithic run imports the math package
+bundled in the plant FMU, so that it runs the same code as the FMUs on either path.
+
+Each path: all in one process, pinned to one core (``--cpu``), on FMUs built from this checkout:
 
 1. the 8 s Case 2 co-simulation at h = 1 ms, FNN-BSMC, fmpy engine (Gauss-Seidel): wall time of
    ``cosim.master.simulate`` (instantiation, initialization and all steps) and the real-time
@@ -25,10 +32,13 @@ targets of issue 6 are printed with the measured values; see benchmarks/README.m
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import platform
+import shutil
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -45,7 +55,9 @@ import build_fmus  # noqa: E402
 import floor_fmus  # noqa: E402
 from cosim import fmu_instance, master  # noqa: E402
 from cosim.dualarm_system import default_system  # noqa: E402
-from dualarm.closed_loop import simulate as simulate_monolithic  # noqa: E402
+
+#: How each path is selected in the environment of its process (dualarm/__init__.py).
+PATH_ENV = {"compiled": "0", "pure": "1"}
 
 
 #: Grasp time of the default scenario [s]: the plant's grasp forces act from here on.
@@ -136,8 +148,69 @@ def per_step(fmu_dir: Path, stop_time: float, overrides=None,
     return timer.medians_us(timer.do_step, last), timer.medians_us(timer.exchange, last)
 
 
+def bundled_math(fmu: Path, dest: Path):
+    """The math package bundled in ``fmu`` (``dualarm_<tag>``), imported from its resources:
+    the same modules, compiled or pure, as the FMUs run."""
+    shutil.unpack_archive(str(fmu), str(dest), "zip")
+    resources = dest / "resources"
+    name = next(p.name for p in resources.iterdir() if p.name.startswith("dualarm_")
+                and not p.name.startswith("dualarm_fmi"))
+    sys.path.insert(0, str(resources))
+    return importlib.import_module(name), importlib.import_module(f"{name}.closed_loop")
+
+
+def compile_seconds(tmp: Path) -> float:
+    """Wall time of compiling the math package into an empty cache (what a first build adds)."""
+    tag = build_fmus.source_tag()
+    build_fmus._stage(tmp, tag)
+    compile_math = build_fmus._compile_math_module()
+    t0 = time.perf_counter()
+    compile_math.compile_package(tmp / f"dualarm_{tag}", cache=tmp / "cache")
+    return time.perf_counter() - t0
+
+
+def both_paths(argv: list[str], json_path: Path | None) -> None:
+    """Run this benchmark once per path, each in a fresh process; print them side by side."""
+    figures = {}
+    with tempfile.TemporaryDirectory(prefix="bench_paths_") as tmp:
+        for path, flag in PATH_ENV.items():
+            out = Path(tmp) / f"{path}.json"
+            print(f"=== {path} math (DUALARM_PURE={flag}) ===", flush=True)
+            subprocess.run([sys.executable, __file__, *argv, "--path", path, "--json", str(out)],
+                           env=dict(os.environ, DUALARM_PURE=flag), check=True)
+            figures[path] = json.loads(out.read_text())
+    c, p = figures["compiled"], figures["pure"]
+    rows = [("cosim, 8 s Case 2 [s]", c["wall_s"]["cosim"], p["wall_s"]["cosim"]),
+            ("RTF", c["rtf"], p["rtf"]),
+            ("cosim in the child [s]", c["wall_s"]["cosim_child"], p["wall_s"]["cosim_child"]),
+            ("monolithic [s]", c["wall_s"]["monolithic"], p["wall_s"]["monolithic"]),
+            ("floor_glue [s]", c["wall_s"]["floor_glue"], p["wall_s"]["floor_glue"]),
+            ("beyond the floor [us/step]", c["beyond_floor_us"], p["beyond_floor_us"])]
+    rows += [(f"doStep {k} [us]", c["do_step_us"][k], p["do_step_us"][k])
+             for k in c["do_step_us"]]
+    print(f"\n{'figure':32s} {'compiled':>10s} {'pure':>10s}  ratio")
+    for name, a, b in rows:
+        print(f"{name:32s} {a:10.3f} {b:10.3f}  {b / a if a else float('nan'):5.2f}")
+    print(f"compiling the math into an empty cache: {c['compile_s']:.1f} s "
+          f"(a build with the cache warm: {c['build_s']:.1f} s for the five FMUs)")
+    floor_us = c["per_macro_step_us"]["floor_glue"]
+    step_us = c["per_macro_step_us"]["cosim"]
+    print("\ntargets (issue 14, compiled path):")
+    for name, met, text in [
+            ("RTF >= 15 (stretch 20)", c["rtf"] >= 15.0, f"RTF {c['rtf']:.1f}"),
+            ("step <= 1.8 x glue floor", step_us <= 1.8 * floor_us,
+             f"{step_us:.1f} us vs 1.8 x {floor_us:.1f} us = {1.8 * floor_us:.1f} us")]:
+        print(f"  [{'met' if met else 'NOT met'}] {name}: {text}")
+    if json_path:
+        json_path.write_text(json.dumps(figures, indent=2) + "\n")
+        print(f"\nfigures written to {json_path}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--path", choices=("both", *PATH_ENV), default="both",
+                        help="the math to time: both (default, one process each), compiled "
+                             "or pure")
     parser.add_argument("--repeats", type=int, default=5, help="repeats of runs 1-3 (median)")
     parser.add_argument("--stop-time", type=float, default=8.0, help="simulated time [s]")
     parser.add_argument("--scaling-time", type=float, default=3.0,
@@ -146,6 +219,10 @@ def main() -> None:
     parser.add_argument("--cpu", type=int, default=0, help="core to pin to (-1: no pinning)")
     parser.add_argument("--json", type=Path, help="also write the figures to this file")
     args = parser.parse_args()
+    if args.path == "both":
+        return both_paths(["--repeats", str(args.repeats), "--stop-time", repr(args.stop_time),
+                           "--scaling-time", repr(args.scaling_time), "--cpu", str(args.cpu)],
+                          args.json)
     if args.repeats < 1 or args.stop_time <= 0:
         parser.error("--repeats must be >= 1 and --stop-time > 0")
     if args.scaling_time <= T_GRASP:
@@ -162,10 +239,18 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="bench_cosim_") as tmp:
         tmp = Path(tmp)
         real = tmp / "real"
-        t_build, _ = timed(lambda: build_fmus.build_all(real))
+        t_build, _ = timed(lambda: build_fmus.build_all(real, pure=args.path == "pure",
+                                                        say=print))
         floors = {f: floor_fmus.build_floor(real, tmp / f"floor_{f}", f)
                   for f in floor_fmus.FLAVOURS}
         print(f"built the five FMUs in {t_build:.2f} s, and their trivial twins")
+        package, closed_loop = bundled_math(real / "DualArmRobot.fmu", tmp / "unzipped")
+        if package.math_path() != args.path:
+            raise SystemExit(f"the math is {package.math_path()}, not {args.path}")
+        simulate_monolithic = closed_loop.simulate
+        figures.update(path=args.path, build_s=t_build)
+        if args.path == "compiled":
+            figures["compile_s"] = compile_seconds(tmp / "compile")
 
         # warm-up: first imports of the FMUs' Python code, page cache
         cosim_wall(real, 0.1)
@@ -195,7 +280,8 @@ def main() -> None:
         rtf = args.stop_time / med["cosim"]
         overhead = med["cosim"] - med["monolithic"]
         figures.update(rtf=rtf, rtf_monolithic=args.stop_time / med["monolithic"],
-                       master_overhead_s=overhead)
+                       master_overhead_s=overhead,
+                       beyond_floor_us=1e6 * (med["cosim"] - med["floor_glue"]) / n)
 
         print(f"\n{args.stop_time:g} s Case 2, h = 1 ms, FNN-BSMC (median of {args.repeats}):")
         for k, v in med.items():

@@ -42,6 +42,7 @@ def test_two_builds_in_one_process_each_run_their_own(fmu_paths, tmp_path):
     shutil.copytree(REPO / "fmu_sources", src / "fmu_sources",
                     ignore=shutil.ignore_patterns("__pycache__"))
     shutil.copy(REPO / "build_fmus.py", src / "build_fmus.py")
+    shutil.copy(REPO / "compile_math.py", src / "compile_math.py")     # compiled where it can
     disturbance = src / "fmu_sources" / "dualarm" / "disturbance.py"
     text = disturbance.read_text()
     old = "        return p.load_mass_final\n    return p.load_mass_initial\n"
