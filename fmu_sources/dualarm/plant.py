@@ -19,7 +19,8 @@ kink is tried first (and, where eq. 9 has two solutions, the one taken), so runs
 only with it; it is part of the plant state (``get_state``).
 
 Speed: ``step`` is the hot loop of every run (17 forward-dynamics solves per step with 4
-substeps), so the RK4 stages are unrolled on Python floats.
+substeps), so the RK4 stages are unrolled on Python floats, in ``dynamics.rk4_values`` beside
+the forward dynamics they call (one module: the compiled build calls it directly).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ import math
 import numpy as np
 
 from . import kinematics
-from .dynamics import constants, forward_dynamics_values, slip_margin_values
+from .dynamics import constants, forward_dynamics_values, rk4_values, slip_margin_values
 from .errors import DivergenceError, InputError, ParameterError
 from .timing import check_step_size, event_threshold
 
@@ -172,48 +173,12 @@ class RobotPlant:
         tau_dist = _input_vector("tau_dist", tau_dist)
         m = _load_mass(load_mass)
 
-        k = self._c.values
-        solve = forward_dynamics_values             # a local name: the 16 calls below
-        t_switch = self._grasp_from
         n = self.n_substeps
-        hs = h / n
-        half, sixth = 0.5 * hs, hs / 6.0
         u = (tau[0] - tau_dist[0], tau[1] - tau_dist[1], tau[2] - tau_dist[2],
              tau[3] - tau_dist[3])
-        guess = self._qdd
-        q1, q2, q3, q4 = self._q
-        w1, w2, w3, w4 = self._qd
         try:
-            # Classical RK4 on x = (q, w = qd), unrolled on scalars (no per-stage lists):
-            # stage i has q_i = q + c_i hs w_(i-1), w_i = w + c_i hs a_(i-1), a_i = qdd(q_i, w_i).
-            for i in range(n):
-                grasped = t + i * hs >= t_switch
-                a1 = guess = solve(k, (q1, q2, q3, q4), (w1, w2, w3, w4), u, m, grasped,
-                                   guess)[0]
-                x1, x2, x3, x4 = (w1 + half * a1[0], w2 + half * a1[1], w3 + half * a1[2],
-                                  w4 + half * a1[3])
-                a2 = guess = solve(k, (q1 + half * w1, q2 + half * w2, q3 + half * w3,
-                                       q4 + half * w4), (x1, x2, x3, x4), u, m, grasped,
-                                   guess)[0]
-                y1, y2, y3, y4 = (w1 + half * a2[0], w2 + half * a2[1], w3 + half * a2[2],
-                                  w4 + half * a2[3])
-                a3 = guess = solve(k, (q1 + half * x1, q2 + half * x2, q3 + half * x3,
-                                       q4 + half * x4), (y1, y2, y3, y4), u, m, grasped,
-                                   guess)[0]
-                z1, z2, z3, z4 = (w1 + hs * a3[0], w2 + hs * a3[1], w3 + hs * a3[2],
-                                  w4 + hs * a3[3])
-                a4 = guess = solve(k, (q1 + hs * y1, q2 + hs * y2, q3 + hs * y3,
-                                       q4 + hs * y4), (z1, z2, z3, z4), u, m, grasped,
-                                   guess)[0]
-                q1 += sixth * (w1 + 2.0 * (x1 + y1) + z1)
-                q2 += sixth * (w2 + 2.0 * (x2 + y2) + z2)
-                q3 += sixth * (w3 + 2.0 * (x3 + y3) + z3)
-                q4 += sixth * (w4 + 2.0 * (x4 + y4) + z4)
-                w1 += sixth * (a1[0] + 2.0 * (a2[0] + a3[0]) + a4[0])
-                w2 += sixth * (a1[1] + 2.0 * (a2[1] + a3[1]) + a4[1])
-                w3 += sixth * (a1[2] + 2.0 * (a2[2] + a3[2]) + a4[2])
-                w4 += sixth * (a1[3] + 2.0 * (a2[3] + a3[3]) + a4[3])
-            q, qd = [q1, q2, q3, q4], [w1, w2, w3, w4]
+            q, qd, guess = rk4_values(self._c.values, self._q, self._qd, u, m, t, h / n, n,
+                                      self._grasp_from, self._qdd)
             t_end = t + h
             self._check_state(t_end, q, qd)
             self._outputs(t_end, q, qd, u, m, guess)
