@@ -130,7 +130,8 @@ def _build(package_dir: Path, out: Path) -> None:
     package_dir, out = Path(package_dir).resolve(), Path(out).resolve()
     os.chdir(package_dir.parent)                # Cython names the modules from the package
     exts = cythonize(extensions(package_dir.name, Path(package_dir.name)), quiet=True,
-                     compiler_directives=DIRECTIVES, build_dir=str(out / "c"))
+                     compiler_directives=DIRECTIVES, build_dir=str(out / "c"),
+                     include_path=[str(package_dir.parent)])     # a .pxd cimports another
     for ext in exts:
         ext.optional = False                    # here a failure must fail
     cmd = build_ext(Distribution({"ext_modules": exts}))

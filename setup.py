@@ -20,6 +20,6 @@ except ImportError:         # pyproject.toml's build requirements bring Cython; 
 else:
     ext_modules = cythonize(compile_math.extensions("dualarm", Path("fmu_sources/dualarm")),
                             compiler_directives=compile_math.DIRECTIVES, quiet=True,
-                            build_dir="build/cython")
+                            build_dir="build/cython", include_path=["fmu_sources"])
 
 setup(ext_modules=ext_modules)

@@ -263,10 +263,27 @@ def forward_dynamics_values(k: tuple, q: Sequence[float], qd: Sequence[float],
     [N m] (four floats);  m : the load mass [kg];  grasped : whether F acts;  guess : the warm
     start qdd (four floats) or None. Raises DivergenceError as ``forward_dynamics`` does.
     """
-    a1, a2, a3, a4, a5, a6, l1, l2, l3, l4, b1, b2, b3, b4, mu, grav, coupling, cor = k
     q1, q2, q3, q4 = q
     qd1, qd2, qd3, qd4 = qd
     w1, w2, w3, w4 = u
+    if guess is None:
+        r = forward_scalars(k, q1, q2, q3, q4, qd1, qd2, qd3, qd4, w1, w2, w3, w4, m, grasped,
+                            False, 0.0, 0.0, 0.0, 0.0)
+    else:
+        e1, e2, e3, e4 = guess
+        r = forward_scalars(k, q1, q2, q3, q4, qd1, qd2, qd3, qd4, w1, w2, w3, w4, m, grasped,
+                            True, e1, e2, e3, e4)
+    return (r[0], r[1], r[2], r[3]), (r[4], r[5], r[6], r[7]), r[8]
+
+
+def forward_scalars(k: tuple, q1: float, q2: float, q3: float, q4: float, qd1: float,
+                    qd2: float, qd3: float, qd4: float, w1: float, w2: float, w3: float,
+                    w4: float, m: float, grasped: bool, guessed: bool, e1: float, e2: float,
+                    e3: float, e4: float) -> tuple:
+    """``forward_dynamics_values`` on scalars: q, qd, u = w and, when ``guessed``, the warm
+    start qdd = e; returns (qdd1, ..., qdd4, F1, F_s1y, F2, F_s2y, branches tried), flat, so
+    that the compiled build passes and returns C values (dynamics.pxd)."""
+    a1, a2, a3, a4, a5, a6, l1, l2, l3, l4, b1, b2, b3, b4, mu, grav, coupling, cor = k
     s2, c2 = sin(q2), cos(q2)
     s4, c4 = sin(q4), cos(q4)
 
@@ -291,7 +308,7 @@ def forward_dynamics_values(k: tuple, q: Sequence[float], qd: Sequence[float],
     u4 = ib12 * r3 + ib22 * r4
 
     if not grasped or m == 0.0:
-        return (u1, u2, u3, u4), (0.0, 0.0, 0.0, 0.0), 0
+        return u1, u2, u3, u4, 0.0, 0.0, 0.0, 0.0, 0
 
     # hand Jacobians J = [[j11, j12], [j21, j22]] and dJ/dt qd
     s1, c1 = sin(q1), cos(q1)
@@ -323,18 +340,17 @@ def forward_dynamics_values(k: tuple, q: Sequence[float], qd: Sequence[float],
     # a0 = a_m(qdd0), and the warm start's a_m
     a0x = 0.5 * (ja11 * u1 + ja12 * u2 + jb11 * u3 + jb12 * u4 + vx)
     a0y = 0.5 * (ja21 * u1 + ja22 * u2 + jb21 * u3 + jb22 * u4 + vy)
-    if guess is None:
+    if not guessed:
         gx, gy = a0x, a0y
     else:
-        e1, e2, e3, e4 = guess
         gx = 0.5 * (ja11 * e1 + ja12 * e2 + jb11 * e3 + jb12 * e4 + vx)
         gy = 0.5 * (ja21 * e1 + ja22 * e2 + jb21 * e3 + jb22 * e4 + vy)
 
     f1, fs, f2, n = solve_grasp(a0x, a0y, gx, gy, wa11, wa12, wa22, wb11, wb12, wb22, m, mu,
                                 grav)
     # qdd = qdd0 + M^-1 P F: force on hand 1 (F1, -F_s1y), on hand 2 (-F2, -F_s2y)
-    return ((u1 + xa11 * f1 - xa12 * fs, u2 + xa21 * f1 - xa22 * fs,
-             u3 - xb11 * f2 - xb12 * fs, u4 - xb21 * f2 - xb22 * fs), (f1, fs, f2, fs), n)
+    return (u1 + xa11 * f1 - xa12 * fs, u2 + xa21 * f1 - xa22 * fs,
+            u3 - xb11 * f2 - xb12 * fs, u4 - xb21 * f2 - xb22 * fs, f1, fs, f2, fs, n)
 
 
 def rk4_values(k: tuple, q: Sequence[float], qd: Sequence[float], u: Sequence[float], m: float,
@@ -353,26 +369,27 @@ def rk4_values(k: tuple, q: Sequence[float], qd: Sequence[float], u: Sequence[fl
     half, sixth = 0.5 * hs, hs / 6.0
     q1, q2, q3, q4 = q
     w1, w2, w3, w4 = qd
+    u1, u2, u3, u4 = u
+    guessed = guess is not None
+    g1, g2, g3, g4 = guess if guessed else (0.0, 0.0, 0.0, 0.0)
     for i in range(n):
         grasped = t + i * hs >= t_switch
-        guess = forward_dynamics_values(k, (q1, q2, q3, q4), (w1, w2, w3, w4), u, m, grasped,
-                                        guess)[0]
-        a11, a12, a13, a14 = guess
+        a11, a12, a13, a14, f1, fs1, f2, fs2, branches = forward_scalars(
+            k, q1, q2, q3, q4, w1, w2, w3, w4, u1, u2, u3, u4, m, grasped, guessed,
+            g1, g2, g3, g4)
         x1, x2, x3, x4 = w1 + half * a11, w2 + half * a12, w3 + half * a13, w4 + half * a14
-        guess = forward_dynamics_values(k, (q1 + half * w1, q2 + half * w2, q3 + half * w3,
-                                            q4 + half * w4), (x1, x2, x3, x4), u, m, grasped,
-                                        guess)[0]
-        a21, a22, a23, a24 = guess
+        a21, a22, a23, a24, f1, fs1, f2, fs2, branches = forward_scalars(
+            k, q1 + half * w1, q2 + half * w2, q3 + half * w3, q4 + half * w4,
+            x1, x2, x3, x4, u1, u2, u3, u4, m, grasped, True, a11, a12, a13, a14)
         y1, y2, y3, y4 = w1 + half * a21, w2 + half * a22, w3 + half * a23, w4 + half * a24
-        guess = forward_dynamics_values(k, (q1 + half * x1, q2 + half * x2, q3 + half * x3,
-                                            q4 + half * x4), (y1, y2, y3, y4), u, m, grasped,
-                                        guess)[0]
-        a31, a32, a33, a34 = guess
+        a31, a32, a33, a34, f1, fs1, f2, fs2, branches = forward_scalars(
+            k, q1 + half * x1, q2 + half * x2, q3 + half * x3, q4 + half * x4,
+            y1, y2, y3, y4, u1, u2, u3, u4, m, grasped, True, a21, a22, a23, a24)
         z1, z2, z3, z4 = w1 + hs * a31, w2 + hs * a32, w3 + hs * a33, w4 + hs * a34
-        guess = forward_dynamics_values(k, (q1 + hs * y1, q2 + hs * y2, q3 + hs * y3,
-                                            q4 + hs * y4), (z1, z2, z3, z4), u, m, grasped,
-                                        guess)[0]
-        a41, a42, a43, a44 = guess
+        a41, a42, a43, a44, f1, fs1, f2, fs2, branches = forward_scalars(
+            k, q1 + hs * y1, q2 + hs * y2, q3 + hs * y3, q4 + hs * y4,
+            z1, z2, z3, z4, u1, u2, u3, u4, m, grasped, True, a31, a32, a33, a34)
+        g1, g2, g3, g4, guessed = a41, a42, a43, a44, True
         q1 += sixth * (w1 + 2.0 * (x1 + y1) + z1)
         q2 += sixth * (w2 + 2.0 * (x2 + y2) + z2)
         q3 += sixth * (w3 + 2.0 * (x3 + y3) + z3)
@@ -381,4 +398,4 @@ def rk4_values(k: tuple, q: Sequence[float], qd: Sequence[float], u: Sequence[fl
         w2 += sixth * (a12 + 2.0 * (a22 + a32) + a42)
         w3 += sixth * (a13 + 2.0 * (a23 + a33) + a43)
         w4 += sixth * (a14 + 2.0 * (a24 + a34) + a44)
-    return [q1, q2, q3, q4], [w1, w2, w3, w4], guess
+    return [q1, q2, q3, q4], [w1, w2, w3, w4], (g1, g2, g3, g4) if guessed else guess

@@ -120,8 +120,9 @@ def solve_grasp(a0x: float, a0y: float, gx: float, gy: float, wa11: float, wa12:
         A = 1.0 + 0.5 * half_m * (sy - e * sx)
         B = a0y - e * a0x
         c = 0.5 * kf * (dy - e * dx)
-        ay = grasp_root(A, B, c, g2, gy)
-        if ay is not None:
+        root = grasp_root(A, B, c, g2, gy)
+        if root is not None:
+            ay = root
             fmin = kf * sqrt(ay * ay + g2)
             fs = half_m * ay
             ax = (a0x + 0.5 * dx * fmin - 0.5 * sx * fs) / d
@@ -171,4 +172,8 @@ def grasp_root(A: float, B: float, c: float, g2: float, near: float) -> float | 
     valid = [r for r in roots if (A * r - B) * c >= 0.0 and math.isfinite(r)]
     if not valid:
         return None
-    return min(valid, key=lambda r: abs(r - near))
+    best = valid[0]                     # the first of the nearest, as min(..., key=) gives
+    for r in valid[1:]:
+        if abs(r - near) < abs(best - near):
+            best = r
+    return best
