@@ -25,6 +25,13 @@ DOUBLES = REPO / "tests" / "doubles"
 DOUBLE_NAMES = ("clock", "integrator", "failer", "pd", "toyplant", "toyref", "toydist")
 
 
+def pytest_report_header(config) -> str:
+    """Which math this session runs (docs/compiled_math.md): the suite runs on both paths."""
+    import dualarm
+    return (f"dualarm math: {dualarm.math_path()} ({Path(dualarm.__file__).parent}; "
+            f"DUALARM_PURE={os.environ.get('DUALARM_PURE', '')!r})")
+
+
 @functools.cache
 def load_build_module():
     """build_fmus.py (a script, not an installed module), loaded once per session."""

@@ -50,9 +50,8 @@ the factor 2 (C1 = -A3 s2 (qd1 qd2 + qd2^2), C3 likewise), and it counts viscous
 are not reproduced: literal here means b_i qd_i in both places.
 
 Speed: the plant calls the forward dynamics 17 times per 1 ms communication step (4 RK4
-substeps and the outputs), so the hot path (``forward_dynamics_values``, and the plant's RK4
-stages ``rk4_values`` beside it, so that in the compiled build they call it directly) works on
-Python floats with scalar
+substeps and the outputs), so the hot path (``forward_dynamics_values``, and ``forward_scalars``
+beneath it, which the plant's RK4 stages call with scalars) works on Python floats with scalar
 ``math`` on the 2x2 blocks (numpy costs about 1 us per call on arrays this small); the
 matrix-valued functions are for controllers and tests. ``dynamics.pxd`` beside this file types
 its locals as C doubles for the compiled build (compile_math.py at the repository root); this
@@ -352,50 +351,3 @@ def forward_scalars(k: tuple, q1: float, q2: float, q3: float, q4: float, qd1: f
     return (u1 + xa11 * f1 - xa12 * fs, u2 + xa21 * f1 - xa22 * fs,
             u3 - xb11 * f2 - xb12 * fs, u4 - xb21 * f2 - xb22 * fs, f1, fs, f2, fs, n)
 
-
-def rk4_values(k: tuple, q: Sequence[float], qd: Sequence[float], u: Sequence[float], m: float,
-               t: float, hs: float, n: int, t_switch: float,
-               guess: Sequence[float] | None) -> tuple[list, list, tuple]:
-    """``n`` classical RK4 substeps of ``hs`` [s] from (q, qd) at time ``t`` with u and m held,
-    the plant's integrator (``plant.RobotPlant.step``): (q, qd, the last solved qdd).
-
-    k, u, m, guess as in ``forward_dynamics_values`` (guess: the warm start of the first
-    solve; every later solve starts from the one before). The grasp forces act in a substep
-    when its start time ``t + i hs`` is >= ``t_switch``. Unrolled on scalars, x = (q, w = qd):
-    stage i has q_i = q + c_i hs w_(i-1), w_i = w + c_i hs a_(i-1), a_i = qdd(q_i, w_i).
-    Raises DivergenceError as ``forward_dynamics_values``, and ValueError or OverflowError when
-    a stage overflows (math.cos(inf)).
-    """
-    half, sixth = 0.5 * hs, hs / 6.0
-    q1, q2, q3, q4 = q
-    w1, w2, w3, w4 = qd
-    u1, u2, u3, u4 = u
-    guessed = guess is not None
-    g1, g2, g3, g4 = guess if guessed else (0.0, 0.0, 0.0, 0.0)
-    for i in range(n):
-        grasped = t + i * hs >= t_switch
-        a11, a12, a13, a14, f1, fs1, f2, fs2, branches = forward_scalars(
-            k, q1, q2, q3, q4, w1, w2, w3, w4, u1, u2, u3, u4, m, grasped, guessed,
-            g1, g2, g3, g4)
-        x1, x2, x3, x4 = w1 + half * a11, w2 + half * a12, w3 + half * a13, w4 + half * a14
-        a21, a22, a23, a24, f1, fs1, f2, fs2, branches = forward_scalars(
-            k, q1 + half * w1, q2 + half * w2, q3 + half * w3, q4 + half * w4,
-            x1, x2, x3, x4, u1, u2, u3, u4, m, grasped, True, a11, a12, a13, a14)
-        y1, y2, y3, y4 = w1 + half * a21, w2 + half * a22, w3 + half * a23, w4 + half * a24
-        a31, a32, a33, a34, f1, fs1, f2, fs2, branches = forward_scalars(
-            k, q1 + half * x1, q2 + half * x2, q3 + half * x3, q4 + half * x4,
-            y1, y2, y3, y4, u1, u2, u3, u4, m, grasped, True, a21, a22, a23, a24)
-        z1, z2, z3, z4 = w1 + hs * a31, w2 + hs * a32, w3 + hs * a33, w4 + hs * a34
-        a41, a42, a43, a44, f1, fs1, f2, fs2, branches = forward_scalars(
-            k, q1 + hs * y1, q2 + hs * y2, q3 + hs * y3, q4 + hs * y4,
-            z1, z2, z3, z4, u1, u2, u3, u4, m, grasped, True, a31, a32, a33, a34)
-        g1, g2, g3, g4, guessed = a41, a42, a43, a44, True
-        q1 += sixth * (w1 + 2.0 * (x1 + y1) + z1)
-        q2 += sixth * (w2 + 2.0 * (x2 + y2) + z2)
-        q3 += sixth * (w3 + 2.0 * (x3 + y3) + z3)
-        q4 += sixth * (w4 + 2.0 * (x4 + y4) + z4)
-        w1 += sixth * (a11 + 2.0 * (a21 + a31) + a41)
-        w2 += sixth * (a12 + 2.0 * (a22 + a32) + a42)
-        w3 += sixth * (a13 + 2.0 * (a23 + a33) + a43)
-        w4 += sixth * (a14 + 2.0 * (a24 + a34) + a44)
-    return [q1, q2, q3, q4], [w1, w2, w3, w4], (g1, g2, g3, g4) if guessed else guess

@@ -19,18 +19,21 @@ kink is tried first (and, where eq. 9 has two solutions, the one taken), so runs
 only with it; it is part of the plant state (``get_state``).
 
 Speed: ``step`` is the hot loop of every run (17 forward-dynamics solves per step with 4
-substeps), so the RK4 stages are unrolled on Python floats, in ``dynamics.rk4_values`` beside
-the forward dynamics they call (one module: the compiled build calls it directly).
+substeps), so the RK4 stages are unrolled on scalars (``rk4_values``) and call the forward
+dynamics on scalars (``dynamics.forward_scalars``; the compiled build passes C doubles, see
+plant.pxd).
 """
 
 from __future__ import annotations
 
 import math
+from typing import Sequence
 
 import numpy as np
 
 from . import kinematics
-from .dynamics import constants, forward_dynamics_values, rk4_values, slip_margin_values
+from .dynamics import (constants, forward_dynamics_values, forward_scalars,
+                       slip_margin_values)
 from .errors import DivergenceError, InputError, ParameterError
 from .timing import check_step_size, event_threshold
 
@@ -277,3 +280,51 @@ class RobotPlant:
         self._F, self._slip = values["F"], values["slip_margin"]
         self._t = float(state["t"])
         self._grasped = self._t >= self._grasp_from
+
+
+def rk4_values(k: tuple, q: Sequence[float], qd: Sequence[float], u: Sequence[float], m: float,
+               t: float, hs: float, n: int, t_switch: float,
+               guess: Sequence[float] | None) -> tuple[list, list, tuple]:
+    """``n`` classical RK4 substeps of ``hs`` [s] from (q, qd) at time ``t`` with u and m held,
+    ``RobotPlant.step``'s integrator: (q, qd, the last solved qdd).
+
+    k, u, m, guess as in ``dynamics.forward_dynamics_values`` (guess: the warm start of the first
+    solve; every later solve starts from the one before). The grasp forces act in a substep
+    when its start time ``t + i hs`` is >= ``t_switch``. Unrolled on scalars, x = (q, w = qd):
+    stage i has q_i = q + c_i hs w_(i-1), w_i = w + c_i hs a_(i-1), a_i = qdd(q_i, w_i).
+    Raises DivergenceError as ``forward_dynamics_values``, and ValueError or OverflowError when
+    a stage overflows (math.cos(inf)).
+    """
+    half, sixth = 0.5 * hs, hs / 6.0
+    q1, q2, q3, q4 = q
+    w1, w2, w3, w4 = qd
+    u1, u2, u3, u4 = u
+    guessed = guess is not None
+    g1, g2, g3, g4 = guess if guessed else (0.0, 0.0, 0.0, 0.0)
+    for i in range(n):
+        grasped = t + i * hs >= t_switch
+        a11, a12, a13, a14, f1, fs1, f2, fs2, branches = forward_scalars(
+            k, q1, q2, q3, q4, w1, w2, w3, w4, u1, u2, u3, u4, m, grasped, guessed,
+            g1, g2, g3, g4)
+        x1, x2, x3, x4 = w1 + half * a11, w2 + half * a12, w3 + half * a13, w4 + half * a14
+        a21, a22, a23, a24, f1, fs1, f2, fs2, branches = forward_scalars(
+            k, q1 + half * w1, q2 + half * w2, q3 + half * w3, q4 + half * w4,
+            x1, x2, x3, x4, u1, u2, u3, u4, m, grasped, True, a11, a12, a13, a14)
+        y1, y2, y3, y4 = w1 + half * a21, w2 + half * a22, w3 + half * a23, w4 + half * a24
+        a31, a32, a33, a34, f1, fs1, f2, fs2, branches = forward_scalars(
+            k, q1 + half * x1, q2 + half * x2, q3 + half * x3, q4 + half * x4,
+            y1, y2, y3, y4, u1, u2, u3, u4, m, grasped, True, a21, a22, a23, a24)
+        z1, z2, z3, z4 = w1 + hs * a31, w2 + hs * a32, w3 + hs * a33, w4 + hs * a34
+        a41, a42, a43, a44, f1, fs1, f2, fs2, branches = forward_scalars(
+            k, q1 + hs * y1, q2 + hs * y2, q3 + hs * y3, q4 + hs * y4,
+            z1, z2, z3, z4, u1, u2, u3, u4, m, grasped, True, a31, a32, a33, a34)
+        g1, g2, g3, g4, guessed = a41, a42, a43, a44, True
+        q1 += sixth * (w1 + 2.0 * (x1 + y1) + z1)
+        q2 += sixth * (w2 + 2.0 * (x2 + y2) + z2)
+        q3 += sixth * (w3 + 2.0 * (x3 + y3) + z3)
+        q4 += sixth * (w4 + 2.0 * (x4 + y4) + z4)
+        w1 += sixth * (a11 + 2.0 * (a21 + a31) + a41)
+        w2 += sixth * (a12 + 2.0 * (a22 + a32) + a42)
+        w3 += sixth * (a13 + 2.0 * (a23 + a33) + a43)
+        w4 += sixth * (a14 + 2.0 * (a24 + a34) + a44)
+    return [q1, q2, q3, q4], [w1, w2, w3, w4], (g1, g2, g3, g4) if guessed else guess
