@@ -183,3 +183,16 @@ def test_the_installed_package_is_compiled_unless_it_is_the_source_tree():
     if os.environ.get("DUALARM_PURE", "") not in ("", "0"):
         pytest.skip("DUALARM_PURE is set")
     assert dualarm.math_path() == "compiled"
+
+
+def test_a_failing_compile_falls_back_to_pure_and_says_why(tmp_path):
+    """A package the compiler cannot build (here: no modules at all) gives the pure path, with
+    the compiler's reason on the build's math line, and no extension is left behind."""
+    _require_compiler()
+    package = tmp_path / "dualarm_broken"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    line = build._compile_math(package, pure=False)
+    assert line.startswith("math: pure Python (compiling dualarm_broken failed"), line
+    assert not list(package.glob("*.so"))
+    assert not (compile_math.CACHE / compile_math.cache_key(package)).exists()
