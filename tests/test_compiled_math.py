@@ -196,3 +196,53 @@ def test_a_failing_compile_falls_back_to_pure_and_says_why(tmp_path):
     assert line.startswith("math: pure Python (compiling dualarm_broken failed"), line
     assert not list(package.glob("*.so"))
     assert not (compile_math.CACHE / compile_math.cache_key(package)).exists()
+
+
+_RANDOM_CALLS = """
+    import hashlib, importlib, json, sys
+    import numpy as np
+    name = sys.argv[1]
+    package = importlib.import_module(name)
+    dynamics = importlib.import_module(name + ".dynamics")
+    grasp = importlib.import_module(name + ".grasp")
+    kinematics = importlib.import_module(name + ".kinematics")
+    params = importlib.import_module(name + ".params")
+    rng = np.random.default_rng(20261217)
+    k = dynamics.constants(params.RobotParams()).values
+    digest = hashlib.sha256()
+
+    def record(fn, *args):
+        try:
+            out = fn(*args)
+        except Exception as exc:            # the error is part of the result
+            out = (type(exc).__name__, str(exc))
+        digest.update(repr(out).encode())
+
+    for _ in range(4000):
+        q, qd = rng.uniform(-3, 3, 4).tolist(), rng.uniform(-8, 8, 4).tolist()
+        u, guess = rng.uniform(-30, 30, 4).tolist(), rng.uniform(-200, 200, 4).tolist()
+        m = float(rng.choice([0.0, 0.5, 1.0, 3.0, 40.0]))
+        record(dynamics.forward_dynamics_values, k, q, qd, u, m, bool(rng.integers(2)),
+               None if rng.integers(4) == 0 else guess)
+        # the general case of grasp_root (A <= |c|), which the default runs never reach
+        A, B, c = rng.uniform(-2, 2, 3).tolist()
+        record(grasp.grasp_root, A, B, c, float(rng.uniform(0, 100)), float(rng.normal()))
+        record(grasp.solve_grasp, *rng.normal(0, 5, 10).tolist(), m, 0.5, 9.81)
+        x, y = rng.uniform(-1.2, 1.2, 2).tolist()
+        record(kinematics.arm_inverse_kinematics, x, y, 0.15, 0.5, 0.5, 1.0, 1)
+    record(dynamics.forward_dynamics_values, k, [float("inf")] * 4, [0.0] * 4, [0.0] * 4, 1.0,
+           True, None)
+    print(json.dumps({"path": package.math_path(), "digest": digest.hexdigest()}))
+"""
+
+
+def test_random_calls_of_the_typed_functions_agree_bit_for_bit(bundled):
+    """Beyond the runs: 4000 random states through the typed functions (forward dynamics free
+    and grasped, with and without a warm start, loads up to 40 kg; the grasp solve; the
+    general case of grasp_root; the inverse kinematics inside and outside the reach; an
+    infinite state), every result and every error message hashed, compiled against pure."""
+    resources, package = bundled
+    compiled = _python(_RANDOM_CALLS, package, path=resources)
+    pure = _python(_RANDOM_CALLS, package, path=resources, env_extra={"DUALARM_PURE": "1"})
+    assert (compiled["path"], pure["path"]) == ("compiled", "pure")
+    assert compiled["digest"] == pure["digest"]
