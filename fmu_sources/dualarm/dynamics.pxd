@@ -8,7 +8,8 @@ from dualarm.grasp cimport solve_grasp
 @cython.locals(q1=cython.double, q2=cython.double, q3=cython.double, q4=cython.double,
                qd1=cython.double, qd2=cython.double, qd3=cython.double, qd4=cython.double,
                w1=cython.double, w2=cython.double, w3=cython.double, w4=cython.double,
-               e1=cython.double, e2=cython.double, e3=cython.double, e4=cython.double)
+               e1=cython.double, e2=cython.double, e3=cython.double, e4=cython.double,
+               guessed=cython.bint)
 cpdef tuple forward_dynamics_values(tuple k, q, qd, u, double m, bint grasped, guess)
 
 @cython.locals(a1=cython.double, a2=cython.double, a3=cython.double, a4=cython.double,

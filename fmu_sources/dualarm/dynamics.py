@@ -265,13 +265,10 @@ def forward_dynamics_values(k: tuple, q: Sequence[float], qd: Sequence[float],
     q1, q2, q3, q4 = q
     qd1, qd2, qd3, qd4 = qd
     w1, w2, w3, w4 = u
-    if guess is None:
-        r = forward_scalars(k, q1, q2, q3, q4, qd1, qd2, qd3, qd4, w1, w2, w3, w4, m, grasped,
-                            False, 0.0, 0.0, 0.0, 0.0)
-    else:
-        e1, e2, e3, e4 = guess
-        r = forward_scalars(k, q1, q2, q3, q4, qd1, qd2, qd3, qd4, w1, w2, w3, w4, m, grasped,
-                            True, e1, e2, e3, e4)
+    guessed = guess is not None
+    e1, e2, e3, e4 = guess if guessed else (0.0, 0.0, 0.0, 0.0)
+    r = forward_scalars(k, q1, q2, q3, q4, qd1, qd2, qd3, qd4, w1, w2, w3, w4, m, grasped,
+                        guessed, e1, e2, e3, e4)
     return (r[0], r[1], r[2], r[3]), (r[4], r[5], r[6], r[7]), r[8]
 
 
