@@ -152,10 +152,8 @@ def bundled_math(fmu: Path, dest: Path):
     """The math package bundled in ``fmu`` (``dualarm_<tag>``), imported from its resources:
     the same modules, compiled or pure, as the FMUs run."""
     shutil.unpack_archive(str(fmu), str(dest), "zip")
-    resources = dest / "resources"
-    name = next(p.name for p in resources.iterdir() if p.name.startswith("dualarm_")
-                and not p.name.startswith("dualarm_fmi"))
-    sys.path.insert(0, str(resources))
+    name = f"dualarm_{build_fmus.source_tag()}"
+    sys.path.insert(0, str(dest / "resources"))
     return importlib.import_module(name), importlib.import_module(f"{name}.closed_loop")
 
 

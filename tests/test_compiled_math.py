@@ -42,10 +42,9 @@ def bundled(unzipped) -> tuple[Path, str]:
     """(resources folder of the unzipped plant FMU, its math package's name dualarm_<tag>)."""
     _require_compiler()
     resources = Path(unzipped["DualArmRobot"][0]) / "resources"
-    names = [p.name for p in resources.iterdir() if p.name.startswith("dualarm_")
-             and not p.name.startswith("dualarm_fmi")]
-    assert len(names) == 1, names
-    return resources, names[0]
+    name = f"dualarm_{build.source_tag()}"
+    assert (resources / name).is_dir(), sorted(p.name for p in resources.iterdir())
+    return resources, name
 
 
 def _python(code: str, *args, env_extra: dict | None = None, path: Path | None = None):
@@ -62,9 +61,7 @@ def _python(code: str, *args, env_extra: dict | None = None, path: Path | None =
 def test_every_fmu_carries_the_compiled_modules_beside_their_sources(fmu_paths, unzipped):
     _require_compiler()
     for name in fmu_paths:
-        resources = Path(unzipped[name][0]) / "resources"
-        package = next(p for p in resources.iterdir() if p.name.startswith("dualarm_")
-                       and not p.name.startswith("dualarm_fmi"))
+        package = Path(unzipped[name][0]) / "resources" / f"dualarm_{build.source_tag()}"
         for stem in compile_math.COMPILED:
             assert (package / f"{stem}.py").is_file(), (name, stem)
             assert (package / f"{stem}{compile_math.EXT_SUFFIX}").is_file(), (name, stem)
