@@ -178,11 +178,15 @@ def test_states_event_and_fmu_state_in_fmpy(me_paths, tmp_path):
 _LOAD_AND_EXIT = """
     import sys, tempfile
     from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
     from fmpy.fmi3 import FMU3Model, FMU3Slave
     for path in sys.argv[1:]:
         md = read_model_description(path)
-        kind, interface = ((FMU3Slave, md.coSimulation) if md.coSimulation else
-                           (FMU3Model, md.modelExchange))
+        if md.fmiVersion == "2.0":
+            kind, interface = FMU2Slave, md.coSimulation
+        else:
+            kind, interface = ((FMU3Slave, md.coSimulation) if md.coSimulation else
+                               (FMU3Model, md.modelExchange))
         fmu = kind(guid=md.guid, unzipDirectory=extract(path, tempfile.mkdtemp()),
                    modelIdentifier=interface.modelIdentifier, instanceName="x")
         fmu.instantiate()
@@ -191,18 +195,20 @@ _LOAD_AND_EXIT = """
 """
 
 
-def test_a_host_that_loaded_the_fmus_exits_without_touching_freed_memory(me_paths, tmp_path):
-    """pythonfmu3's binary releases its interpreter guard twice at exit, the second time in
-    freed memory; that aborted a CI run once ("corrupted double-linked list"). The FMUs
-    release it once themselves (dualarm_fmi3.workarounds.release_interpreter_state_at_exit).
-    Whether the double release aborts depends on the heap; valgrind sees every one of them
-    (2 invalid reads in finalizePythonInterpreter per FMU without the workaround)."""
+def test_a_host_that_loaded_the_fmus_exits_without_touching_freed_memory(me_paths, fmu_paths,
+                                                                         tmp_path):
+    """pythonfmu3's and pythonfmu 0.7's binaries release their interpreter guard twice at exit,
+    the second time in freed memory; that aborted a CI run once ("corrupted double-linked
+    list"). The FMUs release it once themselves (dualarm_fmi/exit_guard.py, bundled into both
+    versions). Whether the double release aborts depends on the heap; valgrind sees every one
+    of them (invalid reads in finalizePythonInterpreter for each FMU without the cure). Here:
+    the FMI 3.0 CS and ME plants and the FMI 2.0 plant, in one host."""
     valgrind = shutil.which("valgrind")
     if valgrind is None:
         missing_tool("valgrind is not installed (Debian: apt-get install -y valgrind)")
     p = subprocess.run([valgrind, "-q", "--undef-value-errors=no", sys.executable, "-c",
                         textwrap.dedent(_LOAD_AND_EXIT), str(me_paths["DualArmRobot"]),
-                        str(me_paths["DualArmRobotME"])],
+                        str(me_paths["DualArmRobotME"]), str(fmu_paths["DualArmRobot"])],
                        cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0 and p.stdout.strip() == "freed", p.stderr[-2000:]
     assert "finalizePythonInterpreter" not in p.stderr, p.stderr[-4000:]
