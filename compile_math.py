@@ -2,8 +2,8 @@
 
 The ``.py`` files in ``fmu_sources/dualarm/`` stay the one definition of the math: readable,
 tested, and the fallback. Cython compiles the hot modules (``COMPILED``) from those very files
-into extension modules; a ``.pxd`` beside a module (``dynamics.pxd``, ``grasp.pxd``) types the
-locals of its hot functions as C doubles and changes nothing else. An extension module sits
+into extension modules; a ``.pxd`` beside a module (dynamics, grasp, plant, kinematics,
+trajectory) types its hot functions and their locals as C doubles and changes nothing else. An extension module sits
 beside its ``.py`` and the import system prefers it (extension loaders come before source
 loaders); an extension built for another interpreter has another ABI tag in its file name, so
 such a host imports the ``.py`` instead. ``DUALARM_PURE=1`` in the environment makes the
