@@ -237,9 +237,9 @@ def _compile_math(package: Path, pure: bool) -> str:
 
 def _compile_math_module():
     """compile_math.py of this checkout (also when this file is loaded by path, as by tests)."""
-    spec = importlib.util.spec_from_file_location("compile_math", REPO / "compile_math.py")
     module = sys.modules.get("compile_math")
     if module is None or Path(module.__file__).resolve() != REPO / "compile_math.py":
+        spec = importlib.util.spec_from_file_location("compile_math", REPO / "compile_math.py")
         module = importlib.util.module_from_spec(spec)
         sys.modules["compile_math"] = module
         spec.loader.exec_module(module)
