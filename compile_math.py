@@ -61,6 +61,14 @@ def extensions(package: str, folder: Path) -> list:
                       optional=True) for stem in COMPILED]
 
 
+def cythonized(package: str, folder: Path, build_dir: Path, include_dir: Path) -> list:
+    """``extensions`` translated to C by Cython with DIRECTIVES (C files in ``build_dir``; the
+    ``.pxd`` files under ``include_dir`` resolve one module's cimport of another)."""
+    from Cython.Build import cythonize
+    return cythonize(extensions(package, folder), quiet=True, compiler_directives=DIRECTIVES,
+                     build_dir=str(build_dir), include_path=[str(include_dir)])
+
+
 def unavailable() -> str | None:
     """Why this machine cannot compile (no Cython, no C compiler), or None when it can."""
     try:
@@ -123,15 +131,12 @@ def compile_package(package_dir: Path, cache: Path = CACHE) -> tuple[list[Path],
 
 def _build(package_dir: Path, out: Path) -> None:
     """Compile in this (child) process: Cython to C, then the C compiler, quietly."""
-    from Cython.Build import cythonize
     from setuptools import Distribution
     from setuptools.command.build_ext import build_ext
 
     package_dir, out = Path(package_dir).resolve(), Path(out).resolve()
     os.chdir(package_dir.parent)                # Cython names the modules from the package
-    exts = cythonize(extensions(package_dir.name, Path(package_dir.name)), quiet=True,
-                     compiler_directives=DIRECTIVES, build_dir=str(out / "c"),
-                     include_path=[str(package_dir.parent)])     # a .pxd cimports another
+    exts = cythonized(package_dir.name, Path(package_dir.name), out / "c", package_dir.parent)
     for ext in exts:
         ext.optional = False                    # here a failure must fail
     cmd = build_ext(Distribution({"ext_modules": exts}))

@@ -21,13 +21,9 @@ import compile_math  # noqa: E402  (this checkout's, beside this file)
 EDITABLE = bool({"editable_wheel", "develop"} & set(sys.argv))   # the command setuptools runs
 
 try:
-    from Cython.Build import cythonize
+    ext_modules = [] if EDITABLE else compile_math.cythonized(
+        "dualarm", Path("fmu_sources/dualarm"), Path("build/cython"), Path("fmu_sources"))
 except ImportError:         # pyproject.toml's build requirements bring Cython; without it: pure
     ext_modules = []
-else:
-    ext_modules = [] if EDITABLE else cythonize(
-        compile_math.extensions("dualarm", Path("fmu_sources/dualarm")),
-        compiler_directives=compile_math.DIRECTIVES, quiet=True, build_dir="build/cython",
-        include_path=["fmu_sources"])
 
 setup(ext_modules=ext_modules)
