@@ -255,12 +255,12 @@ def build_ssp(fmu_dir: Path, ssp_dest: Path | None = None) -> dict[str, Path]:
     """Write the SSP archives of SSP_FILES from the FMUs in ``fmu_dir``; return {stem: path}.
 
     ``ssp_dest`` defaults to ``<fmu_dir>/../ssp``. Each archive is written from the one system
-    definition (cosim.dualarm_system.default_system) by cosim.ssp.write_ssp.
+    definition (cosim.robot.system.default_system) by cosim.engine.ssp.write_ssp.
     """
     if str(REPO) not in sys.path:
         sys.path.insert(0, str(REPO))
-    from cosim.dualarm_system import default_system
-    from cosim.ssp import write_ssp
+    from cosim.robot.system import default_system
+    from cosim.engine.ssp import write_ssp
 
     fmu_dir = Path(fmu_dir).resolve()
     ssp_dest = fmu_dir.parent / "ssp" if ssp_dest is None else Path(ssp_dest)

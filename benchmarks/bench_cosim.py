@@ -12,7 +12,7 @@ bundled in the plant FMU, so that it runs the same code as the FMUs on either pa
 Each path: all in one process, pinned to one core (``--cpu``), on FMUs built from this checkout:
 
 1. the 8 s Case 2 co-simulation at h = 1 ms, FNN-BSMC, fmpy engine (Gauss-Seidel): wall time of
-   ``cosim.master.simulate`` (instantiation, initialization and all steps) and the real-time
+   ``cosim.engine.master.simulate`` (instantiation, initialization and all steps) and the real-time
    factor RTF = simulated s / wall s, in this process (``cosim``; the floors too) and in the
    supervised child that users get by default (``cosim_child``), with the start-up of the child
    from one-step runs;
@@ -54,7 +54,7 @@ import numpy as np  # noqa: E402
 import build_fmus  # noqa: E402
 import floor_fmus  # noqa: E402
 from cosim import fmu_instance, master  # noqa: E402
-from cosim.dualarm_system import default_system  # noqa: E402
+from cosim.robot.system import default_system  # noqa: E402
 
 #: How each path is selected in the environment of its process (dualarm/__init__.py).
 PATH_ENV = {"compiled": "0", "pure": "1"}

@@ -68,7 +68,7 @@ def sweep_function():
     function = getattr(cosim, "sweep", None)
     if callable(function):
         return function
-    from cosim.sweep import sweep
+    from cosim.sweeps.sweep import sweep
     return sweep
 
 

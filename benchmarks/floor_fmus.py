@@ -14,7 +14,7 @@ Two flavours:
   per-variable getters and setters: the floor of a textbook pythonfmu FMU.
 
 Built FMUs keep the real file names (``DualArmRobot.fmu``, ...) in their own folder, so that
-``cosim.dualarm_system.default_system(fmu_dir=...)`` wires them exactly like the real ones; their model
+``cosim.robot.system.default_system(fmu_dir=...)`` wires them exactly like the real ones; their model
 identifiers and script stems differ (``Floor...``), as two FMUs with the same script stem cannot
 share one interpreter (docs/fmi_notes.md §4: PythonFMU issue #228).
 """

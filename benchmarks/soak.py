@@ -85,8 +85,8 @@ def main(argv: list | None = None) -> int:
     parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = parser.parse_args(argv)
 
-    from cosim.master import simulate
-    from cosim.dualarm_system import default_system
+    from cosim.engine.master import simulate
+    from cosim.robot.system import default_system
 
     fmu_dir = args.fmu_dir or build_fmus(Path(tempfile.mkdtemp(prefix="soak_fmus_")))
     overrides = {}

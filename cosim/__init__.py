@@ -3,37 +3,55 @@
     result = cosim.run(case=2, controller="fnn-bsmc", stop_time=8.0, step_size=1e-3)
     result["plant.q[1]"], result.time, result.metrics, result.status
 
-Two layers (docs/design.md, "Architecture"):
+The package's folders are its layers, each importing only those below it (docs/design.md,
+"Architecture"):
 
-- the generic co-simulation layer, which knows FMUs, variables and connections and no robot:
-  ``errors`` (types and phases), ``options`` (algorithms, clocks, engines, the step rule),
-  ``system`` (the plain-data System and its checks), ``fmu_instance`` (one FMU: extraction,
-  logger, checked calls), ``interrupts`` (SIGINT/SIGTERM as a stop request), ``supervisor``
-  (the supervised child process), ``master`` (the fmpy stepping loop), ``libcosim_engine``,
-  ``ssp``, ``results`` (table, CSV, JSON, the memory check), ``outputs`` (locked, staged
-  output folders);
-- the dual-arm robot on top of it: ``dualarm_system`` (the default system from
-  ``dualarm.interface``, its columns and tracking metrics), ``api`` (run, compare,
-  run_system), ``plots``, ``report``, ``report_html``, ``testing`` (the pytest plugin), the
-  sweep (``sweep_spec``, ``sweep``, ``sweep_exec``, ``sweep_dask``, ``sweep_report``,
-  ``sweep_cli``) and ``cli``.
+- ``cosim.engine``: the generic FMI co-simulation engine, which knows FMUs, variables and
+  connections and no robot (the System, FMU instances of FMI 2.0 and 3.0, the master, the
+  supervised child, results, output folders, libcosim and SSP);
+- ``cosim.robot``: the dual-arm robot on the engine (its system, ``run``, ``compare``,
+  ``run_system``, plots, reports, the pytest plugin ``cosim.testing``);
+- ``cosim.sweeps``: many runs of the robot (specs, executors, summary);
+- ``cosim.cli``: ``python -m cosim``.
+
+The names below are imported when first used, so that ``import cosim.testing`` (the pytest
+plugin, loaded in every pytest session of an installed package) costs no fmpy or matplotlib.
 """
 
 from __future__ import annotations
 
+import importlib
 import logging
 
-from .api import compare, run, run_system
-from .dualarm_system import CONTROLLER_CHOICES, default_system
-from .errors import ConfigurationError, CosimError, MissingFmuError
-from .master import simulate
-from .options import ALGORITHMS, CLOCKS, ENGINES
-from .results import Result
-from .sweep import sweep
-from .system import Connection, Instance, System
+#: public name -> the module that defines it
+_EXPORTS = {
+    "run": "cosim.robot.api", "compare": "cosim.robot.api", "run_system": "cosim.robot.api",
+    "default_system": "cosim.robot.system", "CONTROLLER_CHOICES": "cosim.robot.system",
+    "sweep": "cosim.sweeps.sweep",
+    "simulate": "cosim.engine.master",
+    "System": "cosim.engine.system", "Instance": "cosim.engine.system",
+    "Connection": "cosim.engine.system",
+    "Result": "cosim.engine.results",
+    "CosimError": "cosim.engine.errors", "ConfigurationError": "cosim.engine.errors",
+    "MissingFmuError": "cosim.engine.errors",
+    "ALGORITHMS": "cosim.engine.options", "CLOCKS": "cosim.engine.options",
+    "ENGINES": "cosim.engine.options",
+}
 
-__all__ = ["run", "compare", "run_system", "simulate", "default_system", "System", "Instance",
-           "Connection", "Result", "CosimError", "ConfigurationError", "MissingFmuError",
-           "ALGORITHMS", "CLOCKS", "CONTROLLER_CHOICES", "ENGINES", "sweep"]
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name: str):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'cosim' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value          # once: later lookups do not come here
+    return value
+
+
+def __dir__() -> list:
+    return sorted(set(globals()) | set(__all__))
+
 
 logging.getLogger(__name__).addHandler(logging.NullHandler())

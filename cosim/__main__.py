@@ -1,5 +1,5 @@
-"""``python -m cosim``: see cosim.cli."""
+"""``python -m cosim``: see cosim.cli.main."""
 
-from .cli import main
+from .cli.main import main
 
 raise SystemExit(main())

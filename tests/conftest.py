@@ -89,7 +89,7 @@ def toy_dir(doubles, tmp_path_factory) -> Path:
     return dest
 
 
-#: A progress line of ``python -m cosim`` on stderr (cosim.api._progress_printer, no terminal).
+#: A progress line of ``python -m cosim`` on stderr (cosim.robot.api._progress_printer, no terminal).
 PROGRESS_LINE = re.compile(r"^.+: \d+% \(t=[-0-9.e+]+ s, [0-9.]+ s wall, .*\)$")
 
 

@@ -28,7 +28,7 @@ def _log(env, instance, status, category, message) -> None:
     if name in _MESSAGES:
         _MESSAGES[name].append(message.decode("utf-8", "replace") if message else "")
     else:
-        from cosim.fmu_instance import dispatch_log as _dispatch_log
+        from cosim.engine.fmi2_instance import dispatch_log as _dispatch_log
         _dispatch_log(env, instance, status, category, message)
 
 

@@ -1,4 +1,4 @@
-"""The master's three clocks (cosim.options.time_grid) and the time-event rule across them.
+"""The master's three clocks (cosim.engine.options.time_grid) and the time-event rule across them.
 
 ``step-count`` t_k = k h, ``libcosim`` (k h_ns) / 1e9, ``accumulate`` t_(k+1) = t_k + h (Ecos,
 CoFmuPy). The FMUs decide their events (grasp, disturbance steps, load-mass step) with one rule
@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 import cosim
-from cosim.options import time_grid
+from cosim.engine.options import time_grid
 
 H = 1e-3
 STOP = 8.0

@@ -16,8 +16,8 @@ import pytest
 import cosim  # noqa: E402
 from conftest import message_lines  # noqa: E402
 from cosim import ConfigurationError, MissingFmuError, Result  # noqa: E402
-from cosim.dualarm_system import default_system  # noqa: E402
-from cosim.system import parameter_value  # noqa: E402
+from cosim.robot.system import default_system  # noqa: E402
+from cosim.engine.system import parameter_value  # noqa: E402
 
 PYTHON = sys.executable
 

@@ -10,8 +10,8 @@ import pytest
 
 
 from cosim import CosimError, Result  # noqa: E402
-from cosim.master import simulate  # noqa: E402
-from cosim.system import (ConfigurationError, Connection, Instance, System,  # noqa: E402
+from cosim.engine.master import simulate  # noqa: E402
+from cosim.engine.system import (ConfigurationError, Connection, Instance, System,  # noqa: E402
                           check_system)
 
 H = 1e-3

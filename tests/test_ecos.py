@@ -56,9 +56,9 @@ import numpy as np
 import pytest
 
 from conftest import missing_tool
-from cosim.master import simulate
-from cosim.ssp import PARAMETER_SET, write_ssp
-from cosim.dualarm_system import default_system
+from cosim.engine.master import simulate
+from cosim.engine.ssp import PARAMETER_SET, write_ssp
+from cosim.robot.system import default_system
 
 H = 1e-3
 CLOCK = "accumulate"   # Ecos' clock: t_(k+1) = t_k + h, doStep(t_k, h)

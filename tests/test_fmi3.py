@@ -170,9 +170,9 @@ def test_plant_moves_under_torque(fmi3_paths, tmp_path):
 
 # --- the master: FMI 3.0 systems and mixed systems ------------------------------------------
 
-from cosim.dualarm_system import default_system  # noqa: E402
-from cosim.master import simulate  # noqa: E402
-from cosim.system import model_info  # noqa: E402
+from cosim.robot.system import default_system  # noqa: E402
+from cosim.engine.master import simulate  # noqa: E402
+from cosim.engine.system import model_info  # noqa: E402
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -239,7 +239,7 @@ def test_mixed_system_fmi3_controller_in_fmi2_system(fmu_dir, fmi3_dir, controll
 
 
 def test_default_system_fmi_keyword(fmi3_dir, tmp_path, monkeypatch):
-    from cosim.errors import ConfigurationError, MissingFmuError
+    from cosim.engine.errors import ConfigurationError, MissingFmuError
     monkeypatch.chdir(tmp_path)
     with pytest.raises(MissingFmuError, match="build/fmus3"):
         default_system(2, fmi=3)
@@ -257,7 +257,7 @@ def test_fmi3_case2_8s_equals_fmi2(fmu_dir, fmi3_dir):
 
 # --- bad inputs behave as in FMI 2.0 --------------------------------------------------------
 
-from cosim.errors import ConfigurationError, CosimError  # noqa: E402
+from cosim.engine.errors import ConfigurationError, CosimError  # noqa: E402
 
 
 @pytest.mark.parametrize("overrides, stop, phase", [
@@ -322,7 +322,7 @@ def test_failing_calls_do_not_crash_the_host(fmi3_paths, tmp_path):
 
 def test_libcosim_refuses_fmi3(fmu_dir, fmi3_dir):
     pytest.importorskip("libcosimpy")
-    from cosim import libcosim_engine
+    from cosim.engine import libcosim as libcosim_engine
     ctrl = fmi3_dir / by_model_identifier("FnnBsmcController").file
     with pytest.raises(ConfigurationError, match=r"FMI 2.0 FMUs only: controller is FMI 3.0"):
         libcosim_engine.simulate(default_system(2, ctrl, fmu_dir), 0.1, 1e-3)

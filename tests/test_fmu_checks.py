@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 import cosim
-from cosim.system import Connection, Instance, System, check_system, model_info
+from cosim.engine.system import Connection, Instance, System, check_system, model_info
 
 PYTHON = sys.executable
 

@@ -1,4 +1,4 @@
-"""cosim.host_env: the environment a non-Python FMI tool needs (LD_PRELOAD, PYTHONPATH).
+"""cosim.engine.host_env: the environment a non-Python FMI tool needs (LD_PRELOAD, PYTHONPATH).
 
 The recipe itself is exercised end to end by tests/test_c_host.py (the C host runs with exactly
 these values); here: what it finds for this interpreter, the messages when something is
@@ -18,13 +18,13 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-MODULE = REPO / "cosim" / "host_env.py"
+MODULE = REPO / "cosim" / "engine" / "host_env.py"
 VERSION = sysconfig.get_config_var("VERSION")
 
 
 @pytest.fixture
 def host_env(monkeypatch):
-    """cosim/host_env.py loaded on its own (a fresh module object per test)."""
+    """cosim/engine/host_env.py loaded on its own (a fresh module object per test)."""
     spec = importlib.util.spec_from_file_location("host_env_under_test", MODULE)
     module = importlib.util.module_from_spec(spec)
     monkeypatch.setitem(sys.modules, spec.name, module)   # dataclasses look it up there

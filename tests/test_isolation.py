@@ -1,4 +1,4 @@
-"""The supervised child process (cosim.supervisor): a crashing FMU never takes the caller down;
+"""The supervised child process (cosim.engine.supervisor): a crashing FMU never takes the caller down;
 signals stop a run at a step with the rows so far; a table too large is refused up front.
 
 Every run whose failure could kill the process runs in a subprocess (a script or
@@ -21,9 +21,9 @@ import pytest
 
 from conftest import message_lines
 from cosim import Connection, Instance, System
-from cosim.errors import ConfigurationError, Interrupted
-from cosim.master import simulate
-from cosim.supervisor import StopRequest
+from cosim.engine.errors import ConfigurationError, Interrupted
+from cosim.engine.master import simulate
+from cosim.engine.supervisor import StopRequest
 
 PYTHON = sys.executable
 H = 1e-3
@@ -124,7 +124,7 @@ def _signal_later(delay: float):
 
 
 def test_a_child_stuck_in_an_fmu_call_is_killed_after_the_grace_time(doubles, monkeypatch):
-    from cosim import supervisor
+    from cosim.engine import supervisor
     monkeypatch.setattr(supervisor, "GRACE_S", 0.5)
     system = System((Instance("src", doubles["clock"], {}),
                      Instance("hang", doubles["failer"], {"fail_time": 0.05, "mode": 6})),
@@ -211,7 +211,7 @@ def test_libcosim_engine_crash_is_a_failure_not_a_crash_of_the_caller(doubles, t
     script.write_text(textwrap.dedent("""
         import sys
         from cosim import Connection, CosimError, Instance, System
-        from cosim.libcosim_engine import simulate
+        from cosim.engine.libcosim import simulate
         system = System((Instance("src", sys.argv[1], {}),
                          Instance("bad", sys.argv[2], {"fail_time": 0.3, "mode": 3})),
                         (Connection("src", "y", "bad", "u"),), ("src", "bad"))
@@ -252,7 +252,7 @@ def test_the_child_dies_with_its_parent(doubles, tmp_path):
     script.write_text(textwrap.dedent("""
         import sys
         from cosim import Connection, Instance, System
-        from cosim.master import simulate
+        from cosim.engine.master import simulate
         system = System((Instance("src", sys.argv[1], {}),
                          Instance("slow", sys.argv[2], {"fail_time": 1e9, "delay": 1e-3})),
                         (Connection("src", "y", "slow", "u"),), ("src", "slow"))
@@ -290,7 +290,7 @@ def _state(pid: int) -> str | None:
 
 def test_libcosim_keeps_every_step_past_its_default_buffer(doubles):
     pytest.importorskip("libcosimpy")
-    from cosim.libcosim_engine import simulate as simulate_libcosim
+    from cosim.engine.libcosim import simulate as simulate_libcosim
     system = System((Instance("src", doubles["clock"], {}),
                      Instance("int", doubles["integrator"], {})),
                     (Connection("src", "y", "int", "u"),), ("src", "int"))

@@ -24,11 +24,11 @@ import pytest
 pytest.importorskip("libcosimpy")
 
 import cosim  # noqa: E402
-from cosim.cli import main  # noqa: E402
-from cosim.libcosim_engine import simulate as simulate_libcosim  # noqa: E402
-from cosim.dualarm_system import default_system  # noqa: E402
-from cosim.errors import ConfigurationError, CosimError  # noqa: E402
-from cosim.master import simulate  # noqa: E402
+from cosim.cli.main import main  # noqa: E402
+from cosim.engine.libcosim import simulate as simulate_libcosim  # noqa: E402
+from cosim.robot.system import default_system  # noqa: E402
+from cosim.engine.errors import ConfigurationError, CosimError  # noqa: E402
+from cosim.engine.master import simulate  # noqa: E402
 
 H = 1e-3
 STOP = 2.3   # [s] past t_grasp = 2 s: approach, grasp switch, carry

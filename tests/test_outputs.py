@@ -1,4 +1,4 @@
-"""Output folders (cosim.outputs): exclusive, never a mix of two runs, nothing lost on a
+"""Output folders (cosim.engine.outputs): exclusive, never a mix of two runs, nothing lost on a
 write failure. The unit tests use OutputFolder directly; the end-to-end ones run
 ``python -m cosim`` as a user does."""
 
@@ -13,8 +13,8 @@ import time
 import pytest
 
 from conftest import message_lines
-from cosim.errors import ConfigurationError, OutputError
-from cosim.outputs import LOCK_NAME, MANIFEST_NAME, OutputFolder
+from cosim.engine.errors import ConfigurationError, OutputError
+from cosim.engine.outputs import LOCK_NAME, MANIFEST_NAME, OutputFolder
 
 PYTHON = sys.executable
 
@@ -171,7 +171,7 @@ def signals_while_writing(monkeypatch):
     """Make the writing of report.html receive ``n`` SIGINTs (set ``.n``)."""
     import signal as _signal
 
-    from cosim import api
+    from cosim.robot import api
 
     class Plan:
         n = 1
@@ -188,7 +188,7 @@ def signals_while_writing(monkeypatch):
 def test_a_signal_while_writing_finishes_the_files_then_stops(toy_dir, tmp_path,
                                                               signals_while_writing):
     import cosim
-    from cosim.errors import Interrupted
+    from cosim.engine.errors import Interrupted
     with pytest.raises(Interrupted) as info:
         cosim.run(stop_time=0.2, fmu_dir=toy_dir, out=tmp_path / "res", plots=False)
     assert str(info.value) == "interrupted after the run, whose files are complete (SIGINT)"
@@ -199,7 +199,7 @@ def test_a_signal_while_writing_finishes_the_files_then_stops(toy_dir, tmp_path,
 def test_a_second_signal_while_writing_drops_the_new_files(toy_dir, tmp_path,
                                                            signals_while_writing):
     import cosim
-    from cosim.errors import Interrupted
+    from cosim.engine.errors import Interrupted
     signals_while_writing.n = 0
     cosim.run(stop_time=0.1, fmu_dir=toy_dir, out=tmp_path / "res", plots=False)
     before = {p.name: p.read_bytes() for p in (tmp_path / "res").iterdir() if p.is_file()}
@@ -217,8 +217,8 @@ def test_a_signal_before_the_run_starts_writes_nothing(toy_dir, tmp_path, monkey
     import signal as _signal
 
     import cosim
-    from cosim import master
-    from cosim.errors import Interrupted
+    from cosim.engine import master
+    from cosim.engine.errors import Interrupted
     original = master.plan
 
     def plan_then_signal(*args, **kwargs):

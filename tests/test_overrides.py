@@ -13,9 +13,9 @@ from pathlib import Path
 import pytest
 
 from cosim import ConfigurationError, MissingFmuError
-from cosim.dualarm_system import (controller_overrides, default_system, resolve_controller,
+from cosim.robot.system import (controller_overrides, default_system, resolve_controller,
                                   scenario_disagreements)
-from cosim.system import expand_wildcards, model_info, parameter_value
+from cosim.engine.system import expand_wildcards, model_info, parameter_value
 from dualarm.interface import SCENARIO_PARAMETERS
 
 GRASPING = ("plant", "trajectory", "controller")

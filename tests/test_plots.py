@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from cosim import dualarm_system as robot
-from cosim import plots
-from cosim.results import Result, run_metrics
+from cosim.robot import system as robot
+from cosim.robot import plots
+from cosim.engine.results import Result, run_metrics
 
 RUN_FILES = ["tracking.png", "errors.png", "torques.png", "disturbance.png", "path.png"]
 COMPARE_FILES = ["compare_tracking.png", "compare_errors.png", "compare_torques.png",
@@ -21,7 +21,7 @@ COMPARE_FILES = ["compare_tracking.png", "compare_errors.png", "compare_torques.
 def synthetic_result(controller="fnn-bsmc", stop=3.0, error=0.01, status="ok", wall=0.5,
                      h=1e-3) -> Result:
     """A run of the robot's columns: q_ref sines, e = error * decaying + carry wobble, a
-    chattering torque; metrics as cosim.api adds them (robot metrics, case, controller)."""
+    chattering torque; metrics as cosim.robot.api adds them (robot metrics, case, controller)."""
     t = np.arange(round(stop / h) + 1) * h
     columns, values = ["time"], [t]
     for j in robot.JOINTS:

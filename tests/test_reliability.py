@@ -46,9 +46,10 @@ _FAULT_SCRIPT = textwrap.dedent("""
     from pathlib import Path
     import numpy as np
     import cosim
-    from cosim import fmu_instance, master
-    from cosim.dualarm_system import default_system
-    from cosim.system import Connection, Instance, System
+    from cosim.engine import fmi2_instance as fmu_instance
+    from cosim.engine import master
+    from cosim.robot.system import default_system
+    from cosim.engine.system import Connection, Instance, System
 
     fmu_dir, failer, mode, algorithm, out = sys.argv[1:6]
     base = default_system(2, "fnn-bsmc", Path(fmu_dir))

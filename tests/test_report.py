@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 from test_plots import failed_result, synthetic_result
 
-from cosim import plots, report
-from cosim.results import Result, run_metrics
+from cosim.robot import plots
+
+from cosim.robot import html_report, report
+from cosim.engine.results import Result, run_metrics
 
 
 def _result(metrics: dict, status: str = "ok") -> Result:
@@ -135,7 +137,7 @@ def test_run_report_is_self_contained_and_holds_the_metrics(tmp_path):
     r.write_csv(tmp_path / "result.csv")
     made = plots.write_run_plots(r, tmp_path, (0.0, 0.6))
     command = "python -m cosim run --case 2 --set plant.m[1]=1.2 --out <here>"
-    path = report.write_run_report(r, tmp_path, made, command)
+    path = html_report.write_run_report(r, tmp_path, made, command)
     assert path == tmp_path / "report.html" and path.is_file()
     page = path.read_text(encoding="utf-8")
     _assert_self_contained(page, made)
@@ -152,7 +154,7 @@ def test_run_report_is_self_contained_and_holds_the_metrics(tmp_path):
 
 def test_run_report_of_a_failed_run_without_plots(tmp_path):
     r = failed_result()
-    page = report.write_run_report(r, tmp_path, [], None).read_text(encoding="utf-8")
+    page = html_report.write_run_report(r, tmp_path, [], None).read_text(encoding="utf-8")
     assert "failed at t = 0.512 s" in page
     assert "controller.doStep failed at t=0.512 s: deliberate" in page
     assert "not recorded" in page and "no plots" in page
@@ -163,7 +165,7 @@ def test_compare_report(tmp_path):
     (tmp_path / "bsmc").mkdir()
     (tmp_path / "bsmc" / "report.html").write_text("")
     made = plots.write_compare_plots(runs, tmp_path, (0.0, 0.6))
-    path = report.write_compare_report(runs, tmp_path, made, "python -m cosim compare", 2)
+    path = html_report.write_compare_report(runs, tmp_path, made, "python -m cosim compare", 2)
     page = path.read_text(encoding="utf-8")
     _assert_self_contained(page, made)
     assert "Case 2: fnn-bsmc vs bsmc" in page and "python -m cosim compare" in page

@@ -14,12 +14,12 @@ import pytest
 
 lxml_etree = pytest.importorskip("lxml.etree")
 
-from cosim.ssp import (NS_OSP, NS_SSC, NS_SSD, NS_SSV, OSP_ANNOTATION, PARAMETER_SET,
+from cosim.engine.ssp import (NS_OSP, NS_SSC, NS_SSD, NS_SSV, OSP_ANNOTATION, PARAMETER_SET,
                        SSD_NAME, write_ssp)
-from cosim.fmu_instance import forget_vanished_modules
-from cosim.system import ConfigurationError
+from cosim.engine.fmi2_instance import forget_vanished_modules
+from cosim.engine.system import ConfigurationError
 
-from cosim.dualarm_system import default_system
+from cosim.robot.system import default_system
 
 SCHEMA_DIR = Path(__import__("fmpy").__file__).parent / "ssp" / "schema"
 NS = {"ssd": NS_SSD, "ssc": NS_SSC, "ssv": NS_SSV, "osp": NS_OSP}

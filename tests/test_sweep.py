@@ -25,9 +25,9 @@ import numpy as np
 import pytest
 
 import cosim
-from cosim.sweep import SweepTable, columns, preflight_jobs, sweep
-from cosim.sweep_cli import main as sweep_main
-from cosim.sweep_spec import Axis, SpecError, load_spec, plan
+from cosim.sweeps.sweep import SweepTable, columns, preflight_jobs, sweep
+from cosim.cli.sweep import main as sweep_main
+from cosim.sweeps.spec import Axis, SpecError, load_spec, plan
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -225,8 +225,8 @@ def test_two_axes_on_one_variable_are_refused_and_a_varied_value_wins_over_set(t
             plan(load_spec({"base": {"controller": ["fnn-bsmc", "bsmc"]}, "vary": vary}),
                  toy_dir)
         assert str(err.value) == message
-    from cosim.dualarm_system import default_system
-    from cosim.system import parameter_value
+    from cosim.robot.system import default_system
+    from cosim.engine.system import parameter_value
     spec = load_spec({"base": {"set": {"*.m[1]": 5.0, "controller.kp": 70}},
                       "vary": {"plant.m[1]": "grid([1.5])", "*.kp": "grid([90])"}})
     [job] = plan(spec, toy_dir).jobs
@@ -238,7 +238,7 @@ def test_two_axes_on_one_variable_are_refused_and_a_varied_value_wins_over_set(t
 def test_two_fmus_of_one_file_name_are_both_kept_and_sent(toy_dir, crash_fmu, tmp_path,
                                                            monkeypatch):
     # bsmc is toy_dir/BsmcController.fmu; another file of that name is a controller of its own.
-    from cosim.sweep_dask import fmu_bundle, fmu_cache
+    from cosim.sweeps.dask_executor import fmu_bundle, fmu_cache
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))      # the worker's cache
     other = tmp_path / "other"
     other.mkdir()
@@ -325,9 +325,9 @@ def test_a_row_settled_after_the_pool_broke_is_written_once(monkeypatch):
     from concurrent.futures import Future
     from concurrent.futures.process import BrokenProcessPool
 
-    from cosim.errors import OutputError
-    from cosim.sweep_exec import _processes, row_for
-    from cosim.sweep_spec import Job
+    from cosim.engine.errors import OutputError
+    from cosim.sweeps.executors import row_for, run_parallel
+    from cosim.sweeps.spec import Job
 
     class Pool:                        # every run is done or broken as soon as submitted
         def __init__(self, **kw):
@@ -351,7 +351,7 @@ def test_a_row_settled_after_the_pool_broke_is_written_once(monkeypatch):
         if len(written) == 1:
             raise OutputError("disk full")
     with pytest.raises(OutputError):
-        _processes([Job(run, "bsmc", "bsmc", {}, {}) for run in (0, 1)], None, 2, on_row)
+        run_parallel([Job(run, "bsmc", "bsmc", {}, {}) for run in (0, 1)], None, 2, on_row)
     assert written == [(0, "ok")]
 
 
@@ -397,7 +397,7 @@ def test_a_refused_folder_is_not_left_locked(toy_dir, tmp_path):
 
 def test_default_workers_are_the_cores_this_process_may_use(toy_dir, monkeypatch):
     # A SLURM job or taskset allows 2 of the machine's 64 cores: 2 workers, not 64.
-    module = sys.modules["cosim.sweep"]            # cosim.sweep is also the function
+    module = sys.modules["cosim.sweeps.sweep"]            # cosim.sweep is the function
     seen, real = [], module.run_jobs
 
     def record(executor, jobs, ctx, workers, *rest):
@@ -548,7 +548,7 @@ def test_dask_cluster_of_processes_gets_the_fmus_as_bytes(toy_dir, crash_fmu, tm
 def test_the_workers_fmu_cache_is_private_checked_and_pruned(toy_dir, tmp_path, monkeypatch):
     import stat
 
-    from cosim.sweep_dask import CACHE_MAX_AGE_S, fmu_bundle, fmu_cache
+    from cosim.sweeps.dask_executor import CACHE_MAX_AGE_S, fmu_bundle, fmu_cache
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     p = plan(load_spec({"vary": {"plant.m[1]": "grid([1.0])"}}), toy_dir)
     bundle = fmu_bundle(p.fmu_files, p.controllers)

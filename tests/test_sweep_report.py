@@ -1,7 +1,7 @@
-"""cosim.sweep_report on a synthetic sweep: summary.md's counts, statistics and worst runs, and
+"""cosim.sweeps.report on a synthetic sweep: summary.md's counts, statistics and worst runs, and
 the figures.
 
-The sweep is written here, in the layout of cosim.sweep's runs.csv and sweep.json: two
+The sweep is written here, in the layout of cosim.sweeps.sweep's runs.csv and sweep.json: two
 controllers (bsmc lacks controller.gamma, so its cells are empty), two grid axes and one random
 axis, a failed, a crashed and a rejected run, and settling times left empty (not settled). The
 expected statistics are computed here from the rows as written, with sorted-list arithmetic
@@ -17,7 +17,7 @@ import random
 
 import pytest
 
-from cosim.sweep_report import STATUSES, load_sweep, summary_text, write_sweep_report
+from cosim.sweeps.report import STATUSES, load_sweep, summary_text, write_sweep_report
 
 JOINTS = (1, 2, 3, 4)
 METRICS = ("max_abs_error_carry", "rmse_carry", "settling_time", "peak_torque",

@@ -21,8 +21,8 @@ import numpy as np
 import pytest
 
 import cosim
-from cosim.errors import ConfigurationError, CosimError
-from cosim.results import Result
+from cosim.engine.errors import ConfigurationError, CosimError
+from cosim.engine.results import Result
 from cosim.testing import (Runner, assert_max_abs, assert_ok, assert_peak_torque,
                            assert_settles, assert_tracking, check_fmu_dir, find_build_script,
                            window_mask)

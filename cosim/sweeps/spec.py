@@ -37,11 +37,11 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from . import dualarm_system as robot
-from .errors import ConfigurationError
-from .options import check_run_options, resolve_algorithm, resolve_clock
-from .supervisor import ISOLATIONS
-from .system import (WILDCARD, coerce_value, model_info, parameter_holders, parameter_value,
+from ..robot import system as robot
+from ..engine.errors import ConfigurationError
+from ..engine.options import check_run_options, resolve_algorithm, resolve_clock
+from ..engine.supervisor import ISOLATIONS
+from ..engine.system import (WILDCARD, coerce_value, model_info, parameter_holders, parameter_value,
                      variable)
 
 __all__ = ["SpecError", "Axis", "SweepSpec", "Job", "Plan", "load_spec", "plan",

@@ -7,7 +7,7 @@
   carry, for max |e| and RMSE) and a column per run, and the ratio of every other run to the
   reference run (FNN-BSMC when it ran, else the first) for the carry-phase errors.
 - ``run_label``, ``status_text``, ``controller_name``: the titles shared by the plots and the
-  HTML reports (``cosim.report_html``; ``write_run_report`` and ``write_compare_report`` are
+  HTML reports (``cosim.robot.html_report``; ``write_run_report`` and ``write_compare_report`` are
   re-exported here).
 
 Everything reads ``result.metrics`` (docs/interface.md §7) and copes with a result that lacks
@@ -184,16 +184,3 @@ def compare_table(results: dict, case: int) -> str:
              "|---|" + "---|" * (len(header) - 1)]
     lines += ["| " + " | ".join(map(_md_cell, row)) + " |" for row in rows]
     return "\n".join(lines) + "\n"
-
-
-def write_run_report(result, out: Path, plot_files: list, command: str | None = None) -> Path:
-    """out/report.html of one run (cosim.report_html.write_run_report)."""
-    from .report_html import write_run_report as write
-    return write(result, out, plot_files, command)
-
-
-def write_compare_report(results: dict, out: Path, plot_files: list,
-                         command: str | None = None, case=None) -> Path:
-    """out/report.html of a compare (cosim.report_html.write_compare_report)."""
-    from .report_html import write_compare_report as write
-    return write(results, out, plot_files, command, case)

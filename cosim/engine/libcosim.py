@@ -1,8 +1,8 @@
 """The libcosim engine: run a ``System`` in libcosim (libcosimpy) through an SSP file.
 
-    result = simulate(system, stop_time=8.0, step_size=1e-3)      # a cosim.results.Result
+    result = simulate(system, stop_time=8.0, step_size=1e-3)      # a cosim.engine.results.Result
 
-The system is written as an SSP archive (cosim.ssp.write_ssp: every parameter binding inline, the
+The system is written as an SSP archive (cosim.engine.ssp.write_ssp: every parameter binding inline, the
 step in the OSP annotation) and loaded unchanged with ``CosimExecution.from_ssp_file``; libcosim
 then instantiates, initializes, connects and steps the FMUs itself. Its fixed-step algorithm is
 Jacobi on an integer-nanosecond clock: t_k = k h_ns / 1e9, doStep(t_k, t_(k+1) - t_k), every input
@@ -17,7 +17,7 @@ read that includes step 0 (it trims the arrays by counting step numbers equal to
 is read alone (two slots, one survives) and steps 1..n in a second read.
 
 libcosimpy is imported lazily: without it, ``LibcosimUnavailable`` (a ConfigurationError,
-cosim.options) says ``pip install .[libcosim]``.
+cosim.engine.options) says ``pip install .[libcosim]``.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from typing import Callable
 import numpy as np
 
 from .errors import ConfigurationError, CosimError, Interrupted
-from .fmu_instance import forget_vanished_modules, last_line
+from .fmi2_instance import forget_vanished_modules, last_line
 from .options import (LIBCOSIM_ALGORITHM, LIBCOSIM_CLOCK, LibcosimUnavailable,
                       check_run_options)
 from .results import Result, check_table_fits
@@ -42,7 +42,7 @@ from .supervisor import (Monitor, StopRequest, check_isolation, outcome_error, r
 from .system import System, check_system
 
 _NS = 1_000_000_000
-#: Progress at least this often [s of wall time] (as cosim.master.PROGRESS_S).
+#: Progress at least this often [s of wall time] (as cosim.engine.master.PROGRESS_S).
 PROGRESS_S = 1.0
 #: Wall time one simulate_until aims at [s]: the stop request is read between calls.
 _CHUNK_S = 0.2
@@ -79,7 +79,7 @@ def simulate(system: System, stop_time: float, step_size: float, ssp_path: str |
     ssp_path : where to write the SSP file that libcosim loads (default: a temporary file).
     progress : ``progress(fraction, t, wall_s)`` about every tenth of the run and at least
         every second of wall time.
-    isolation, stop : as for cosim.master.simulate. In a child (the default) the table comes
+    isolation, stop : as for cosim.engine.master.simulate. In a child (the default) the table comes
         back at the end (libcosim records it itself), so a crash of the child keeps no rows.
 
     Returns a ``Result`` with rows 0..n as the fmpy master's. Raises ``ConfigurationError`` for

@@ -5,7 +5,7 @@ exactly like an FMI 2.0 instance: ``instantiate``, ``call``, ``set_inputs_from``
 ``set_inputs``, ``do_step``, ``get_outputs``, ``free``, the ``outputs`` view into the current
 row, ``initialized`` and ``fmu.enterInitializationMode`` / ``fmu.exitInitializationMode``.
 
-Variables are the scalar ``Element`` views of cosim.system (``q[2]`` is element 1 of the array
+Variables are the scalar ``Element`` views of cosim.engine.system (``q[2]`` is element 1 of the array
 ``q``). FMI 3.0 gets and sets whole arrays, so:
 - outputs: one fmi3GetFloat64 of the Float64 outputs' value references in their order, whose
   values are the scalar outputs in column order (straight into the row when all outputs are
@@ -33,7 +33,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Slave, fmi3Boolean, fmi3Float64, fmi3True
 
 from .errors import CosimError
-from .fmu_instance import FmuInstance
+from .fmi2_instance import FmuInstance
 from .system import ModelInfo, coerce_value
 
 _log = logging.getLogger(__name__)

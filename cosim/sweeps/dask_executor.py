@@ -1,7 +1,7 @@
-"""The sweep's dask executor, ``run_dask`` (cosim.sweep_exec runs serial and processes).
+"""The sweep's dask executor, ``run_dask`` (cosim.sweeps.executors runs serial and processes).
 
 - The cluster: ``distributed.LocalCluster`` (``workers`` single-threaded worker processes;
-  cosim.sweep's default is one per core this process may use, sweep_exec's
+  cosim.sweeps.sweep's default is one per core this process may use, sweep_exec's
   ``available_cores``) without a scheduler address, else ``Client(scheduler)``. The local
   cluster's scheduler gets ``allowed-failures = 0`` so that our retry is the only one; a
   scheduler of your own keeps its setting (default 3 more attempts before ``KilledWorker``).
@@ -45,9 +45,9 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Mapping
 
-from .errors import ConfigurationError, Interrupted
-from .sweep_exec import RunContext, died_row, row_for
-from .sweep_spec import SpecError
+from ..engine.errors import ConfigurationError, Interrupted
+from .executors import RunContext, died_row, row_for
+from .spec import SpecError
 
 #: A cached copy of the FMUs unused for this long goes when another is written [s].
 CACHE_MAX_AGE_S = 7 * 24 * 3600.0
@@ -155,7 +155,7 @@ class _Helper:
     def __init__(self):
         down_r, down_w = os.pipe()
         up_r, up_w = os.pipe()
-        code = f"from cosim.sweep_dask import helper_main; helper_main({down_r}, {up_w})"
+        code = f"from cosim.sweeps.dask_executor import helper_main; helper_main({down_r}, {up_w})"
         self.proc = subprocess.Popen([sys.executable, "-c", code], pass_fds=(down_r, up_w),
                                      stdin=subprocess.DEVNULL)
         os.close(down_r)
@@ -183,7 +183,7 @@ class _Helper:
 
 def helper_main(down: int, up: int) -> None:
     """The helper's loop: read (job, ctx), write execute's row; end at EOF."""
-    from .sweep_exec import execute
+    from .executors import execute
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     with os.fdopen(down, "rb") as jobs, os.fdopen(up, "wb") as rows:
         while True:

@@ -1,6 +1,6 @@
 """Command line: ``python -m cosim run`` and ``python -m cosim compare`` (docs/interface.md).
 
-Exit status (cosim.errors.exit_status, by the error's type and phase, never by its text): 0 ok;
+Exit status (cosim.engine.errors.exit_status, by the error's type and phase, never by its text): 0 ok;
 1 a failure during the run (one line naming instance, time and reason; the rows so far and
 metrics.json are still written); 2 a bad option, value, variable name, output folder or missing
 FMUs, or a parameter value an FMU rejects before the first step (one line naming it); 130 on
@@ -17,10 +17,11 @@ import math
 import sys
 from pathlib import Path
 
-from .dualarm_system import CONTROLLER_CHOICES, DEFAULT_FMU_DIR, DEFAULT_FMU_DIRS
-from .errors import ConfigurationError, CosimError, Interrupted, OutputError, exit_status
-from .options import ALGORITHMS, CLOCKS, ENGINES
-from .report import summary_line
+from ..robot.system import CONTROLLER_CHOICES, DEFAULT_FMU_DIR, DEFAULT_FMU_DIRS
+from ..engine.errors import ConfigurationError, CosimError, Interrupted, OutputError, exit_status
+from ..engine.options import ALGORITHMS, CLOCKS, ENGINES
+from ..robot.report import summary_line
+from .common import fail as _fail
 
 
 
@@ -122,7 +123,7 @@ def _command_line(argv: list) -> str:
 
 
 def _execute(args) -> int:
-    import cosim
+    from ..robot.api import compare, run
 
     overrides = dict(args.set)
     common = dict(case=args.case, stop_time=args.stop_time, step_size=args.step_size,
@@ -132,13 +133,13 @@ def _execute(args) -> int:
                   isolation="none" if args.in_process else "process",
                   command=_command_line(args.argv))
     if args.command == "run":
-        result = cosim.run(controller=args.controller, **common)
+        result = run(controller=args.controller, **common)
         if not args.quiet:
             print(summary_line(result, args.out))
         return 0
     chosen = [c.strip() for arg in (args.controller or [",".join(CONTROLLER_CHOICES)])
               for c in arg.split(",") if c.strip()]
-    results = cosim.compare(controllers=tuple(chosen), **common)
+    results = compare(controllers=tuple(chosen), **common)
     failed = [r for r in results.values() if not r.ok]
     if not args.quiet:
         for name, r in results.items():
@@ -151,11 +152,11 @@ def _execute(args) -> int:
 
 def main(argv: list | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    if argv[:1] == ["host-env"]:    # its own options and exit statuses (cosim.host_env)
-        from .host_env import main as host_env_main
+    if argv[:1] == ["host-env"]:    # its own options and exit statuses (cosim.engine.host_env)
+        from ..engine.host_env import main as host_env_main
         return host_env_main(argv[1:])
-    if argv[:1] == ["sweep"]:       # its own options (cosim.sweep_cli)
-        from .sweep_cli import main as sweep_main
+    if argv[:1] == ["sweep"]:       # its own options (cosim.cli.sweep)
+        from .sweep import main as sweep_main
         return sweep_main(argv[1:])
     debug = "--debug" in argv
     logging.basicConfig(level=logging.DEBUG if debug else logging.CRITICAL + 1,
@@ -175,16 +176,3 @@ def main(argv: list | None = None) -> int:
         return _fail(exit_status(exc), f"{exc}{kept}", debug)
     except KeyboardInterrupt:       # before or after a run (imports, argument parsing)
         return _fail(130, "interrupted", debug)
-
-
-def fail(code: int, line: str, debug: bool, prog: str = "python -m cosim") -> int:
-    """Print the one-line error (its whitespace folded; the traceback too with --debug) and
-    return the exit status ``code``."""
-    if debug:
-        import traceback
-        traceback.print_exc()
-    sys.stderr.write(f"{prog}: " + " ".join(line.split()) + "\n")
-    return code
-
-
-_fail = fail

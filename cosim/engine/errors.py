@@ -75,7 +75,7 @@ class CosimError(RuntimeError):
         self.phase = phase
         self.result: Any = None
         #: True when the simulation process died (a signal, an abort, os._exit) instead of an
-        #: FMU reporting a failure (cosim.supervisor); a sweep retries such a run once.
+        #: FMU reporting a failure (cosim.engine.supervisor); a sweep retries such a run once.
         self.crashed = False
         super().__init__(f"{instance}.{call} failed at t={time:.9g} s: {reason}")
 

@@ -26,7 +26,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 from scipy.stats import spearmanr
 
-from .report import fmt
+from ..robot.report import fmt
 
 #: (runs.csv base name, label, unit) of the key metrics, per joint as ``name[j]``.
 KEY_METRICS = (("max_abs_error_carry", "carry max |e|", "rad"),
@@ -34,7 +34,7 @@ KEY_METRICS = (("max_abs_error_carry", "carry max |e|", "rad"),
                ("peak_torque", "peak |tau|", "N m"))
 #: The metrics of the sensitivity figures; the first orders the variables.
 FIGURE_METRICS = ("max_abs_error_carry", "settling_time", "peak_torque")
-STATUSES = ("ok", "failed", "rejected", "crashed")      # cosim.sweep_exec's
+STATUSES = ("ok", "failed", "rejected", "crashed")      # cosim.sweeps.executors's
 VARS_PER_FIGURE, N_WORST, N_UNFINISHED = 6, 5, 20
 _COLOURS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:brown", "tab:orange") * 9
 _DPI = 110

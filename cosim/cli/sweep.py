@@ -1,4 +1,4 @@
-"""``python -m cosim sweep SPEC.toml`` (docs/sweeps.md); cosim.cli hands ``sweep`` here.
+"""``python -m cosim sweep SPEC.toml`` (docs/sweeps.md); cosim.cli.main hands ``sweep`` here.
 
     python -m cosim sweep SPEC.toml [--out DIR] [--executor serial|processes|dask]
         [--workers N] [--scheduler tcp://HOST:PORT] [--samples N] [--seed S] [--keep-runs]
@@ -21,7 +21,8 @@ import shlex
 import sys
 from pathlib import Path
 
-from .errors import ConfigurationError, CosimError, Interrupted, OutputError, exit_status
+from ..engine.errors import ConfigurationError, CosimError, Interrupted, OutputError, exit_status
+from .common import fail
 
 
 class _UsageError(Exception):
@@ -54,8 +55,8 @@ def _seed(text: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .dualarm_system import DEFAULT_FMU_DIR
-    from .sweep_exec import EXECUTORS
+    from ..robot.system import DEFAULT_FMU_DIR
+    from ..sweeps.executors import EXECUTORS
 
     p = _Parser(prog="python -m cosim sweep",
                 description="Run a parameter sweep: every sample of SPEC.toml with each "
@@ -79,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fmu-dir", type=Path, default=DEFAULT_FMU_DIR,
                    help=f"folder of the built FMUs (default {DEFAULT_FMU_DIR})")
     p.add_argument("--no-report", action="store_true",
-                   help="skip summary.md and the plots (cosim.sweep_report) at the end")
+                   help="skip summary.md and the plots (cosim.sweeps.report) at the end")
     p.add_argument("--replot", type=Path, default=None, metavar="DIR",
                    help="rewrite the summary and plots of the sweep in DIR, run nothing")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
@@ -96,11 +97,11 @@ def _resume_command(argv: list, out: Path) -> str:
 
 def _replot(folder: Path) -> int:
     try:
-        from .sweep_report import write_sweep_report
+        from ..sweeps.report import write_sweep_report
     except ModuleNotFoundError as exc:
         if exc.name != f"{__package__}.sweep_report":
             raise
-        raise ConfigurationError("--replot: the sweep report (cosim.sweep_report) is not "
+        raise ConfigurationError("--replot: the sweep report (cosim.sweeps.report) is not "
                                  "installed") from None
     runs = folder / "runs.csv"
     if not runs.is_file():
@@ -110,7 +111,7 @@ def _replot(folder: Path) -> int:
 
 
 def _execute(args, argv: list) -> int:
-    from .sweep import sweep
+    from ..sweeps.sweep import sweep
 
     if args.replot is not None:
         if args.spec is not None:
@@ -155,5 +156,4 @@ def main(argv: list | None = None) -> int:
 
 
 def _fail(code: int, line: str, debug: bool) -> int:
-    from .cli import fail
     return fail(code, line, debug, prog="python -m cosim sweep")

@@ -6,9 +6,9 @@ every controller, writes ``runs.csv`` row by row, resumes, and returns a ``Sweep
 
 ``runs.csv`` (``columns``): ``run`` (the sample's index), ``controller``, each varied variable
 as written in [vary] (the value that run used; empty for a controller that lacks it),
-``status`` (ok, failed, rejected, crashed: cosim.sweep_exec), ``message`` (the failure, one
+``status`` (ok, failed, rejected, crashed: cosim.sweeps.executors), ``message`` (the failure, one
 line), ``warnings`` (metrics.json's, joined by "; "), every metric of metrics.json with the
-per-joint lists as ``name[1]``..``name[4]`` (cosim.sweep_exec.METRIC_COLUMNS) and
+per-joint lists as ``name[1]``..``name[4]`` (cosim.sweeps.executors.METRIC_COLUMNS) and
 ``wall_time_s`` [s]. Floats are written with ``repr`` (they read back bit for bit), None and
 missing values as empty cells. The rows are in completion order; ``SweepTable`` sorts them by
 run and controller.
@@ -21,9 +21,9 @@ The folder ``out``:
   appended with one write and ``fsync``, so a stopped or killed sweep keeps every finished run
   (a half-written last line is cut off on resume);
 - ``runs/<run>-<controller>/`` with ``result.csv`` and ``metrics.json`` with ``keep_runs``;
-- ``summary.md`` and the plots of cosim.sweep_report, when that module is there.
+- ``summary.md`` and the plots of cosim.sweeps.report, when that module is there.
 
-Before any run, the spec is checked against the FMUs (cosim.sweep_spec) and a one-step run of
+Before any run, the spec is checked against the FMUs (cosim.sweeps.spec) and a one-step run of
 draw 0 of a few grid points (every grid value once) per controller finds values the FMUs
 refuse (``rejected``): a bad spec is a ``SpecError`` (exit 2). SIGINT and SIGTERM stop the
 sweep: the runs in flight are interrupted, every finished row is kept, and
@@ -48,9 +48,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .errors import Interrupted, OutputError
-from .sweep_exec import EXECUTORS, METRIC_COLUMNS, RunContext, available_cores, execute, run_jobs
-from .sweep_spec import Plan, SpecError, SweepSpec, load_spec, plan
+from ..engine.errors import Interrupted, OutputError
+from .executors import (EXECUTORS, METRIC_COLUMNS, RunContext, available_cores, execute,
+                        run_parallel, run_serial)
+from .spec import Plan, SpecError, SweepSpec, load_spec, plan
 
 try:
     import fcntl
@@ -317,7 +318,7 @@ def sweep(spec: str | os.PathLike | Mapping | SweepSpec, out: str | os.PathLike 
     ``scheduler``, 'tcp://HOST:PORT').
     ``samples``/``seed`` replace the spec's. ``keep_runs`` keeps each run's result.csv and
     metrics.json in ``out/runs/<run>-<controller>/``. ``quiet=False`` shows a progress bar on
-    stderr. ``report`` writes cosim.sweep_report's summary.md and plots into ``out`` at the
+    stderr. ``report`` writes cosim.sweeps.report's summary.md and plots into ``out`` at the
     end (when that module is installed). Raises SpecError (a ConfigurationError) for a bad
     spec or option before any run, SweepInterrupted on SIGINT/SIGTERM (the finished rows are
     kept), OutputError when runs.csv cannot be written.
@@ -335,7 +336,7 @@ def sweep(spec: str | os.PathLike | Mapping | SweepSpec, out: str | os.PathLike 
             raise SpecError("the dask executor needs the distributed package: pip install "
                             "'dualarm-fnn-bsmc[dask]'")
         if scheduler is not None:
-            from .sweep_dask import check_scheduler
+            from .dask_executor import check_scheduler
             check_scheduler(scheduler)
     if isinstance(spec, SweepSpec):
         spec = replace(spec, samples=spec.samples if samples is None else samples,
@@ -383,10 +384,23 @@ def sweep(spec: str | os.PathLike | Mapping | SweepSpec, out: str | os.PathLike 
     table = SweepTable(header, cells)
     if out is not None and report:
         try:
-            from .sweep_report import write_sweep_report
+            from .report import write_sweep_report
         except ModuleNotFoundError as exc:
             if exc.name != f"{__package__}.sweep_report":
                 raise
         else:
             write_sweep_report(out / "runs.csv", out)
     return table
+
+
+def run_jobs(executor: str, jobs, ctx: RunContext, workers: int, scheduler: str | None,
+             on_row, fmu_files=None, controllers=None) -> None:
+    """Run ``jobs`` on ``executor`` (cosim.sweeps.executors, cosim.sweeps.dask_executor) and
+    give each row to ``on_row`` in the caller's thread, in completion order."""
+    if executor == "serial":
+        run_serial(jobs, ctx, on_row)
+    elif executor == "processes":
+        run_parallel(jobs, ctx, workers, on_row)
+    else:
+        from .dask_executor import run_dask
+        run_dask(jobs, ctx, workers, scheduler, fmu_files, controllers, on_row)

@@ -11,16 +11,15 @@ the FMUs in a forked child), and its outcome is a plain row (a dict; ``row_for``
   ``rmse[4]`` (``METRIC_COLUMNS``: derived from dualarm.metrics, plus ``stopped_at_s``; the
   wall-time figures are left out but for ``wall_time_s``, the row's whole wall time [s]).
 
-Executors (``run_jobs(executor, jobs, ctx, workers, scheduler, on_row)``; ``on_row`` is
-called in the caller's thread for each finished row, in completion order):
+Executors (cosim.sweeps.sweep.run_jobs picks one; ``on_row`` is called in the caller's thread for each finished row, in completion order):
 
 - ``serial``: in this process, one run after the other.
 - ``processes``: ``ProcessPoolExecutor`` (spawn: the caller may run threads) with one run in
-  flight per worker (cosim.sweep's default: one per core of ``available_cores``). A worker
+  flight per worker (cosim.sweeps.sweep's default: one per core of ``available_cores``). A worker
   that dies breaks the pool: every run that was in flight is retried once, alone, in a new
   pool, so a run that kills its worker again is ``crashed`` and the others complete. Workers
   ignore SIGINT between runs (a run's own handler stops it).
-- ``dask``: cosim.sweep_dask (the FMUs travel to the workers as bytes).
+- ``dask``: cosim.sweeps.dask_executor (the FMUs travel to the workers as bytes).
 """
 
 from __future__ import annotations
@@ -37,7 +36,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 from dualarm.metrics import tracking_metrics
 
-from .errors import ConfigurationError, CosimError, Interrupted
+from ..engine.errors import ConfigurationError, CosimError, Interrupted
 
 EXECUTORS = ("serial", "processes", "dask")
 STATUSES = ("ok", "failed", "rejected", "crashed")
@@ -104,7 +103,7 @@ def _files(result) -> dict:
 def execute(job, ctx: RunContext) -> dict:
     """Run ``job``; its row (module docstring). An interrupted run gives {"_interrupted":
     signal number} instead (it is not a row: it is run again on resume)."""
-    import cosim
+    from ..robot.api import run
 
     controller = job.ref
     if ctx.controller_files and job.ref in ctx.controller_files:
@@ -117,7 +116,7 @@ def execute(job, ctx: RunContext) -> dict:
     result, first = None, None
     for attempt in (1, 2):
         try:
-            result = cosim.run(**options)
+            result = run(**options)
             status, message = "ok", ""
         except CosimError as err:
             result = err.result
@@ -157,7 +156,7 @@ def died_row(job, why: str) -> dict:
 
 
 # --- serial and processes ------------------------------------------------------------------
-def _serial(jobs, ctx, on_row) -> None:
+def run_serial(jobs, ctx, on_row) -> None:
     for job in jobs:
         row = execute(job, ctx)
         if "_interrupted" in row:
@@ -169,7 +168,7 @@ def _worker_init() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _processes(jobs, ctx, workers: int, on_row) -> None:
+def run_parallel(jobs, ctx, workers: int, on_row) -> None:
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
@@ -252,15 +251,3 @@ def _stop_pool(pool, inflight: dict, on_row) -> None:
         if "_interrupted" not in row:
             on_row(row)
     pool.shutdown(wait=False, cancel_futures=True)
-
-
-def run_jobs(executor: str, jobs, ctx: RunContext, workers: int, scheduler: str | None,
-             on_row: Callable[[dict], Any], fmu_files=None, controllers=None) -> None:
-    """Run ``jobs`` on ``executor`` and give each row to ``on_row`` (module docstring)."""
-    if executor == "serial":
-        _serial(jobs, ctx, on_row)
-    elif executor == "processes":
-        _processes(jobs, ctx, workers, on_row)
-    else:
-        from .sweep_dask import run_dask
-        run_dask(jobs, ctx, workers, scheduler, fmu_files, controllers, on_row)

@@ -12,7 +12,7 @@
   - ``accumulate``: t_(k+1) = t_k + h in floating point with h_k = h, as Ecos and CoFmuPy do
     (t_2000 = 1.9999999999998905 at 1 ms), to reproduce such hosts.
 
-- ``ENGINES``: ``fmpy`` (cosim.master) and ``libcosim`` (cosim.libcosim_engine; Jacobi on its
+- ``ENGINES``: ``fmpy`` (cosim.engine.master) and ``libcosim`` (cosim.engine.libcosim; Jacobi on its
   own nanosecond clock only).
 - The step rule (a run is a whole number of steps; a step is finite and > 0) is
   ``dualarm.timing.step_count``, the one definition that the FMUs and the monolithic run apply

@@ -1,7 +1,7 @@
 """SIGINT and SIGTERM as a stop request instead of an exception inside an FMU call.
 
 ``StopRequest`` (docs/design.md, "Isolation, signals and output folders") is entered around a
-run or a compare; the supervisor (cosim.supervisor) and the stepping loop (cosim.master) read
+run or a compare; the supervisor (cosim.engine.supervisor) and the stepping loop (cosim.engine.master) read
 the request it records through the run's monitor, once per macro step.
 """
 
@@ -31,7 +31,7 @@ class StopRequest:
     def __init__(self):
         self.signum = 0
         self.count = 0
-        self.monitor = None          # the running simulation's cosim.supervisor.Monitor
+        self.monitor = None          # the running simulation's cosim.engine.supervisor.Monitor
         self._saved: dict = {}
         self._critical = 0
 

@@ -4,7 +4,7 @@ The page needs nothing but itself: the plots are embedded as base64 PNG data URI
 is inline, and the only links are relative ones to the files next to it (result.csv, ...).
 It shows the run's label and status, what ran (case, controller, algorithm, clock, engine,
 step, stop time, overrides, from ``result.metrics``), the command that produced it, the
-metrics tables and every plot it was given. Labels and numbers come from ``cosim.report``.
+metrics tables and every plot it was given. Labels and numbers come from ``cosim.robot.report``.
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ crossing between processes:
 - a child that dies without an outcome (a signal, an abort, ``os._exit``) becomes a CosimError
   naming the instance and the call it was in and the time of the step, with the rows so far.
 
-Signals (``StopRequest``, cosim.interrupts): while a run is on, SIGINT and SIGTERM set a stop flag instead of
+Signals (``StopRequest``, cosim.engine.interrupts): while a run is on, SIGINT and SIGTERM set a stop flag instead of
 raising inside whatever FMU call is running; the stepping loop reads it once per macro step and
 ends the run there (``Interrupted``, with the rows so far). The child ignores SIGINT (a Ctrl-C
 reaches the whole process group; the parent decides) and turns SIGTERM into the same flag. A

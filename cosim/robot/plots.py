@@ -35,9 +35,9 @@ import numpy as np
 from dualarm.timing import event_threshold
 from matplotlib.figure import Figure
 
-from .dualarm_system import JOINTS, LOAD_MASS, Q, Q_REF, TAU, TAU_DIST, XY, XY_REF
+from .system import JOINTS, LOAD_MASS, Q, Q_REF, TAU, TAU_DIST, XY, XY_REF
 from .report import controller_name, run_label
-from .results import Result
+from ..engine.results import Result
 
 _COLOURS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:brown")
 _DPI = 110

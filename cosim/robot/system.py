@@ -30,14 +30,14 @@ from dualarm.interface import check_case
 from dualarm.metrics import SETTLING_BAND
 from dualarm.metrics import tracking_metrics as _tracking_metrics
 
-from .errors import ConfigurationError, MissingFmuError, combined
-from .results import Result
-from .system import (WILDCARD, Connection, Instance, System, check_system, coerce_value,
+from ..engine.errors import ConfigurationError, MissingFmuError, combined
+from ..engine.results import Result
+from ..engine.system import (WILDCARD, Connection, Instance, System, check_system, coerce_value,
                      expand_wildcards, model_info, parameter_holders, parameter_value,
                      split_overrides, variable)
 
 #: build_fmus.py of the repository this package runs from (absent when installed without it).
-_BUILD_SCRIPT = Path(__file__).resolve().parents[1] / "build_fmus.py"
+_BUILD_SCRIPT = Path(__file__).resolve().parents[2] / "build_fmus.py"
 
 
 def build_hint(fmu_dir: Path | str | None = None) -> str:

@@ -1,8 +1,8 @@
 """The dual-arm robot's runs on the generic layer: ``run``, ``compare`` and ``run_system``.
 
 ``run_system`` runs any System on an engine, adds the metrics (the generic ones of
-cosim.results and, when the robot's columns are there, the tracking metrics) and writes the
-files. ``run`` and ``compare`` build the robot's default system (cosim.dualarm_system) first.
+cosim.engine.results and, when the robot's columns are there, the tracking metrics) and writes the
+files. ``run`` and ``compare`` build the robot's default system (cosim.robot.system) first.
 """
 
 from __future__ import annotations
@@ -14,15 +14,16 @@ import time as _time
 from pathlib import Path
 from typing import Any, Mapping
 
-from . import dualarm_system as robot
-from .errors import ConfigurationError, CosimError, Interrupted, exit_status
-from .master import simulate
-from .options import check_run_options, resolve_algorithm, resolve_clock
-from .outputs import OutputFolder
-from .report import speed_text, write_compare_report, write_run_report
-from .results import Result, check_table_fits, run_metrics
-from .supervisor import StopRequest
-from .system import System, check_system
+from . import system as robot
+from ..engine.errors import ConfigurationError, CosimError, Interrupted, exit_status
+from ..engine.master import simulate
+from ..engine.options import check_run_options, resolve_algorithm, resolve_clock
+from ..engine.outputs import OutputFolder
+from .html_report import write_compare_report, write_run_report
+from .report import speed_text
+from ..engine.results import Result, check_table_fits, run_metrics
+from ..engine.supervisor import StopRequest
+from ..engine.system import System, check_system
 
 _log = logging.getLogger(__name__)
 
@@ -31,7 +32,7 @@ def _progress_printer(label: str):
     """Progress on stderr: a bar redrawn in place on a terminal, else one line per report.
 
     The engines report at every tenth of the simulated time and at least every second of
-    wall time (cosim.master.PROGRESS_S), so a slow run still shows that it moves.
+    wall time (cosim.engine.master.PROGRESS_S), so a slow run still shows that it moves.
     """
     tty = sys.stderr.isatty()
 
@@ -64,13 +65,13 @@ def run_system(system: System, stop_time: float = 8.0, step_size: float = 1e-3,
     ``metadata`` (e.g. the case and the controller) is added to the metrics before they are
     written, also for a failed run; ``command`` (the command line) goes into report.html.
 
-    ``engine`` 'fmpy' (this package's master) or 'libcosim' (cosim.libcosim_engine: the system
+    ``engine`` 'fmpy' (this package's master) or 'libcosim' (cosim.engine.libcosim: the system
     as an SSP file, run by libcosim, Jacobi on its nanosecond clock; with ``out`` the SSP is kept
     as ``out/system.ssp``). ``algorithm`` None is the engine's default (gauss-seidel for fmpy).
     ``isolation`` 'process' (default: the FMUs run in a supervised child process, so a crash
     becomes a CosimError) or 'none' (in this process, for a debugger).
 
-    The files (cosim.outputs): ``out`` is locked for the run (another run into it fails at
+    The files (cosim.engine.outputs): ``out`` is locked for the run (another run into it fails at
     once), the files are staged and replace the previous run's only when written. A failure
     during the run writes the partial result (with its status) and re-raises the
     ``CosimError`` (``error.result`` holds the rows so far); SIGINT/SIGTERM stop the run at the
@@ -125,7 +126,7 @@ def _run_one(system: System, metadata, stop: StopRequest, folder: OutputFolder |
     error = None
     try:
         if engine == "libcosim":
-            from .libcosim_engine import simulate as simulate_libcosim
+            from ..engine.libcosim import simulate as simulate_libcosim
             result = simulate_libcosim(system, stop_time, step_size, progress=progress,
                                        ssp_path=None if dest is None else dest / "system.ssp",
                                        isolation=isolation, stop=stop)

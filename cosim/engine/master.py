@@ -3,7 +3,7 @@
 Each instance is an ``FmuInstance`` (FMI 2.0) or an ``FmuInstance3`` (FMI 3.0), by its FMU's
 fmiVersion (``instance_class``); both have one interface, so a system may mix the versions.
 
-Clock (cosim.options): t_k from the integer k on the chosen clock, doStep(t_k, h_k); the default
+Clock (cosim.engine.options): t_k from the integer k on the chosen clock, doStep(t_k, h_k); the default
 ``step-count`` is t_k = start + k h, never accumulated.
 
 Algorithms (docs/design.md, "Sampling semantics"):
@@ -21,7 +21,7 @@ Recording: row k holds t_k and every output of every instance after the macro st
 t_k. Every FMI failure, and any non-finite output, becomes a ``CosimError`` naming the instance,
 the call, the time and the phase; the instances are freed and the rows computed so far are kept.
 
-Isolation (cosim.supervisor): by default the loop runs in a supervised child process that
+Isolation (cosim.engine.supervisor): by default the loop runs in a supervised child process that
 writes the rows into shared memory, so an FMU that crashes (a signal, an abort) ends the child,
 not the caller; the crash becomes a CosimError naming the instance and call it was in, with the
 rows so far. ``isolation="none"`` steps in the caller's process (for a debugger or a profiler).
@@ -39,8 +39,8 @@ from typing import Callable
 import numpy as np
 
 from .errors import CosimError, Interrupted
-from .fmu_instance import FmuInstance, extract_fmu, forget_vanished_modules
-from .fmu_instance3 import FmuInstance3
+from .fmi2_instance import FmuInstance, extract_fmu, forget_vanished_modules
+from .fmi3_instance import FmuInstance3
 from .options import check_run_options, time_grid
 from .results import Result, check_table_fits
 from .supervisor import (Monitor, SharedTable, StopRequest, check_isolation, outcome_error,
@@ -108,7 +108,7 @@ def simulate(system: System, stop_time: float, step_size: float,
     """Run ``system`` from ``start_time`` for ``stop_time`` seconds in fixed steps.
 
     Returns a ``Result`` (rows 0..n, columns ``time`` then ``instance.variable``).
-    ``clock`` is one of cosim.options.CLOCKS; ``isolation`` "process" (a supervised child,
+    ``clock`` is one of cosim.engine.options.CLOCKS; ``isolation`` "process" (a supervised child,
     the default) or "none" (in this process). Raises ``ConfigurationError`` for invalid
     options, ``CosimError`` on a failure (a crash of the child included) and ``Interrupted``
     when ``stop`` caught SIGINT/SIGTERM, each with the rows so far in ``error.result``.

@@ -12,7 +12,7 @@ and its element index), so connections, result columns and parameter overrides a
 the same way for both versions (``ModelInfo.native`` keeps fmpy's own description).
 
 This module knows FMUs, variables and connections only; the dual-arm robot's own system is
-cosim.dualarm_system.
+cosim.robot.system.
 """
 
 from __future__ import annotations
