@@ -4,7 +4,7 @@
         write files into folder.staging
         folder.publish()                          # they replace the previous run's files
 
-- **Exclusive**: ``open`` takes an advisory lock (``fcntl.flock`` on ``.cosim.lock`` in the
+- **Exclusive**: ``open`` takes the folder's lock (cosim.engine.locking: ``.cosim.lock`` in the
   folder, non-blocking); a second run into the same folder fails at once with exit status 2
   instead of interleaving its rows with the first's.
 - **Atomic**: the files are written into a hidden staging folder inside the output folder (the
@@ -16,7 +16,6 @@
 - **Nothing lost**: when writing or moving fails (disk full, a file-size limit, a file that
   cannot be replaced), ``OutputError`` says what failed and where the files written so far
   are kept (the staging folder, which is then left in place).
-- Without ``fcntl`` (not POSIX) there is no lock; everything else holds.
 - The lock file stays (removing it would let two runs lock two different files); nothing else
   of a run's bookkeeping remains after ``close``.
 """
@@ -24,7 +23,6 @@
 from __future__ import annotations
 
 import contextlib
-import errno
 import json
 import logging
 import os
@@ -33,13 +31,9 @@ import tempfile
 from pathlib import Path
 
 from .errors import ConfigurationError, OutputError
+from .locking import folder_lock
 
 _log = logging.getLogger(__name__)
-
-try:
-    import fcntl
-except ImportError:          # not POSIX (Windows): no lock, the staging still holds
-    fcntl = None
 
 __all__ = ["OutputFolder", "LOCK_NAME", "MANIFEST_NAME"]
 
@@ -79,22 +73,12 @@ class OutputFolder:
         where = self.shown
         try:
             self.path.mkdir(parents=True, exist_ok=True)
-            self._lock = open(self.path / LOCK_NAME, "a+")
         except OSError as exc:
             raise ConfigurationError(f"cannot write to output folder {where!r}: "
                                      f"{exc.strerror or exc}") from None
-        try:
-            if fcntl is not None:
-                fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as exc:
-            if exc.errno in (errno.EAGAIN, errno.EACCES):
-                self._lock.close()
-                self._lock = None
-                raise ConfigurationError(f"output folder {where!r} is in use by another run "
-                                         f"(wait for it, or choose another --out)") from None
-            # No locks on this file system (NFS mounted nolock, some FUSE): run unlocked.
-            _log.warning("cannot lock output folder %r (%s): two runs into it at once would "
-                         "not be refused", where, exc.strerror or exc)
+        self._lock = contextlib.ExitStack()
+        self._lock.enter_context(folder_lock(self.path, LOCK_NAME, "output folder", "run",
+                                             shown=where))
         previous = set(self._previous())
         problem = None
         for name in self.files:
@@ -120,9 +104,6 @@ class OutputFolder:
         if self.staging is not None and self.staging.exists() and not self._keep:
             shutil.rmtree(self.staging, ignore_errors=True)
         if self._lock is not None:
-            if fcntl is not None:
-                with contextlib.suppress(OSError):
-                    fcntl.flock(self._lock, fcntl.LOCK_UN)
             self._lock.close()
             self._lock = None
 

@@ -48,15 +48,11 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ..engine.errors import Interrupted, OutputError
+from ..engine.errors import ConfigurationError, Interrupted, OutputError
+from ..engine.locking import folder_lock
 from .executors import (EXECUTORS, METRIC_COLUMNS, RunContext, available_cores, execute,
                         run_parallel, run_serial)
 from .spec import Plan, SpecError, SweepSpec, load_spec, plan
-
-try:
-    import fcntl
-except ImportError:          # not POSIX: no lock
-    fcntl = None
 
 __all__ = ["sweep", "SweepTable", "SweepInterrupted", "columns", "EXECUTORS"]
 
@@ -168,17 +164,15 @@ class _Folder:
     def __enter__(self) -> "_Folder":
         try:
             self.out.mkdir(parents=True, exist_ok=True)
-            self._lock = open(self.out / ".cosim-sweep.lock", "a+")
         except OSError as exc:
             raise SpecError(f"cannot write to the sweep folder {str(self.out)!r}: "
                             f"{exc.strerror or exc}") from None
-        if fcntl is not None:
-            try:
-                fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError:
-                self._lock.close()
-                raise SpecError(f"the sweep folder {str(self.out)!r} is in use by another "
-                                f"sweep") from None
+        self._lock = contextlib.ExitStack()
+        try:
+            self._lock.enter_context(folder_lock(self.out, ".cosim-sweep.lock", "sweep folder",
+                                                 "sweep"))
+        except ConfigurationError as exc:
+            raise SpecError(str(exc)) from None
         try:
             self.rows = self._resume()
             self._fd = os.open(self.runs, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
