@@ -27,23 +27,18 @@ import re
 import tempfile
 import time as _time
 from pathlib import Path
-from typing import Callable
-
 import numpy as np
 
 from .errors import ConfigurationError, CosimError, Interrupted
 from .fmi2_instance import forget_vanished_modules, last_line
-from .options import (LIBCOSIM_ALGORITHM, LIBCOSIM_CLOCK, LibcosimUnavailable,
-                      check_run_options)
+from .options import LibcosimUnavailable, RunOptions
+from .progress import ProgressCallback, Throttle
 from .results import Result, check_table_fits
 from .ssp import write_ssp
-from .supervisor import (Monitor, StopRequest, check_isolation, outcome_error, run_here,
-                         run_in_child)
-from .system import System, check_system
+from .supervisor import Monitor, StopRequest, outcome_error, run_here, run_in_child
+from .system import CheckedSystem, System, checked
 
 _NS = 1_000_000_000
-#: Progress at least this often [s of wall time] (as cosim.engine.master.PROGRESS_S).
-PROGRESS_S = 1.0
 #: Wall time one simulate_until aims at [s]: the stop request is read between calls.
 _CHUNK_S = 0.2
 
@@ -66,8 +61,8 @@ def _instance_in(message: str, names: list) -> str:
     return "libcosim"
 
 
-def simulate(system: System, stop_time: float, step_size: float, ssp_path: str | Path | None = None,
-             progress: Callable[[float, float, float], None] | None = None,
+def simulate(system: System | CheckedSystem, stop_time: float, step_size: float,
+             ssp_path: str | Path | None = None, progress: ProgressCallback | None = None,
              isolation: str = "process", stop: StopRequest | None = None) -> Result:
     """Run ``system`` for ``stop_time`` seconds in libcosim with the fixed step ``step_size``.
 
@@ -85,12 +80,24 @@ def simulate(system: System, stop_time: float, step_size: float, ssp_path: str |
     Returns a ``Result`` with rows 0..n as the fmpy master's. Raises ``ConfigurationError`` for
     invalid options, ``LibcosimUnavailable`` without libcosimpy, ``CosimError`` (with
     ``.result``, the rows up to the failure) when libcosim fails to load or to step or crashes,
-    ``Interrupted`` (with the rows so far) on a stop request.
+    ``Interrupted`` (with the rows so far) on a stop request. The same as ``run`` with these
+    options.
     """
-    check_isolation(isolation)
-    n_steps = check_run_options(stop_time, step_size, LIBCOSIM_ALGORITHM, LIBCOSIM_CLOCK)
+    options = RunOptions(stop_time, step_size, engine="libcosim", isolation=isolation)
+    return run(system, options, ssp_path, progress, stop)
+
+
+def run(system: System | CheckedSystem, options: RunOptions,
+        ssp_path: str | Path | None = None, progress: ProgressCallback | None = None,
+        stop: StopRequest | None = None) -> Result:
+    """``simulate`` with the options as one checked object (engine 'libcosim')."""
+    if options.engine != "libcosim":
+        raise ConfigurationError(f"engine={options.engine!r}: cosim.engine.libcosim runs "
+                                 f"engine 'libcosim' only")
     _libcosim()
-    infos = check_system(system)
+    checked_system = checked(system)
+    system, infos = checked_system.system, checked_system.infos
+    n_steps, stop_time, step_size = options.n_steps, options.stop_time, options.step_size
     fmi3 = [name for name, info in infos.items() if info.fmi_version != "2.0"]
     if fmi3:            # libcosim has no FMI 3.0 (loading one crashes it: docs/fmi_notes.md §3)
         raise ConfigurationError(f"the libcosim engine runs FMI 2.0 FMUs only: "
@@ -107,37 +114,28 @@ def simulate(system: System, stop_time: float, step_size: float, ssp_path: str |
             series.append((inst.name, name, info.variables[name].type))
     # The table, libcosim's own time series of every output and, from a child, the pickled
     # table in the pipe and its copy in the parent: four copies.
-    check_table_fits(n_steps + 1, len(columns), runs=2 if isolation == "none" else 4)
+    check_table_fits(options.n_rows, len(columns),
+                     runs=2 if options.isolation == "none" else 4)
     if stop is not None:
         stop.check()
     h_ns = round(step_size * 1e9)
     wall0 = _time.perf_counter()
-
-    reported = [0, wall0]      # rows and wall time of the last report
-
-    def report(monitor: Monitor) -> None:
-        """Progress at every tenth of the run and at least every PROGRESS_S, as the master."""
-        rows, now = monitor.rows, _time.perf_counter()
-        if progress is None or rows <= 1 or rows == reported[0]:
-            return
-        tenth = (10 * (rows - 1)) // n_steps > (10 * max(reported[0] - 1, 0)) // n_steps
-        if tenth or rows - 1 == n_steps or now - reported[1] >= PROGRESS_S:
-            reported[:] = rows, now
-            progress((rows - 1) / n_steps, (rows - 1) * h_ns / _NS, now - wall0)
+    throttle = Throttle(n_steps, progress, lambda rows: (rows - 1) * h_ns / _NS)
 
     def work(monitor: Monitor) -> Result:
         return _run(system, columns, series, n_steps, h_ns, stop_time, step_size, ssp_path,
-                    monitor, report if isolation == "none" else None)
+                    monitor, throttle if options.isolation == "none" else None)
 
-    if isolation == "none":
+    if options.isolation == "none":
         monitor = Monitor(shared=False)
         outcome = run_here(work, monitor, stop)
     else:
         monitor = Monitor(shared=True)
-        outcome = run_in_child(work, monitor, on_poll=report, stop=stop)
+        outcome = run_in_child(work, monitor, on_poll=lambda m: throttle.rows(m.rows),
+                               stop=stop)
     forget_vanished_modules()
     if outcome[0] == "ok":
-        report(monitor)                     # the last chunk's 100 %
+        throttle.rows(monitor.rows)                     # the last chunk's 100 %
         return outcome[1]
     # A crash names libcosim's call: which FMU it was in is not known outside libcosim.
     err = outcome_error(outcome, monitor, ["libcosim"],
@@ -150,7 +148,7 @@ def simulate(system: System, stop_time: float, step_size: float, ssp_path: str |
 
 def _run(system: System, columns: list, series: list, n_steps: int, h_ns: int,
          stop_time: float, step_size: float, ssp_path, monitor: Monitor,
-         report: Callable[[Monitor], None] | None) -> Result:
+         throttle: Throttle | None) -> Result:
     """Load the SSP in libcosim and step it in chunks; the stop request is read between
     chunks, the rows done are counted in ``monitor``."""
     enums, execution_mod, logging_mod, observer_mod, last_error = _libcosim()
@@ -188,7 +186,7 @@ def _run(system: System, columns: list, series: list, n_steps: int, h_ns: int,
 
         error = None
         cells = monitor.cells
-        cells[0], cells[1] = 1, Monitor.code(0, "simulate_until")
+        cells[Monitor.ROWS], cells[Monitor.WHERE] = 1, Monitor.code(0, "simulate_until")
         # Chunks of about CHUNK_S of wall time (the stop request is read between them),
         # at most a tenth of the run (progress), starting small.
         k, chunk = 0, 1
@@ -205,17 +203,17 @@ def _run(system: System, columns: list, series: list, n_steps: int, h_ns: int,
                 error = CosimError(_instance_in(message, names), "doStep", t_fail,
                                    last_line(message))
                 break
-            cells[0] = k + 1
+            cells[Monitor.ROWS] = k + 1
             took = max(_time.perf_counter() - started, 1e-6)
             chunk = max(1, min(round(chunk * _CHUNK_S / took), 2 * chunk,
                                max(1, round(n_steps / 10))))
-            if report is not None:
-                report(monitor)
+            if throttle is not None:
+                throttle.rows(k + 1)
         wall = _time.perf_counter() - wall0
         n_done = execution.status().current_time // h_ns
         data = _read_series(observer, refs, n_done, h_ns)
         del observer, execution   # free the instances before the temporary folder goes
-        cells[1] = 0
+        cells[Monitor.WHERE] = 0
     result = Result(columns, data, status="ok" if error is None else str(error),
                     wall_time_s=wall)
     if error is not None:

@@ -34,20 +34,20 @@ from __future__ import annotations
 import time as _time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 from .errors import CosimError, Interrupted
 from .fmi2_instance import FmuInstance, extract_fmu, forget_vanished_modules
 from .fmi3_instance import FmuInstance3
-from .options import check_run_options, time_grid
+from .options import RunOptions
+from .progress import ProgressCallback, Throttle
 from .results import Result, check_table_fits
-from .supervisor import (Monitor, SharedTable, StopRequest, check_isolation, outcome_error,
-                         run_here, run_in_child)
-from .system import System, check_system
+from .supervisor import (Monitor, SharedTable, StopRequest, outcome_error, run_here,
+                         run_in_child)
+from .system import CheckedSystem, System, checked
 
-__all__ = ["simulate", "Plan", "plan", "instance_class"]
+__all__ = ["simulate", "run", "Plan", "plan", "instance_class"]
 
 
 def instance_class(info) -> type:
@@ -55,22 +55,22 @@ def instance_class(info) -> type:
     accepts)."""
     return FmuInstance3 if info.fmi_version == "3.0" else FmuInstance
 
-#: Progress is reported at every tenth of the run and at least this often [s of wall time].
-PROGRESS_S = 1.0
-
 
 @dataclass
 class Plan:
     """Everything a run needs before any FMU is loaded: checked, with the table's layout."""
 
-    system: System
-    algorithm: str
-    infos: dict
+    checked: CheckedSystem
+    options: RunOptions
     columns: list
     offsets: dict          # instance -> (first, stop) column of its outputs in the row
     times: list            # t_k, k = 0..n [s]
     steps: list            # h_k, k = 0..n-1 [s]
     unzipped: dict         # instance -> extracted FMU folder
+
+    @property
+    def system(self) -> System:
+        return self.checked.system
 
     @property
     def n_steps(self) -> int:
@@ -81,107 +81,83 @@ class Plan:
         return (len(self.times), len(self.columns))
 
 
-def plan(system: System, stop_time: float, step_size: float, algorithm: str = "gauss-seidel",
-         start_time: float = 0.0, clock: str = "step-count") -> Plan:
-    """Check the options and the system, refuse a table that cannot fit in memory, extract
-    the FMUs, and lay out the columns (each instance's outputs, in instance order)."""
-    n_steps = check_run_options(stop_time, step_size, algorithm, clock, start_time)
-    infos = check_system(system)
-    columns, offsets, n_cols = ["time"], {}, 0
-    for inst in system.instances:
-        outs = infos[inst.name].names("output")
-        offsets[inst.name] = (n_cols, n_cols + len(outs))
-        columns += [f"{inst.name}.{v}" for v in outs]
-        n_cols += len(outs)
-    check_table_fits(n_steps + 1, n_cols + 1)
-    times, steps = time_grid(start_time, step_size, n_steps, clock)
-    unzipped = {inst.name: extract_fmu(Path(inst.fmu)) for inst in system.instances}
-    forget_vanished_modules()   # another host's deleted FMU folders (fmu_instance)
-    return Plan(system, algorithm, infos, columns, offsets, times, steps, unzipped)
+def plan(system: System | CheckedSystem, options: RunOptions) -> Plan:
+    """Refuse a table that cannot fit in memory, extract the FMUs, and lay out the columns
+    (each instance's outputs, in instance order) of ``system`` (checked here if it is not a
+    CheckedSystem yet) run with ``options``."""
+    checked_system = checked(system)
+    columns, offsets, first = checked_system.columns, {}, 0
+    for inst in checked_system.system.instances:
+        n = len(checked_system.outputs(inst.name))
+        offsets[inst.name] = (first, first + n)
+        first += n
+    check_table_fits(options.n_rows, len(columns))
+    times, steps = options.times()
+    unzipped = {inst.name: extract_fmu(Path(inst.fmu))
+                for inst in checked_system.system.instances}
+    forget_vanished_modules()   # another host's deleted FMU folders (fmi2_instance)
+    return Plan(checked_system, options, columns, offsets, times, steps, unzipped)
 
 
-def simulate(system: System, stop_time: float, step_size: float,
+def simulate(system: System | CheckedSystem, stop_time: float, step_size: float,
              algorithm: str = "gauss-seidel", start_time: float = 0.0,
-             clock: str = "step-count",
-             progress: Callable[[float, float, float], None] | None = None,
+             clock: str = "step-count", progress: ProgressCallback | None = None,
              isolation: str = "process", stop: StopRequest | None = None) -> Result:
     """Run ``system`` from ``start_time`` for ``stop_time`` seconds in fixed steps.
 
     Returns a ``Result`` (rows 0..n, columns ``time`` then ``instance.variable``).
-    ``clock`` is one of cosim.engine.options.CLOCKS; ``isolation`` "process" (a supervised child,
-    the default) or "none" (in this process). Raises ``ConfigurationError`` for invalid
+    ``clock`` is one of cosim.engine.options.CLOCKS; ``isolation`` "process" (a supervised
+    child, the default) or "none" (in this process). Raises ``ConfigurationError`` for invalid
     options, ``CosimError`` on a failure (a crash of the child included) and ``Interrupted``
     when ``stop`` caught SIGINT/SIGTERM, each with the rows so far in ``error.result``.
     ``progress(fraction, t, wall_s)`` is called at every tenth of the run and at least every
-    PROGRESS_S of wall time.
+    PROGRESS_S of wall time (cosim.engine.progress). The same as ``run`` with these options.
     """
-    check_isolation(isolation)
+    options = RunOptions(stop_time, step_size, algorithm, clock, "fmpy", isolation, start_time)
+    return run(system, options, progress, stop)
+
+
+def run(system: System | CheckedSystem, options: RunOptions,
+        progress: ProgressCallback | None = None, stop: StopRequest | None = None) -> Result:
+    """``simulate`` with the options as one checked object (cosim.engine.options.RunOptions,
+    engine 'fmpy')."""
     if stop is None:            # Ctrl-C of a script or a notebook: Interrupted with the rows
         with StopRequest() as own:
-            return simulate(system, stop_time, step_size, algorithm, start_time, clock,
-                            progress, isolation, own)
-    p = plan(system, stop_time, step_size, algorithm, start_time, clock)
+            return run(system, options, progress, own)
+    p = plan(system, options)
     stop.check()
-    reporter = _Progress(p, progress)
+    throttle = Throttle(p.n_steps, progress, lambda rows: p.times[rows - 1])
     wall0 = _time.perf_counter()
-    if isolation == "none":
+    if options.isolation == "none":
         data, monitor = np.empty(p.shape), Monitor(shared=False)
-        outcome = run_here(lambda m: execute(p, data, m, reporter), monitor, stop)
+        outcome = run_here(lambda m: execute(p, data, m, throttle), monitor, stop)
     else:
         table, monitor = SharedTable(p.shape), Monitor(shared=True)
         data = table.array
         try:
             outcome = run_in_child(lambda m: execute(p, data, m), monitor,
-                                   on_poll=reporter.poll, stop=stop)
+                                   on_poll=lambda m: throttle.rows(m.rows), stop=stop)
         except CosimError as err:   # the child could not be started
             err.result = Result(p.columns, data[:0], status=str(err), wall_time_s=0.0)
             raise
     wall = _time.perf_counter() - wall0
     rows = monitor.rows
     if outcome[0] == "ok":
-        reporter.poll(monitor)
+        throttle.rows(rows)
         return Result(p.columns, data, status="ok", wall_time_s=wall)
-    err = outcome_error(outcome, monitor, [i.name for i in system.instances],
+    err = outcome_error(outcome, monitor, [i.name for i in p.system.instances],
                         lambda rows: p.times[max(rows - 1, 0)])
     err.result = Result(p.columns, data[:rows], status=str(err), wall_time_s=wall)
     raise err
 
 
-class _Progress:
-    """Calls ``progress`` at every tenth of the run and at least every PROGRESS_S."""
-
-    def __init__(self, p: Plan, progress):
-        self.progress, self.times, self.n = progress, p.times, p.n_steps
-        self.marks = {max(1, round(self.n * j / 10)) for j in range(1, 11)}
-        self.wall0 = _time.perf_counter()
-        self.last_wall, self.last_rows = self.wall0, 0
-
-    def poll(self, monitor: Monitor) -> None:
-        """From the supervisor: report when a tenth was passed or PROGRESS_S went by."""
-        if self.progress is None:
-            return
-        rows = monitor.rows
-        now = _time.perf_counter()
-        done = rows - 1
-        passed_mark = any(self.last_rows - 1 < m <= done for m in self.marks)
-        if done >= 1 and rows != self.last_rows and (passed_mark
-                                                     or now - self.last_wall >= PROGRESS_S):
-            self.last_wall, self.last_rows = now, rows
-            self.progress(done / self.n, self.times[done], now - self.wall0)
-
-    def step(self, k: int, monitor: Monitor) -> None:
-        """In-process: after macro step k (1-based count of steps done)."""
-        if k in self.marks or (k & 255 == 0
-                               and _time.perf_counter() - self.last_wall >= PROGRESS_S):
-            self.poll(monitor)
-
-
-def execute(p: Plan, data: np.ndarray, monitor: Monitor, reporter: _Progress | None = None):
+def execute(p: Plan, data: np.ndarray, monitor: Monitor, throttle: Throttle | None = None):
     """The stepping loop: fill ``data`` (shape ``p.shape``) row by row and count the rows in
     ``monitor``; before every FMI call, record it in ``monitor`` (the supervisor names it if
     the process dies there). Raises CosimError, or Interrupted on a stop request (read once
     per macro step). The instances are always freed."""
-    system, infos, times, steps = p.system, p.infos, p.times, p.steps
+    system, infos, times, steps = p.system, p.checked.infos, p.times, p.steps
+    ROWS, WHERE, STOP = Monitor.ROWS, Monitor.WHERE, Monitor.STOP     # the cells, as locals
     n_steps = len(steps)
     index = {c: i - 1 for i, c in enumerate(p.columns) if i}
     current = np.zeros(len(p.columns) - 1)
@@ -203,60 +179,60 @@ def execute(p: Plan, data: np.ndarray, monitor: Monitor, reporter: _Progress | N
     t = times[0]
     try:
         for inst in system.instances:
-            cells[1] = Monitor.code(position[inst.name], "instantiate")
+            cells[WHERE] = Monitor.code(position[inst.name], "instantiate")
             slaves[inst.name].instantiate(p.unzipped[inst.name], times[0], times[-1])
         for s in order:
-            cells[1] = Monitor.code(position[s.name], "enterInitializationMode")
+            cells[WHERE] = Monitor.code(position[s.name], "enterInitializationMode")
             s.call("enterInitializationMode", t, s.fmu.enterInitializationMode,
                    phase="initialization")
             s.initialized = True
         for _ in order:
             for s, c_set, _c_step, c_get in where:
-                cells[1] = c_get
+                cells[WHERE] = c_get
                 s.get_outputs(t, "enterInitializationMode", phase="initialization")
             for s, c_set, _c_step, c_get in where:
-                cells[1] = c_set
+                cells[WHERE] = c_set
                 s.set_inputs(current, t, phase="initialization")
         for s in order:
-            cells[1] = Monitor.code(position[s.name], "exitInitializationMode")
+            cells[WHERE] = Monitor.code(position[s.name], "exitInitializationMode")
             s.call("exitInitializationMode", t, s.fmu.exitInitializationMode,
                    phase="initialization")
         for s, c_set, _c_step, c_get in where:
-            cells[1] = c_get
+            cells[WHERE] = c_get
             s.get_outputs(t, "exitInitializationMode", phase="initialization")
         data[0, 0] = t
         data[0, 1:] = current
-        cells[0] = 1
-        gauss_seidel = p.algorithm == "gauss-seidel"
+        cells[ROWS] = 1
+        gauss_seidel = p.options.algorithm == "gauss-seidel"
         for k in range(n_steps):
-            if cells[2]:
-                raise Interrupted(cells[2], times[k])
+            if cells[STOP]:
+                raise Interrupted(cells[STOP], times[k])
             t, h = times[k], steps[k]
             if gauss_seidel:
                 for s, c_set, c_step, c_get in where:
-                    cells[1] = c_set
+                    cells[WHERE] = c_set
                     s.set_inputs(current, t)
-                    cells[1] = c_step
+                    cells[WHERE] = c_step
                     s.do_step(t, h)
-                    cells[1] = c_get
+                    cells[WHERE] = c_get
                     s.get_outputs(t)
             else:
                 for s, c_set, _c_step, _c_get in where:
-                    cells[1] = c_set
+                    cells[WHERE] = c_set
                     s.set_inputs(current, t)
                 for s, _c_set, c_step, _c_get in where:
-                    cells[1] = c_step
+                    cells[WHERE] = c_step
                     s.do_step(t, h)
                 for s, _c_set, _c_step, c_get in where:
-                    cells[1] = c_get
+                    cells[WHERE] = c_get
                     s.get_outputs(t)
             data[k + 1, 0] = times[k + 1]
             data[k + 1, 1:] = current
-            cells[0] = k + 2
-            if reporter is not None:
-                reporter.step(k + 1, monitor)
+            cells[ROWS] = k + 2
+            if throttle is not None:
+                throttle.step(k + 1, k + 2)
     finally:
         for inst in system.instances:
-            cells[1] = Monitor.code(position[inst.name], "freeInstance")
+            cells[WHERE] = Monitor.code(position[inst.name], "freeInstance")
             slaves[inst.name].free()
-        cells[1] = 0
+        cells[WHERE] = 0

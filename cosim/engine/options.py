@@ -14,14 +14,20 @@
 
 - ``ENGINES``: ``fmpy`` (cosim.engine.master) and ``libcosim`` (cosim.engine.libcosim; Jacobi on its
   own nanosecond clock only).
+- ``ISOLATIONS``: ``process`` (a supervised child runs the FMUs, cosim.engine.supervisor) or
+  ``none`` (in the caller's process, for a debugger or a profiler).
 - The step rule (a run is a whole number of steps; a step is finite and > 0) is
   ``dualarm.timing.step_count``, the one definition that the FMUs and the monolithic run apply
   too; ``check_run_options`` wraps its message into a ConfigurationError.
+- ``RunOptions``: one run's options as one object, checked once when it is made (the algorithm
+  and clock resolved for the engine, the number of steps computed); the engines, the API and
+  the sweeps take it instead of loose arguments.
 """
 
 from __future__ import annotations
 
 import importlib.util
+from dataclasses import dataclass, field
 
 from dualarm.errors import TimingError
 from dualarm.timing import step_count
@@ -31,6 +37,9 @@ from .errors import ConfigurationError
 ALGORITHMS = ("gauss-seidel", "jacobi")
 CLOCKS = ("step-count", "libcosim", "accumulate")
 ENGINES = ("fmpy", "libcosim")
+#: ``process``: a supervised child runs the FMUs (the default; a crash is an error, not the end
+#: of the caller); ``none``: in the caller's process (pdb, a profiler; a crash ends it).
+ISOLATIONS = ("process", "none")
 #: The one algorithm libcosim's fixed-step master has, and the clock it runs on.
 LIBCOSIM_ALGORITHM, LIBCOSIM_CLOCK = "jacobi", "libcosim"
 _NS = 1_000_000_000
@@ -40,6 +49,11 @@ def _choice(label: str, value, choices: tuple) -> None:
     if value not in choices:
         raise ConfigurationError(f"{label}={value!r} is invalid: expected one of "
                                  f"{', '.join(choices)}")
+
+
+def check_isolation(isolation: str) -> None:
+    """ConfigurationError unless ``isolation`` is one of ISOLATIONS."""
+    _choice("isolation", isolation, ISOLATIONS)
 
 
 def check_run_options(stop_time: float, step_size: float, algorithm: str = "gauss-seidel",
@@ -115,3 +129,60 @@ def time_grid(start: float, h: float, n_steps: int, clock: str) -> tuple:
             t.append(t[-1] + h)
         return t, [h] * n_steps
     return [start + k * h for k in range(n_steps + 1)], [h] * n_steps
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """How one system is run, checked once: ConfigurationError naming the option when made.
+
+    Parameters
+    ----------
+    stop_time, step_size : [s] the run's length and its fixed communication step; a whole
+        number of steps (``dualarm.timing.step_count``).
+    algorithm : 'gauss-seidel' or 'jacobi'; None is the engine's default (gauss-seidel for
+        fmpy; libcosim has jacobi only). Resolved when made.
+    clock : one of CLOCKS (libcosim always runs on its own nanosecond clock: resolved).
+    engine : one of ENGINES.
+    isolation : one of ISOLATIONS.
+    start_time : [s] the first communication point (the fmpy engine only).
+
+    ``n_steps`` is the number of macro steps; ``times()`` the communication grid.
+    """
+
+    stop_time: float
+    step_size: float
+    algorithm: str | None = None
+    clock: str = "step-count"
+    engine: str = "fmpy"
+    isolation: str = "process"
+    start_time: float = 0.0
+    n_steps: int = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        algorithm = resolve_algorithm(self.engine, self.algorithm)
+        clock = resolve_clock(self.engine, self.clock)
+        check_isolation(self.isolation)
+        if self.engine == "libcosim" and self.start_time != 0.0:
+            raise ConfigurationError(f"start_time={self.start_time!r} is not available with "
+                                     f"engine 'libcosim' (its runs start at 0)")
+        n_steps = check_run_options(self.stop_time, self.step_size, algorithm, clock,
+                                    self.start_time)
+        object.__setattr__(self, "algorithm", algorithm)
+        object.__setattr__(self, "clock", clock)
+        object.__setattr__(self, "n_steps", n_steps)
+
+    @property
+    def n_rows(self) -> int:
+        """Rows of the run's table: t_0 and one per macro step."""
+        return self.n_steps + 1
+
+    def times(self) -> tuple:
+        """(t_k for k = 0..n, h_k for k = 0..n-1) on the run's clock (``time_grid``)."""
+        return time_grid(self.start_time, self.step_size, self.n_steps, self.clock)
+
+    def record(self) -> dict:
+        """What ran, for metrics.json: the resolved algorithm and clock, the engine, the
+        isolation and the time grid's figures."""
+        return {"algorithm": self.algorithm, "step_size": self.step_size,
+                "stop_time": self.stop_time, "clock": self.clock, "engine": self.engine,
+                "isolation": self.isolation}

@@ -43,20 +43,10 @@ import numpy as np
 
 from .errors import ConfigurationError, CosimError, Interrupted
 from .interrupts import StopRequest
+from .options import ISOLATIONS, check_isolation  # noqa: F401  (re-exported)
 
 __all__ = ["Monitor", "SharedTable", "StopRequest", "run_in_child", "run_here",
            "outcome_error", "check_isolation", "ISOLATIONS", "CALLS"]
-
-#: ``isolation`` choices: "process" (the default: a supervised child) or "none" (in-process,
-#: for debugging with pdb or a profiler; a crashing FMU then ends the caller's process).
-ISOLATIONS = ("process", "none")
-
-def check_isolation(isolation: str) -> None:
-    """ConfigurationError unless ``isolation`` is one of ISOLATIONS."""
-    if isolation not in ISOLATIONS:
-        raise ConfigurationError(f"isolation={isolation!r} is invalid: expected one of "
-                                 f"{', '.join(ISOLATIONS)}")
-
 
 #: The FMI calls the monitor can name (index = call code).
 CALLS = ("instantiate", "enterInitializationMode", "getReal", "setReal",
@@ -67,16 +57,17 @@ POLL_S = 0.1
 #: How long a stop request may take before the child is killed [s].
 GRACE_S = 5.0
 
-_ROWS, _WHERE, _STOP = 0, 1, 2
-
-
 class Monitor:
     """Shared state of one run: rows written, the FMI call in progress, the stop request.
 
-    ``cells`` is a memoryview of int64: [rows, where, stop]. ``where`` is
-    ``1 + instance * len(CALLS) + call`` (0: no call yet). With ``shared`` the memory is an
-    anonymous shared mapping that a forked child writes and its parent reads.
+    ``cells`` is a memoryview of int64 with the slots ``ROWS`` (rows written), ``WHERE`` (the
+    call in progress: ``1 + instance * len(CALLS) + call``, 0 before the first) and ``STOP``
+    (the signal number of a stop request, 0 if none); the stepping loop writes them by these
+    names. With ``shared`` the memory is an anonymous shared mapping that a forked child
+    writes and its parent reads.
     """
+
+    ROWS, WHERE, STOP = 0, 1, 2
 
     def __init__(self, shared: bool = True):
         self._map = mmap.mmap(-1, 64) if shared else bytearray(64)
@@ -84,16 +75,16 @@ class Monitor:
 
     @property
     def rows(self) -> int:
-        return self.cells[_ROWS]
+        return self.cells[self.ROWS]
 
     @property
     def stop(self) -> int:
         """The signal number of a pending stop request, 0 if none."""
-        return self.cells[_STOP]
+        return self.cells[self.STOP]
 
     def request_stop(self, signum: int) -> None:
-        if not self.cells[_STOP]:
-            self.cells[_STOP] = signum
+        if not self.cells[self.STOP]:
+            self.cells[self.STOP] = signum
 
     @staticmethod
     def code(instance: int, call: str) -> int:
@@ -101,7 +92,7 @@ class Monitor:
 
     def where(self, instances: Sequence[str]) -> tuple:
         """(instance name, call) of the FMI call in progress, or (None, None)."""
-        return self.decode(self.cells[_WHERE], instances)
+        return self.decode(self.cells[self.WHERE], instances)
 
     @staticmethod
     def decode(code: int, instances: Sequence[str]) -> tuple:
@@ -255,7 +246,7 @@ def run_in_child(work: Callable[[Monitor], object], monitor: Monitor,
                 # (stuck inside one FMU call), or a second signal: kill it.
                 stuck = monitor.stop and now - last_change > GRACE_S
                 if killed is None and (stuck or (stop is not None and stop.hard)):
-                    killed = monitor.cells[_WHERE]
+                    killed = monitor.cells[Monitor.WHERE]
                     os.kill(pid, signal.SIGKILL)
         with (stop.deferred() if stop is not None else contextlib.nullcontext()):
             wait_status = _wait(pid)

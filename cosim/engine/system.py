@@ -323,6 +323,35 @@ def check_system(system: System) -> dict:
     return infos
 
 
+@dataclass(frozen=True)
+class CheckedSystem:
+    """A System that ``check_system`` accepted, with the model descriptions it read.
+
+    A run checks its system once (``checked``) and hands this on, so that the engines, the
+    table's layout and the metrics use the same reading of every FMU.
+    """
+
+    system: System
+    infos: Mapping[str, ModelInfo]
+
+    def outputs(self, instance: str) -> list:
+        """The output names of ``instance`` in the model description's order."""
+        return self.infos[instance].names("output")
+
+    @property
+    def columns(self) -> list:
+        """The table's columns: ``time``, then ``instance.output`` of every instance in order."""
+        return ["time"] + [f"{inst.name}.{v}" for inst in self.system.instances
+                           for v in self.outputs(inst.name)]
+
+
+def checked(system: "System | CheckedSystem") -> CheckedSystem:
+    """``system`` checked (``check_system``), or as it is if it was checked already."""
+    if isinstance(system, CheckedSystem):
+        return system
+    return CheckedSystem(system, check_system(system))
+
+
 def _article(word: str) -> str:
     """'an input', 'an output', 'a parameter'."""
     return ("an " if word[:1] in "aeiou" else "a ") + word

@@ -11,43 +11,37 @@ import contextlib
 import logging
 import sys
 import time as _time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
-from . import system as robot
+from ..engine import master
 from ..engine.errors import ConfigurationError, CosimError, Interrupted, exit_status
-from ..engine.master import simulate
-from ..engine.options import check_run_options, resolve_algorithm, resolve_clock
+from ..engine.options import RunOptions
 from ..engine.outputs import OutputFolder
-from .html_report import write_compare_report, write_run_report
-from .report import speed_text
+from ..engine.progress import RunProgress
 from ..engine.results import Result, check_table_fits, run_metrics
 from ..engine.supervisor import StopRequest
-from ..engine.system import System, check_system
+from ..engine.system import CheckedSystem, System, checked
+from . import system as robot
+from .html_report import write_compare_report, write_run_report
 
 _log = logging.getLogger(__name__)
 
 
-def _progress_printer(label: str):
-    """Progress on stderr: a bar redrawn in place on a terminal, else one line per report.
+@dataclass(frozen=True)
+class Reporting:
+    """What a run shows and writes besides its table: the progress and summary (``quiet``),
+    its ``label`` in them, the ``plots``, the ``command`` for report.html, the grasp time of the
+    tracking metrics (None: the system's own) and the ``metadata`` added to metrics.json (the
+    case, the controller, the overrides, the warnings)."""
 
-    The engines report at every tenth of the simulated time and at least every second of
-    wall time (cosim.engine.master.PROGRESS_S), so a slow run still shows that it moves.
-    """
-    tty = sys.stderr.isatty()
-
-    def report(fraction: float, t: float, wall: float) -> None:
-        speed = speed_text(t / wall if wall > 0 else None) or "speed unknown"
-        if tty:
-            bar = "#" * round(20 * fraction)
-            end = "\n" if fraction >= 1.0 else ""
-            sys.stderr.write(f"\r{label} [{bar:<20}] {fraction:4.0%} t={t:.3f} s "
-                             f"{wall:.1f} s wall, {speed}\x1b[K{end}")
-        else:
-            sys.stderr.write(f"{label}: {fraction:.0%} (t={t:.3f} s, {wall:.1f} s wall, "
-                             f"{speed})\n")
-        sys.stderr.flush()
-    return report
+    quiet: bool = True
+    label: str = "cosim"
+    plots: bool = True
+    command: str | None = None
+    t_grasp: float | None = None
+    metadata: Mapping[str, Any] = field(default_factory=dict)
 
 
 #: Runs with more rows than this print a line before and after writing their files.
@@ -78,20 +72,23 @@ def run_system(system: System, stop_time: float = 8.0, step_size: float = 1e-3,
     next step, write the partial result and raise ``Interrupted``; an option or parameter the
     system rejects before the first step leaves ``out`` as it was.
     """
-    algorithm = resolve_algorithm(engine, algorithm)
-    clock = resolve_clock(engine, clock)
-    options = dict(stop_time=stop_time, step_size=step_size, algorithm=algorithm, clock=clock,
-                   engine=engine, isolation=isolation, quiet=quiet, label=label,
-                   t_grasp=t_grasp, plots=plots, command=command)
-    if out is not None:         # refused before the folder is touched (the engine checks too)
-        n_rows = check_run_options(stop_time, step_size, algorithm, clock) + 1
-        check_table_fits(n_rows, _n_columns(system))
+    options = RunOptions(stop_time, step_size, algorithm, clock, engine, isolation)
+    reporting = Reporting(quiet, label, plots, command, t_grasp, dict(metadata or {}))
+    return _run_and_write(system, options, reporting, out)
+
+
+def _run_and_write(system: System | CheckedSystem, options: RunOptions, reporting: Reporting,
+                   out: str | Path | None) -> Result:
+    """``run_system`` with its options made (the one path of ``run`` and ``run_system``)."""
+    system = checked(system)
+    if out is not None:         # refused before the folder is touched
+        check_table_fits(options.n_rows, len(system.columns))
     with StopRequest() as stop:
         if out is None:
-            return _run_one(system, metadata, stop, None, "", **options)
+            return _run_one(system, options, reporting, stop, None, "")
         with OutputFolder(out) as folder:
             try:
-                result = _run_one(system, metadata, stop, folder, "", **options)
+                result = _run_one(system, options, reporting, stop, folder, "")
             except (CosimError, Interrupted) as err:
                 if not _rejected(err):
                     with stop.deferred():
@@ -113,48 +110,53 @@ def _rejected(error: BaseException | None) -> bool:
     return isinstance(error, CosimError) and exit_status(error) == 2
 
 
-def _run_one(system: System, metadata, stop: StopRequest, folder: OutputFolder | None,
-             sub: str, *, stop_time, step_size, algorithm, clock, engine, isolation, quiet,
-             label, t_grasp, plots, command) -> Result:
+def _simulate(system: CheckedSystem, options: RunOptions, progress, stop: StopRequest,
+              dest: Path | None) -> Result:
+    """The run on its engine: the fmpy master, or libcosim through an SSP file (kept as
+    ``dest/system.ssp`` when there are files)."""
+    if options.engine == "libcosim":
+        from ..engine import libcosim
+        if dest is not None:            # it writes system.ssp there first
+            dest.mkdir(exist_ok=True)
+        return libcosim.run(system, options, None if dest is None else dest / "system.ssp",
+                            progress, stop)
+    return master.run(system, options, progress, stop)
+
+
+def _run_one(system: CheckedSystem, options: RunOptions, reporting: Reporting,
+             stop: StopRequest, folder: OutputFolder | None, sub: str) -> Result:
     """One simulation, its metrics, and its files in ``folder.staging / sub``."""
     dest = None if folder is None else folder.staging / sub
-    if dest is not None and engine == "libcosim":   # it writes system.ssp there first
-        dest.mkdir(exist_ok=True)
+    t_grasp = reporting.t_grasp
     if t_grasp is None:
-        t_grasp = robot.grasp_time(system)
-    progress = None if quiet else _progress_printer(label)
+        t_grasp = robot.grasp_time(system.system)
     error = None
     try:
-        if engine == "libcosim":
-            from ..engine.libcosim import simulate as simulate_libcosim
-            result = simulate_libcosim(system, stop_time, step_size, progress=progress,
-                                       ssp_path=None if dest is None else dest / "system.ssp",
-                                       isolation=isolation, stop=stop)
-        else:
-            result = simulate(system, stop_time, step_size, algorithm, clock=clock,
-                              progress=progress, isolation=isolation, stop=stop)
+        with RunProgress(reporting.label, reporting.quiet) as progress:
+            result = _simulate(system, options, progress, stop, dest)
     except (CosimError, Interrupted) as err:
         if err.result is None:      # interrupted before the run began: nothing to report
             raise
         error, result = err, err.result
     result.metrics = run_metrics(result)
     result.metrics.update(robot.tracking_metrics(result, t_grasp))
-    result.metrics.update(algorithm=algorithm, step_size=step_size, stop_time=stop_time,
-                          clock=clock, engine=engine, isolation=isolation, **(metadata or {}))
-    result.info = {"system": system.to_dict(), "t_grasp": t_grasp, "command": command}
+    result.metrics.update(options.record(), **reporting.metadata)
+    result.info = {"system": system.system.to_dict(), "t_grasp": t_grasp,
+                   "command": reporting.command}
     result.error = error
     if dest is not None and not _rejected(error):
-        _write_files(result, system, folder, dest, plots, quiet, label)
+        _write_files(result, system.system, folder, dest, reporting)
     if error is not None:
         raise error
     return result
 
 
 def _write_files(result: Result, system: System, folder: OutputFolder, dest: Path,
-                 plots: bool, quiet: bool, label: str) -> list:
+                 reporting: Reporting) -> list:
     """result.csv, metrics.json, the plots and report.html into ``dest``; a failure keeps
     what was written (OutputError naming where)."""
-    long = not quiet and len(result) > LONG_WRITE_ROWS
+    label = reporting.label
+    long = not reporting.quiet and len(result) > LONG_WRITE_ROWS
     wall0 = _time.perf_counter()
     try:
         dest.mkdir(exist_ok=True)
@@ -173,7 +175,7 @@ def _write_files(result: Result, system: System, folder: OutputFolder, dest: Pat
                           " (result.csv there is incomplete, metrics.json is whole)") from None
     try:
         figures = []
-        if plots and len(result) >= 2:
+        if reporting.plots and len(result) >= 2:
             from .plots import write_run_plots
             figures = write_run_plots(result, dest, robot.obstacle_point(system))
         files += figures
@@ -184,14 +186,6 @@ def _write_files(result: Result, system: System, folder: OutputFolder, dest: Pat
     if long:
         sys.stderr.write(f"{label}: files written in {_time.perf_counter() - wall0:.1f} s\n")
     return files
-
-
-def _check_common(case: Any, stop_time: float, step_size: float, algorithm: str | None,
-                  engine: str = "fmpy", clock: str = "step-count") -> str:
-    robot.check_case_option(case)
-    algorithm = resolve_algorithm(engine, algorithm)
-    check_run_options(stop_time, step_size, algorithm, resolve_clock(engine, clock))
-    return algorithm
 
 
 def _metadata(system: System, controller: Any, overrides: Mapping | None,
@@ -226,14 +220,14 @@ def run(case: int = 2, controller: str | Path = "fnn-bsmc", stop_time: float = 8
     (an FMU that crashes included), Interrupted (a KeyboardInterrupt, with ``.result``) on
     SIGINT/SIGTERM.
     """
-    algorithm = _check_common(case, stop_time, step_size, algorithm, engine, clock)
-    system = robot.default_system(case, controller, fmu_dir, overrides, fmi=fmi)
-    metadata = _metadata(system, controller, overrides) | {"fmi": fmi}
+    robot.check_case_option(case)
+    options = RunOptions(stop_time, step_size, algorithm, clock, engine, isolation)
+    system = robot.checked_default_system(case, controller, fmu_dir, overrides, fmi=fmi)
+    metadata = _metadata(system.system, controller, overrides) | {"fmi": fmi}
     _warn(metadata["warnings"], quiet)
-    return run_system(system, stop_time, step_size, algorithm, out=out, quiet=quiet,
-                      clock=clock, label=f"case {case} {robot.controller_name(controller)}",
-                      engine=engine, metadata=metadata, isolation=isolation, plots=plots,
-                      command=command)
+    reporting = Reporting(quiet, f"case {case} {robot.controller_name(controller)}", plots,
+                          command, None, metadata)
+    return _run_and_write(system, options, reporting, out)
 
 
 def _warn(lines: list, quiet: bool) -> None:
@@ -258,29 +252,28 @@ def compare(case: int = 2, controllers: tuple = robot.CONTROLLER_CHOICES, stop_t
     run's files go to ``out/<controller>/``, the overlay plots and ``compare.md`` to ``out``;
     they replace the previous files in ``out`` only when all are written (as ``run_system``).
     """
-    algorithm = _check_common(case, stop_time, step_size, algorithm, engine, clock)
-    clock = resolve_clock(engine, clock)
+    robot.check_case_option(case)
+    options = RunOptions(stop_time, step_size, algorithm, clock, engine, isolation)
     controllers = tuple(dict.fromkeys(str(c) for c in controllers))
     if not controllers:
         raise ConfigurationError("compare needs at least one controller")
     fmu_dir = robot.default_fmu_dir(fmi) if fmu_dir is None else fmu_dir
     per_controller, notes = robot.controller_overrides(controllers, overrides, fmu_dir)
     _warn(notes, quiet)
-    systems = {c: robot.default_system(case, c, fmu_dir, per_controller[c], fmi=fmi)
+    systems = {c: robot.checked_default_system(case, c, fmu_dir, per_controller[c], fmi=fmi)
                for c in controllers}
     names = [robot.controller_name(c) for c in controllers]
     if len(set(names)) < len(names):
         raise ConfigurationError(f"two compared controllers have one name ({', '.join(names)})"
                                  f": their output folders would clash")
-    metadata = {c: _metadata(systems[c], c, per_controller[c], notes) | {"fmi": fmi}
-                for c in controllers}
+    reportings = {}
     for c in controllers:
-        _warn(metadata[c]["warnings"][len(notes):], quiet)
-    n_rows = check_run_options(stop_time, step_size, algorithm, clock) + 1
-    check_table_fits(n_rows, max(map(_n_columns, systems.values())), runs=len(systems))
-    options = dict(stop_time=stop_time, step_size=step_size, algorithm=algorithm, clock=clock,
-                   engine=engine, isolation=isolation, quiet=quiet, t_grasp=None, plots=plots,
-                   command=command)
+        metadata = _metadata(systems[c].system, c, per_controller[c], notes) | {"fmi": fmi}
+        _warn(metadata["warnings"][len(notes):], quiet)
+        reportings[c] = Reporting(quiet, f"case {case} {robot.controller_name(c)}", plots,
+                                  command, None, metadata)
+    check_table_fits(options.n_rows, max(len(s.columns) for s in systems.values()),
+                     runs=len(systems))
     with StopRequest() as stop, contextlib.ExitStack() as stack:
         folder = None if out is None else stack.enter_context(
             OutputFolder(out, files=("compare.md",), folders=tuple(names)))
@@ -288,8 +281,8 @@ def compare(case: int = 2, controllers: tuple = robot.CONTROLLER_CHOICES, stop_t
         for label, system in systems.items():
             name = robot.controller_name(label)
             try:
-                results[name] = _run_one(system, metadata[label], stop, folder, name,
-                                         label=f"case {case} {name}", **options)
+                results[name] = _run_one(system, options, reportings[label], stop, folder,
+                                         name)
             except CosimError as err:
                 if err.result is None:          # not a run's failure (e.g. no fork)
                     raise
@@ -318,14 +311,8 @@ def _write_compare(results: dict, case: int, folder: OutputFolder, systems: dict
         figures = []
         if plots:
             from .plots import write_compare_plots
-            figures = write_compare_plots(results, folder.staging,
-                                          robot.obstacle_point(next(iter(systems.values()))))
+            first = next(iter(systems.values())).system
+            figures = write_compare_plots(results, folder.staging, robot.obstacle_point(first))
         write_compare_report(results, folder.staging, figures, command, case)
     except OSError as exc:
         raise folder.fail(f"writing the comparison in {folder.staging}", exc) from None
-
-
-def _n_columns(system: System) -> int:
-    """Columns of a system's table: time and every output of every instance."""
-    infos = check_system(system)
-    return 1 + sum(len(infos[i.name].names("output")) for i in system.instances)

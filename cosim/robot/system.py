@@ -32,9 +32,9 @@ from dualarm.metrics import tracking_metrics as _tracking_metrics
 
 from ..engine.errors import ConfigurationError, MissingFmuError, combined
 from ..engine.results import Result
-from ..engine.system import (WILDCARD, Connection, Instance, System, check_system, coerce_value,
-                     expand_wildcards, model_info, parameter_holders, parameter_value,
-                     split_overrides, variable)
+from ..engine.system import (WILDCARD, CheckedSystem, Connection, Instance, System, checked,
+                             coerce_value, expand_wildcards, model_info, parameter_holders,
+                             parameter_value, split_overrides, variable)
 
 #: build_fmus.py of the repository this package runs from (absent when installed without it).
 _BUILD_SCRIPT = Path(__file__).resolve().parents[2] / "build_fmus.py"
@@ -170,6 +170,15 @@ def _check_interface(infos: dict) -> None:
 def default_system(case: int = 2, controller: str | os.PathLike = "fnn-bsmc",
                    fmu_dir: Path | str | None = None,
                    overrides: Mapping[str, Any] | None = None, fmi: int = 2) -> System:
+    """The system of docs/interface.md, checked against the FMUs (``checked_default_system``
+    has the parameters and returns the check too)."""
+    return checked_default_system(case, controller, fmu_dir, overrides, fmi).system
+
+
+def checked_default_system(case: int = 2, controller: str | os.PathLike = "fnn-bsmc",
+                           fmu_dir: Path | str | None = None,
+                           overrides: Mapping[str, Any] | None = None,
+                           fmi: int = 2) -> CheckedSystem:
     """The system of docs/interface.md, checked against the FMUs.
 
     Parameters
@@ -218,8 +227,7 @@ def default_system(case: int = 2, controller: str | os.PathLike = "fnn-bsmc",
     system = System(instances=tuple(Instance(n, paths[n], params[n])
                                     for n in DEFAULT_INSTANCES),
                     connections=tuple(connections), step_order=DEFAULT_STEP_ORDER)
-    check_system(system)
-    return system
+    return checked(system)
 
 
 def _text(value: Any) -> str:
