@@ -33,7 +33,8 @@ _EXPORTS = {
     "Connection": "cosim.engine.system",
     "Result": "cosim.engine.results",
     "CosimError": "cosim.engine.errors", "ConfigurationError": "cosim.engine.errors",
-    "MissingFmuError": "cosim.engine.errors",
+    "MissingFmuError": "cosim.engine.errors", "Interrupted": "cosim.engine.errors",
+    "OutputError": "cosim.engine.errors",
     "ALGORITHMS": "cosim.engine.options", "CLOCKS": "cosim.engine.options",
     "ENGINES": "cosim.engine.options",
 }

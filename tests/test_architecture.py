@@ -7,7 +7,8 @@ Layers, from the bottom: the math package ``dualarm`` (fmu_sources/dualarm), the
 
 1. A cosim module imports cosim modules of its own layer or of the layers below it, never of
    one above, and never the package face ``cosim`` itself (only the faces ``cosim/__init__``,
-   ``cosim/__main__`` and ``cosim/testing`` may import from any layer).
+   ``cosim/__main__``, ``cosim/testing`` and ``cosim/errors``, the public names of docs/
+   interface.md, may import from any layer).
 2. No import circle anywhere in the checkout's code (cosim, fmu_sources, the build scripts, the
    benchmarks), counting the imports inside functions too.
 3. The engine imports of the math package only ``dualarm.timing`` and ``dualarm.errors`` (the
@@ -39,7 +40,7 @@ from dualarm import interface
 REPO = Path(__file__).resolve().parents[1]
 SOURCES = REPO / "fmu_sources"
 LAYERS = ("engine", "robot", "sweeps", "cli")
-FACES = ("cosim", "cosim.__main__", "cosim.testing")
+FACES = ("cosim", "cosim.__main__", "cosim.testing", "cosim.errors")
 ENGINE_MATH = ("dualarm.timing", "dualarm.errors")
 GLUE_MATH = ("dualarm.interface", "dualarm.params", "dualarm.timing", "dualarm.errors")
 FMI_CODE = ("fmpy", "pythonfmu", "pythonfmu3", "cosim")

@@ -35,6 +35,11 @@ What is not checked:
   placeholders in usage text. Each entry gives its reason.
 
 On failure the message lists every name that does not resolve, as ``file:line: name``.
+
+The second part of this file holds docs/interface.md to the Python API: every parameter of
+``cosim.run``, ``cosim.compare``, ``cosim.sweep`` and ``cosim.run_system`` stands in the call
+that the page writes out for it, with the same default, and the page names no parameter the
+function does not have.
 """
 
 from __future__ import annotations
@@ -209,3 +214,56 @@ def test_anchor_and_line_numbers():
     assert references(text) == [(2, md("interface")), (3, md("nowhere"))]
     citing = md("docs/a")
     assert dangling({citing: text}, TRACKED) == [f"{citing}:3: " + md("nowhere")]
+
+
+# --- docs/interface.md and the Python API ------------------------------------------------------
+
+def _documented_call(text: str, name: str) -> dict:
+    """{parameter: default text or None} of the first ``name(...)`` call written in ``text``
+    whose arguments span lines as the page writes them (prose between code spans is joined)."""
+    start = re.search(rf"(?<![\w.]){re.escape(name)}\(", text)
+    assert start, f"docs/interface.md writes no {name}(...) call"
+    depth, i = 1, start.end()
+    while depth:
+        depth += {"(": 1, ")": -1}.get(text[i], 0)
+        i += 1
+    inner = re.sub(r"`\s*`?|\n", " ", text[start.end():i - 1])
+    params, depth, part = {}, 0, ""
+    for ch in inner + ",":
+        if ch == "," and depth == 0:
+            key, eq, default = part.strip().partition("=")
+            if key:
+                params[key.strip()] = default.strip() if eq else None
+            part = ""
+            continue
+        depth += {"(": 1, "[": 1, "{": 1, ")": -1, "]": -1, "}": -1}.get(ch, 0)
+        part += ch
+    return params
+
+
+@pytest.mark.parametrize("call", ["cosim.run", "cosim.compare", "cosim.sweep", "run_system"])
+def test_every_public_keyword_is_documented(call):
+    import inspect
+
+    import cosim
+
+    function = getattr(cosim, call.rpartition(".")[2])
+    text = (ROOT / "docs" / "interface.md").read_text(encoding="utf-8")
+    documented = _documented_call(text, call)
+    actual = inspect.signature(function).parameters
+    missing = [n for n in actual if n not in documented]
+    extra = [n for n in documented if n not in actual]
+    assert not missing and not extra, (f"docs/interface.md's {call}(...) lacks {missing} and "
+                                       f"names {extra}, which {call} does not have")
+    for name, param in actual.items():
+        if param.default is inspect.Parameter.empty:
+            continue
+        default = documented[name]
+        assert default is not None, f"{call}: docs/interface.md gives {name} no default"
+        assert eval(default, {"cosim": cosim}) == param.default, \
+            f"{call}: docs/interface.md says {name}={default}, the code {param.default!r}"
+
+
+def test_the_call_reader_reads_what_it_is_given():
+    text = "`f(a, b=1, c=(1, 2),\n  d=None)` and later `f(x)`"
+    assert _documented_call(text, "f") == {"a": None, "b": "1", "c": "(1, 2)", "d": "None"}

@@ -30,12 +30,16 @@ import itertools
 import json
 import math
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
+
+try:
+    import tomllib
+except ModuleNotFoundError:      # Python 3.10: tomli is the same parser, before the stdlib had it
+    import tomli as tomllib
 
 from ..robot import system as robot
 from ..engine.errors import ConfigurationError
