@@ -288,3 +288,17 @@ def test_exit_status_by_type_and_phase(error, status):
 def test_unknown_phase_is_refused():
     with pytest.raises(ValueError, match="phase"):
         CosimError("plant", "doStep", 0.0, "x", phase="later")
+
+
+def test_every_package_is_installed():
+    # pip install . ships only the packages pyproject.toml lists: a layer package missing
+    # there imports from the source tree and fails in every user's installation.
+    try:
+        import tomllib
+    except ModuleNotFoundError:     # Python 3.10
+        import tomli as tomllib
+    listed = set(tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]
+                 ["packages"])
+    folders = {_module_name(p.parent) if p.parent != REPO / "cosim" else "cosim"
+               for p in (REPO / "cosim").rglob("__init__.py")}
+    assert folders - listed == set(), f"pyproject.toml does not install {folders - listed}"
