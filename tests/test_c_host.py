@@ -2,7 +2,7 @@
 
 The C host is compiled with the system C compiler, loads libpython the two ways the README tells
 a non-Python tool (dlopen with RTLD_GLOBAL from a path on its command line, and LD_PRELOAD), takes
-the recipe from ``cosim.engine.host_env`` (the future ``python -m cosim host-env``), and runs Case 2
+the recipe that ``python -m cosim host-env`` prints (cosim.engine.host_env), and runs Case 2
 with Jacobi on libcosim's integer-nanosecond clock. Its CSV must equal the result.csv of
 ``python -m cosim run --case 2 --algorithm jacobi --clock libcosim`` run in a fresh process, bit
 for bit. The system it runs (instances, parameters, connections, step order) is
@@ -51,9 +51,9 @@ def c_host(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def recipe() -> dict:
-    """{LD_PRELOAD, PYTHONPATH} as printed by cosim.engine.host_env.main in a fresh interpreter."""
-    proc = subprocess.run([sys.executable, "-c",
-                           "import cosim.engine.host_env as h; raise SystemExit(h.main([]))"],
+    """{LD_PRELOAD, PYTHONPATH} as printed by ``python -m cosim host-env`` in a fresh
+    interpreter."""
+    proc = subprocess.run([sys.executable, "-m", "cosim", "host-env"],
                           capture_output=True, text=True, timeout=RUN_TIMEOUT, cwd=REPO)
     assert proc.returncode == 0, proc.stderr
     env = {}

@@ -1,4 +1,5 @@
-"""cosim.engine.host_env: the environment a non-Python FMI tool needs (LD_PRELOAD, PYTHONPATH).
+"""cosim.engine.host_env: the environment a non-Python FMI tool needs (LD_PRELOAD, PYTHONPATH),
+and ``python -m cosim host-env`` (cosim.cli.host_env), which prints it.
 
 The recipe itself is exercised end to end by tests/test_c_host.py (the C host runs with exactly
 these values); here: what it finds for this interpreter, the messages when something is
@@ -32,6 +33,24 @@ def host_env(monkeypatch):
     return module
 
 
+@pytest.fixture
+def installed():
+    """cosim.engine.host_env as imported by the command (what the command tests patch)."""
+    import cosim.engine.host_env as module
+    return module
+
+
+@pytest.fixture
+def command(capsys):
+    """``python -m cosim host-env ARGS`` in this process: (exit status, stdout, stderr)."""
+    from cosim.cli.main import main
+
+    def run(*args):
+        code = main(["host-env", *args])
+        return (code, *capsys.readouterr())
+    return run
+
+
 def fake_config(monkeypatch, module, **values):
     """sysconfig.get_config_var as seen by ``module``: ``values`` over the real ones."""
     real = sysconfig.get_config_var
@@ -59,10 +78,9 @@ def test_the_libpython_is_the_one_this_process_runs(host_env):
     assert os.path.samefile(host_env.host_env().libpython, mapped)
 
 
-def test_main_prints_export_lines(host_env, capsys):
-    assert host_env.main([]) == 0
-    out, err = capsys.readouterr()
-    assert err == ""
+def test_the_command_prints_export_lines(host_env, command):
+    code, out, err = command()
+    assert code == 0 and err == ""
     lines = out.splitlines()
     assert [shlex.split(line)[0] for line in lines] == ["export", "export"]
     values = dict(shlex.split(line)[1].split("=", 1) for line in lines)
@@ -91,18 +109,32 @@ def test_versioned_soname_first_and_debian_multiarch(host_env, monkeypatch, tmp_
     assert host_env.find_libpython()[0] == str(multiarch / "libpython3.99.so.1.0")
 
 
-def test_no_shared_libpython_is_reported(host_env, monkeypatch, capsys, tmp_path):
-    fake_config(monkeypatch, host_env, Py_ENABLE_SHARED=0, LDLIBRARY="libpython3.99.a",
+def no_shared_libpython(monkeypatch, module, tmp_path):
+    """``module`` sees a Python built without --enable-shared."""
+    fake_config(monkeypatch, module, Py_ENABLE_SHARED=0, LDLIBRARY="libpython3.99.a",
                 INSTSONAME="libpython3.99.a", LIBDIR=str(tmp_path), LIBPL=str(tmp_path),
                 VERSION="3.99")
-    monkeypatch.setattr(host_env, "_mapped_libpython", lambda: None)
+    monkeypatch.setattr(module, "_mapped_libpython", lambda: None)
+
+
+def test_no_shared_libpython_is_reported(host_env, monkeypatch, tmp_path):
+    no_shared_libpython(monkeypatch, host_env, tmp_path)
     env = host_env.host_env()
     assert env.libpython is None and not env.complete
     assert env.pythonpath is not None        # what was found is still printed
-    assert host_env.main([]) == 2
-    out, err = capsys.readouterr()
-    assert out.splitlines() == [f"export PYTHONPATH={shlex.quote(env.pythonpath)}"]
-    assert len(err.splitlines()) == 1
+    assert len(env.problems) == 1
+    assert "this Python has no shared libpython (built without --enable-shared)" \
+        in env.problems[0] and sys.executable in env.problems[0]
+
+
+def test_the_command_prints_what_was_found_and_one_line(installed, command, monkeypatch,
+                                                        tmp_path):
+    no_shared_libpython(monkeypatch, installed, tmp_path)
+    code, out, err = command()
+    assert code == 2
+    pythonpath = installed.numpy_path()[0]
+    assert out.splitlines() == [f"export PYTHONPATH={shlex.quote(pythonpath)}"]
+    assert len(err.splitlines()) == 1 and err.startswith("python -m cosim host-env: error: ")
     assert "this Python has no shared libpython (built without --enable-shared)" in err
     assert sys.executable in err
 
@@ -117,20 +149,21 @@ def test_a_missing_shared_library_file_is_reported(host_env, monkeypatch, tmp_pa
     assert "was not found" in problem and str(tmp_path / "libpython3.99.so.1.0") in problem
 
 
-def test_missing_numpy_is_reported(host_env, monkeypatch, capsys):
-    monkeypatch.setattr(host_env, "find_spec", lambda name: None)
-    assert host_env.main([]) == 2
-    out, err = capsys.readouterr()
+def test_missing_numpy_is_reported(installed, command, monkeypatch):
+    monkeypatch.setattr(installed, "find_spec", lambda name: None)
+    code, out, err = command()
+    assert code == 2 and err.startswith("python -m cosim host-env: error: ")
     assert out.startswith("export LD_PRELOAD=") and "PYTHONPATH" not in out
     assert "this Python has no numpy" in err and "pip install numpy" in err
     assert len(err.splitlines()) == 1
 
 
-def test_arguments(host_env, capsys):
-    assert host_env.main(["--help"]) == 0
-    assert "host-env" in capsys.readouterr().out
-    assert host_env.main(["--bogus"]) == 2
-    assert "unexpected argument '--bogus'" in capsys.readouterr().err
+def test_arguments(command):
+    code, out, _ = command("--help")
+    assert code == 0 and out.startswith("usage: python -m cosim host-env")
+    for bad in ("--bogus", "extra"):
+        assert command(bad) == (2, "", "python -m cosim host-env: error: unrecognized "
+                                       f"arguments: {bad}\n")
 
 
 def test_the_module_stands_alone():

@@ -26,10 +26,16 @@ import pytest
 
 import cosim
 from cosim.sweeps.sweep import SweepTable, columns, preflight_jobs, sweep
-from cosim.cli.sweep import main as sweep_main
+from cosim.cli.main import main as cosim_main
 from cosim.sweeps.spec import Axis, SpecError, load_spec, plan
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def sweep_main(argv: list) -> int:
+    """``python -m cosim sweep ARGV`` in this process (its exit status)."""
+    return cosim_main(["sweep", *argv])
+
 
 CRASH_SOURCE = '''
 """A PD controller (the controller interface) that calls os._exit(3) at crash_time."""

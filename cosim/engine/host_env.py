@@ -11,8 +11,9 @@ Python code imports numpy. A host that is not Python itself must therefore
 
 The resource location the host passes to fmi2Instantiate must name the unzipped FMU's
 ``resources/`` folder (``file:///<unzipped dir>/resources``); pythonfmu crashes on the unzipped
-root. ``host_env()`` finds both values for the running interpreter, ``main`` prints them as shell
-``export`` lines (``python -m cosim host-env``). No robot code is imported here.
+root. ``host_env()`` finds both values for the running interpreter; ``python -m cosim host-env``
+(cosim.cli.host_env) prints them as shell ``export`` lines. Only the checks live here: no
+argument parsing, no printing, no robot code.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import sysconfig
 from dataclasses import dataclass, field
 from importlib.util import find_spec
 
-__all__ = ["HostEnv", "host_env", "find_libpython", "numpy_path", "main"]
+__all__ = ["HostEnv", "host_env", "find_libpython", "numpy_path"]
 
 
 @dataclass(frozen=True)
@@ -141,30 +142,3 @@ def host_env() -> HostEnv:
     libpython, lib_problem = find_libpython()
     pythonpath, np_problem = numpy_path()
     return HostEnv(libpython, pythonpath, tuple(p for p in (lib_problem, np_problem) if p))
-
-
-_USAGE = ("usage: python -m cosim host-env\n"
-          "Print the environment a non-Python FMI tool needs to run these FMUs, as shell\n"
-          "export lines: eval \"$(python -m cosim host-env)\" before the tool.")
-
-
-def main(argv: list | None = None) -> int:
-    """Print the ``export`` lines; exit 0 when complete, 2 when something is missing."""
-    argv = sys.argv[1:] if argv is None else list(argv)
-    if argv in (["-h"], ["--help"]):
-        print(_USAGE)
-        return 0
-    if argv:
-        sys.stderr.write(f"python -m cosim host-env: error: unexpected argument {argv[0]!r}\n")
-        return 2
-    env = host_env()
-    for line in env.exports():
-        print(line)
-    if not env.complete:
-        sys.stderr.write("python -m cosim host-env: " + "; ".join(env.problems) + "\n")
-        return 2
-    return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())

@@ -1,0 +1,108 @@
+"""``python -m cosim run`` and ``python -m cosim compare`` (docs/interface.md, "The command line").
+
+Their error lines are headed ``python -m cosim:`` (as they were before the other subcommands
+came; docs/bad_inputs.md lists them). The exit statuses are cosim.engine.errors.exit_status's,
+mapped once for every subcommand in cosim.cli.main.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..engine.options import ALGORITHMS, CLOCKS, ENGINES
+from ..robot.report import summary_line
+from ..robot.system import CONTROLLER_CHOICES, DEFAULT_FMU_DIR, DEFAULT_FMU_DIRS
+from .common import PROG, Parser, assignment, case, command_line, positive_float
+
+
+def add_parsers(sub, verbosity: Parser) -> None:
+    """Add ``run`` and ``compare`` to the subparsers ``sub``; ``verbosity`` holds --debug and
+    --quiet."""
+    simulation = Parser(add_help=False)       # what run and compare share
+    simulation.add_argument("--case", type=case, default=2, help="scenario 1 or 2 (default 2)")
+    simulation.add_argument("--stop-time", type=positive_float, default=8.0,
+                            help="[s] (default 8)")
+    simulation.add_argument("--step-size", type=positive_float, default=1e-3,
+                            help="[s] (default 1e-3)")
+    simulation.add_argument("--engine", choices=ENGINES, default="fmpy",
+                            help="fmpy (this master, default) or libcosim (the system as an SSP "
+                                 "file in libcosim; Jacobi only)")
+    simulation.add_argument("--algorithm", choices=ALGORITHMS, default=None,
+                            help="default gauss-seidel with fmpy, jacobi (the only one) with "
+                                 "libcosim")
+    simulation.add_argument("--clock", choices=CLOCKS, default="step-count",
+                            help="t_k = k h (default), libcosim's integer-nanosecond clock, or "
+                                 "accumulate (t_(k+1) = t_k + h, as Ecos and CoFmuPy); fmpy "
+                                 "engine, libcosim always uses its own")
+    simulation.add_argument("--out", type=Path, default=Path("results"),
+                            help="output folder (default results/)")
+    simulation.add_argument("--fmu-dir", type=Path, default=None,
+                            help=f"folder of the built FMUs (default {DEFAULT_FMU_DIR}, "
+                                 f"{DEFAULT_FMU_DIRS[3]} with --fmi 3)")
+    simulation.add_argument("--fmi", type=int, choices=(2, 3), default=2,
+                            help="FMI version of the FMUs: 2 (default) or 3 (python "
+                                 "build_fmus.py --fmi 3 builds them)")
+    simulation.add_argument("--no-plots", action="store_true",
+                            help="skip the PNG plots (result.csv, metrics.json, report.html "
+                                 "only)")
+    simulation.add_argument("--in-process", action="store_true",
+                            help="run the FMUs in this process instead of a supervised child "
+                                 "(for a debugger; a crashing FMU then ends this process)")
+    controllers = ", ".join(CONTROLLER_CHOICES)
+    commands = {      # name: (summary, --controller, what --set adds)
+        "run": ("run one controller",
+                dict(default=CONTROLLER_CHOICES[0],
+                     help=f"{controllers}, PATH.fmu or the folder of an unzipped FMU (default "
+                          f"{CONTROLLER_CHOICES[0]})"), ""),
+        "compare": ("run both controllers and compare",
+                    dict(action="append", default=None, metavar="CONTROLLER[,CONTROLLER...]",
+                         help=f"the controllers to compare, repeatable or comma-separated: "
+                              f"names ({controllers}) or FMU paths (default "
+                              f"{','.join(CONTROLLER_CHOICES)})"),
+                    "; NAME:INSTANCE.VARIABLE=VALUE only controller NAME's; a controller "
+                    "setting goes to the controllers that have it"),
+    }
+    for name, (text, controller, set_more) in commands.items():
+        p = sub.add_parser(name, help=text, description=text, error_prog=PROG,
+                           parents=[simulation, verbosity])
+        own = p.add_argument_group("controllers and parameters")     # after the shared ones
+        own.add_argument("--controller", **controller)
+        own.add_argument("--set", type=assignment, action="append", default=[],
+                         metavar="INSTANCE.VARIABLE=VALUE",
+                         help="parameter value (repeatable); INSTANCE '*' sets every "
+                              "instance that has the parameter" + set_more)
+        p.set_defaults(execute=_execute, interrupted=_rows_kept)
+
+
+def _rows_kept(exc, args) -> str:
+    """What the interrupted run's error line adds: how many rows were written."""
+    if exc.result is None or not len(exc.result):
+        return ""
+    return f"; the {len(exc.result)} rows so far are written"
+
+
+def _execute(args) -> int:
+    from ..robot.api import compare, run
+
+    common = dict(case=args.case, stop_time=args.stop_time, step_size=args.step_size,
+                  algorithm=args.algorithm, overrides=dict(args.set), out=args.out,
+                  fmu_dir=args.fmu_dir, fmi=args.fmi, quiet=args.quiet, clock=args.clock,
+                  engine=args.engine, plots=not args.no_plots,
+                  isolation="none" if args.in_process else "process",
+                  command=command_line(args.argv))
+    if args.command == "run":
+        result = run(controller=args.controller, **common)
+        if not args.quiet:
+            print(summary_line(result, args.out))
+        return 0
+    chosen = [c.strip() for arg in (args.controller or [",".join(CONTROLLER_CHOICES)])
+              for c in arg.split(",") if c.strip()]
+    results = compare(controllers=tuple(chosen), **common)
+    failed = [r for r in results.values() if not r.ok]
+    if not args.quiet:
+        for name, r in results.items():
+            print(summary_line(r, args.out / name))
+        print(f"{args.out / 'compare.md'}")
+    if failed:
+        raise failed[0].error
+    return 0
