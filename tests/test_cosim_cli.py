@@ -134,6 +134,59 @@ def test_bad_option_exits_2_with_one_line(toy_dir, tmp_path, args, word):
     assert len(lines) == 1 and word in lines[0] and "Traceback" not in p.stderr, p.stderr
 
 
+SUBCOMMANDS = {"run": "--stop-time", "compare": "CONTROLLER[,CONTROLLER...]",
+               "sweep": "--replot", "host-env": "export lines"}   # name: a word of its --help
+
+
+def test_help_lists_every_subcommand_and_each_has_its_own(tmp_path):
+    p = cli("--help", cwd=tmp_path)
+    assert p.returncode == 0 and p.stderr == "", p.stderr
+    summaries = {}
+    for line in p.stdout.splitlines():      # "    NAME   summary" in the subcommands' list
+        words = line.split(None, 1)
+        if line.startswith("    ") and len(words) == 2 and words[0] in SUBCOMMANDS:
+            summaries[words[0]] = words[1]
+    assert sorted(summaries) == sorted(SUBCOMMANDS), p.stdout
+    for name, word in SUBCOMMANDS.items():
+        p = cli(name, "--help", cwd=tmp_path)
+        assert p.returncode == 0 and p.stderr == "", p.stderr
+        assert p.stdout.startswith(f"usage: python -m cosim {name} ") and word in p.stdout, \
+            p.stdout
+
+
+#: (arguments, the whole of stderr): run's and compare's lines are headed "python -m cosim"
+#: (docs/bad_inputs.md), the others' by their subcommand.
+USAGE_ERRORS = [
+    (["run", "--bogus"], "python -m cosim: error: unrecognized arguments: --bogus"),
+    (["run", "--case"], "python -m cosim: error: argument --case: expected one argument"),
+    (["compare", "--stop-time", "soon"],
+     "python -m cosim: error: argument --stop-time: 'soon' is not a number"),
+    (["compare", "--engine", "gpu"], "python -m cosim: error: argument --engine: invalid "
+                                     "choice: 'gpu' (choose from 'fmpy', 'libcosim')"),
+    (["sweep", "--bogus"], "python -m cosim sweep: error: unrecognized arguments: --bogus"),
+    (["sweep", "s.toml", "--seed", "-1"],
+     "python -m cosim sweep: error: argument --seed: '-1' must be >= 0"),
+    (["sweep", "s.toml", "--workers", "two"],
+     "python -m cosim sweep: error: argument --workers: 'two' is not a whole number"),
+    (["sweep"], "python -m cosim sweep: error: the sweep spec (SPEC.toml) is missing"),
+    (["sweep", "--replot", "nowhere"],
+     "python -m cosim sweep: error: --replot: nowhere/runs.csv does not exist"),
+    (["host-env", "--bogus"], "python -m cosim host-env: error: unrecognized arguments: --bogus"),
+    (["host-env", "extra"], "python -m cosim host-env: error: unrecognized arguments: extra"),
+    (["fly"], "python -m cosim: error: argument command: invalid choice: 'fly' (choose from "
+              "'run', 'compare', 'sweep', 'host-env')"),
+    ([], "python -m cosim: error: choose a subcommand: run, compare, sweep, host-env "
+         "(python -m cosim SUBCOMMAND --help)"),
+]
+
+
+@pytest.mark.parametrize("args, line", USAGE_ERRORS, ids=[" ".join(a) or "(none)"
+                                                          for a, _ in USAGE_ERRORS])
+def test_a_usage_error_of_any_subcommand_is_one_line_exit_2(tmp_path, args, line):
+    p = cli(*args, cwd=tmp_path)
+    assert (p.returncode, p.stderr, p.stdout) == (2, line + "\n", "")
+
+
 def test_missing_fmus_exit_2(tmp_path):
     p = cli("run", "--fmu-dir", tmp_path / "nowhere", cwd=tmp_path)
     assert p.returncode == 2 and "run python build_fmus.py" in p.stderr
