@@ -55,6 +55,7 @@ def parse(argv: list):
 
 
 def main(argv: list | None = None) -> int:
+    """``python -m cosim ARGV`` (default: sys.argv[1:]); returns its exit status."""
     argv = sys.argv[1:] if argv is None else list(argv)
     debug = "--debug" in argv
     logging.basicConfig(level=logging.DEBUG if debug else logging.CRITICAL + 1,
