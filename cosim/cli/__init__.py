@@ -1,2 +1,2 @@
-"""The command line, ``python -m cosim``: ``main`` (run, compare, host-env, the dispatch) and
-``sweep`` (python -m cosim sweep)."""
+"""The command line, ``python -m cosim``: ``main`` (the one parser and the exit statuses),
+``run`` (run, compare), ``sweep``, ``host_env`` (host-env), ``common`` (what they share)."""
