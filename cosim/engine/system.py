@@ -109,13 +109,14 @@ class ModelInfo:
         return [v.name for v in self.description.modelVariables if v.causality == causality]
 
 
-#: FMI 3.0 variable types as the FMI 2.0 type names the checks and the master use.
-#: Value range of each FMI 3.0 integer type (FMI 2.0 Integer and Enumeration: Int32).
+#: Value range of each FMI 3.0 integer type, by its FMI 3.0 type name (an FMI 3.0 Enumeration
+#: is an Int64); an FMI 2.0 Integer or Enumeration has none here and is a 32-bit C int.
 INT_RANGES = {f"{u}Int{n}": ((0, 2 ** n - 1, f"unsigned {n}-bit") if u else
                              (-2 ** (n - 1), 2 ** (n - 1) - 1, f"{n}-bit"))
               for n in (8, 16, 32, 64) for u in ("", "U")}
 INT_RANGES["Enumeration"] = (-2 ** 63, 2 ** 63 - 1, "64-bit")
 
+#: FMI 3.0 variable types as the FMI 2.0 type names the checks and the master use.
 FMI3_TYPES = {"Float64": "Real", "Float32": "Real", "Int8": "Integer", "UInt8": "Integer",
               "Int16": "Integer", "UInt16": "Integer", "Int32": "Integer",
               "UInt32": "Integer", "Int64": "Integer", "UInt64": "Integer",
