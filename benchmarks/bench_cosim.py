@@ -53,7 +53,7 @@ import numpy as np  # noqa: E402
 
 import build_fmus  # noqa: E402
 import floor_fmus  # noqa: E402
-from cosim import fmu_instance, master  # noqa: E402
+from cosim.engine import fmi2_instance as fmu_instance, master  # noqa: E402
 from cosim.robot.system import default_system  # noqa: E402
 
 #: How each path is selected in the environment of its process (dualarm/__init__.py).
