@@ -35,14 +35,20 @@ __all__ = ["folder_lock"]
 @contextlib.contextmanager
 def folder_lock(folder: Path, lock_name: str, what: str = "output folder",
                 holder: str = "run", shown: str | os.PathLike | None = None) -> Iterator[None]:
-    """Hold ``folder / lock_name`` exclusively for the ``with`` block (module docstring).
+    """Create ``folder`` (with its parents) and hold ``folder / lock_name`` exclusively for the
+    ``with`` block (module docstring).
 
-    ``folder`` must exist. ``what`` names the folder in messages ("output folder", "sweep
-    folder"), ``holder`` what may hold it ("run", "sweep"), ``shown`` the folder as the user
-    gave it (default: ``folder``). Raises ConfigurationError when another holder has it or
-    the lock file cannot be created.
+    ``what`` names the folder in messages ("output folder", "sweep folder"), ``holder`` what
+    may hold it ("run", "sweep"), ``shown`` the folder as the user gave it (default:
+    ``folder``). Raises ConfigurationError when another holder has it or the folder or the
+    lock file cannot be created.
     """
     where = str(folder if shown is None else shown)
+    try:
+        Path(folder).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigurationError(f"cannot write to {what} {where!r}: "
+                                 f"{exc.strerror or exc}") from None
     lock = filelock.FileLock(str(Path(folder) / lock_name), timeout=0)
     held = False
     try:

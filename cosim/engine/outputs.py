@@ -71,11 +71,6 @@ class OutputFolder:
     def open(self) -> None:
         """Create the folder, lock it, check what it will replace, make the staging."""
         where = self.shown
-        try:
-            self.path.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise ConfigurationError(f"cannot write to output folder {where!r}: "
-                                     f"{exc.strerror or exc}") from None
         self._lock = contextlib.ExitStack()
         self._lock.enter_context(folder_lock(self.path, LOCK_NAME, "output folder", "run",
                                              shown=where))
