@@ -3,7 +3,7 @@
  *
  * It runs a system of unzipped FMUs with the Jacobi scheme on libcosim's integer-nanosecond
  * clock, exactly as `python -m cosim run --algorithm jacobi --clock libcosim` does
- * (cosim/master.py), and writes the same result.csv: column `time`, then every output of every
+ * (cosim/engine/master.py), and writes the same result.csv: column `time`, then every output of every
  * instance.  It is the "non-Python FMI tool" of tests/test_c_host.py.
  *
  *     fmi2_host [--libpython PATH] CONFIG OUT.csv
@@ -22,7 +22,7 @@
  *     connection  SRC_INSTANCE  SRC_VR  DST_INSTANCE  DST_VR           (Real output -> input)
  *     order       INSTANCE  INSTANCE ...                               (the step order)
  *
- * The run (cosim/master.py, simulate):
+ * The run (cosim/engine/master.py, simulate):
  *     t_k = (T0_NS + k H_NS) / 1e9, h_k = t_(k+1) - t_k, stop = t_N
  *     each instance (instance order): fmi2Instantiate(loggingOn), fmi2SetupExperiment(start,
  *         stop), its parameters
