@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import base64
 import re
+import tomllib
+from html.parser import HTMLParser
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -171,3 +174,67 @@ def test_compare_report(tmp_path):
     assert "Case 2: fnn-bsmc vs bsmc" in page and "python -m cosim compare" in page
     assert "<th>bsmc / fnn-bsmc</th>" in page and "max |e| carry [rad] joint 4" in page
     assert '<a href="bsmc/report.html">' in page and '<a href="fnn-bsmc/">' in page
+
+
+class _Page(HTMLParser):
+    """The elements, attributes and text of a page, as a browser's parser sees them."""
+
+    def __init__(self):
+        super().__init__(convert_charrefs=True)
+        self.tags, self.attrs, self.text = [], [], []
+
+    def handle_starttag(self, tag, attrs):
+        self.tags.append(tag)
+        self.attrs += [name for name, _ in attrs]
+
+    def handle_data(self, data):
+        self.text.append(data)
+
+
+#: Markup without a "/", so that it survives as a file name (controller FMU, plot).
+HOSTILE = '<script>alert("x")<img src=x onerror=alert(1)>'
+
+
+@pytest.mark.parametrize("where", ["controller", "override", "command", "status", "plot"])
+def test_a_hostile_value_is_text_on_the_page(tmp_path, where):
+    """A value with markup in it (a controller's file name, an override value, the command,
+    a failure message, a plot's file name) reaches the page as text: html.parser (the oracle,
+    not the code under test) finds no script element and no attribute the page does not
+    write itself, and reads the value back in the text."""
+    r = synthetic_result("fnn-bsmc")
+    command, plot = None, tmp_path / "plot.png"
+    if where == "controller":
+        r.metrics["controller"] = f"{HOSTILE}.fmu"
+    elif where == "override":
+        r.metrics["overrides"] = {"plant.m[1]": HOSTILE}
+    elif where == "command":
+        command = f"python -m cosim run --set 'controller.name={HOSTILE}'"
+    elif where == "status":
+        r.status = r.metrics["status"] = f"controller.doStep failed at t=0.5 s: {HOSTILE}"
+    else:
+        plot = tmp_path / f'x" onerror="{HOSTILE}.png'
+    plot.write_bytes(b"\x89PNG")
+    for page in (html_report.write_run_report(r, tmp_path, [plot], command),
+                 html_report.write_compare_report({"a": r, "b": synthetic_result("bsmc")},
+                                                  tmp_path, [plot], command, 2)):
+        parsed = _Page()
+        parsed.feed(page.read_text(encoding="utf-8"))
+        assert "script" not in parsed.tags and parsed.tags.count("img") == 1
+        assert set(parsed.attrs) <= {"lang", "charset", "class", "alt", "src", "href"}
+        assert any(HOSTILE in text for text in parsed.text), where
+
+
+def test_pip_install_ships_every_cosim_package_and_the_template():
+    """pyproject.toml names its packages one by one, so a non-editable install holds only
+    those: every folder of cosim/ with an __init__.py must be listed, and the package data
+    must match every template file (the oracle is the tree, not the loader)."""
+    root = Path(__file__).resolve().parents[1]
+    setup = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]
+    packages = {".".join(p.parent.relative_to(root).parts)
+                for p in (root / "cosim").rglob("__init__.py")}
+    assert packages <= set(setup["packages"]), packages - set(setup["packages"])
+    templates = root / "cosim" / "robot" / "templates"
+    shipped = {p for pattern in setup["package-data"]["cosim.robot"]
+               for p in (root / "cosim" / "robot").glob(pattern)}
+    assert html_report.TEMPLATE in {p.name for p in shipped}
+    assert shipped == {p for p in templates.iterdir() if p.is_file()}
