@@ -4,6 +4,7 @@ Case 2 with both controllers at a short stop time, a swapped-in PD controller do
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -47,7 +48,8 @@ def test_compare_writes_table_and_subfolders(fmu_dir, tmp_path):
     results = cosim.compare(case=2, stop_time=0.1, fmu_dir=fmu_dir, out=tmp_path)
     assert set(results) == {"fnn-bsmc", "bsmc"} and all(r.ok for r in results.values())
     table = (tmp_path / "compare.md").read_text()
-    assert "| metric | fnn-bsmc | bsmc |" in table and "RMSE [rad] joint 4" in table
+    assert re.search(r"^\| metric +\| +fnn-bsmc \| +bsmc \| ", table, re.M)
+    assert "RMSE [rad] joint 4" in table
     for name in ("fnn-bsmc", "bsmc"):
         m = json.loads((tmp_path / name / "metrics.json").read_text())
         assert m["status"] == "ok" and m["controller"] == name

@@ -76,7 +76,7 @@ def test_speed_text(factor, text):
 
 # --- compare.md ------------------------------------------------------------------------------
 def _rows(table: str) -> dict:
-    """{first cell: other cells} of a Markdown table."""
+    """{first cell: other cells} of a Markdown table, the header's under "metric"."""
     rows = {}
     for line in table.splitlines():
         if line.startswith("| ") and not line.startswith("|---"):
@@ -89,8 +89,8 @@ def test_compare_table_has_both_windows_peak_torque_and_the_ratio():
     fnn, bsmc = synthetic_result("fnn-bsmc", error=0.01), synthetic_result("bsmc", error=0.3)
     table = report.compare_table({"fnn-bsmc": fnn, "bsmc": bsmc}, 2)
     assert table.startswith("# Case 2: fnn-bsmc vs bsmc\n")
-    assert "| metric | fnn-bsmc | bsmc | bsmc / fnn-bsmc |" in table
     rows = _rows(table)
+    assert rows["metric"] == ["fnn-bsmc", "bsmc", "bsmc / fnn-bsmc"]
     for j in range(1, 5):
         for label in (r"max \|e\| carry [rad]", "RMSE carry [rad]", r"max \|e\| [rad]",
                       "RMSE [rad]", r"peak \|tau\| [N m]", r"peak \|tau\| carry [N m]",
@@ -111,9 +111,9 @@ def test_compare_table_has_both_windows_peak_torque_and_the_ratio():
 def test_compare_ratio_is_bsmc_over_fnn_bsmc_in_any_order_and_absent_for_one_run():
     fnn, bsmc = synthetic_result("fnn-bsmc"), synthetic_result("bsmc", error=0.2)
     table = report.compare_table({"bsmc": bsmc, "fnn-bsmc": fnn}, 2)
-    assert "| metric | bsmc | fnn-bsmc | bsmc / fnn-bsmc |" in table
+    assert _rows(table)["metric"] == ["bsmc", "fnn-bsmc", "bsmc / fnn-bsmc"]
     one = report.compare_table({"fnn-bsmc": fnn}, 2)
-    assert "| metric | fnn-bsmc |\n" in one and " / " not in one.split("\n")[4]
+    assert _rows(one)["metric"] == ["fnn-bsmc"] and " / " not in one
 
 
 def test_compare_table_with_a_failed_run_and_a_test_double():

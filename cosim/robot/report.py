@@ -172,15 +172,17 @@ def windows_note(results: dict) -> str:
     return note
 
 
-def _md_cell(text: str) -> str:
-    return text.replace("|", r"\|")
-
-
 def compare_table(results: dict, case: int) -> str:
-    """Markdown: a row per metric (per joint for the joint metrics), a column per run."""
+    """Markdown: a row per metric (per joint for the joint metrics), a column per run.
+
+    The table is tabulate's "pipe" format (GitHub's), with the cells' text kept as it is
+    (no number parsing) and the value columns aligned right. tabulate does not escape a "|"
+    inside a cell, which would split it ("max |e|"): that is done here."""
+    from tabulate import tabulate   # here, not at import: cosim.robot.api imports this module
+
     header, rows = compare_rows(results)
-    lines = [f"# Case {case}: " + " vs ".join(results), "", windows_note(results), "",
-             "| " + " | ".join(map(_md_cell, header)) + " |",
-             "|---|" + "---|" * (len(header) - 1)]
-    lines += ["| " + " | ".join(map(_md_cell, row)) + " |" for row in rows]
-    return "\n".join(lines) + "\n"
+    cells = [[text.replace("|", r"\|") for text in row] for row in [header, *rows]]
+    table = tabulate(cells[1:], headers=cells[0], tablefmt="pipe", disable_numparse=True,
+                     colalign=["left"] + ["right"] * (len(header) - 1))
+    return "\n".join([f"# Case {case}: " + " vs ".join(results), "", windows_note(results), "",
+                      table]) + "\n"
