@@ -161,3 +161,61 @@ def test_carry_metrics_of_a_cosimulation_from_its_csv(fmu_dir, tmp_path):
     assert all(2.0 <= t <= 2.5 for t in m["max_abs_error_carry_time"])
     whole = [max(abs(v) for v in e[:, i]) for i in range(4)]
     assert m["max_abs_error"] == pytest.approx(whole, rel=1e-12)
+
+
+# --- result.csv (cosim.engine.results) ---------------------------------------------------------
+AWKWARD = [0.1 + 0.2, -0.0, 5e-324, 1e300, -1e-300, np.nextafter(1.0, 2.0), math.inf, -math.inf,
+           math.nan, 123456789.0, 1e16, 2.0 ** -1074 * 3]
+
+
+def _awkward_result():
+    from cosim.engine.results import Result
+
+    rng = np.random.default_rng(7)
+    data = rng.standard_normal((50, 4)) * 10.0 ** rng.integers(-300, 300, (50, 4))
+    data[:len(AWKWARD), 1] = AWKWARD
+    data[:, 0] = np.arange(50) * H
+    return Result(["time", "a.x[1]", 'b."q"', "c.y,z"], data)
+
+
+def test_result_csv_is_what_the_csv_module_writes(tmp_path):
+    """The file's bytes equal csv.writer's for the same header and rows (the oracle: the
+    standard library's dialect, with floats as repr); a name with a quote or a comma is
+    quoted."""
+    import csv
+    import io
+
+    r = _awkward_result()
+    expected = io.StringIO(newline="")
+    writer = csv.writer(expected, lineterminator="\n")
+    writer.writerow(r.columns)
+    writer.writerows(r.data.tolist())
+    text = r.write_csv(tmp_path / "result.csv").read_bytes().decode()
+    assert text == expected.getvalue()
+    assert text.splitlines()[0] == 'time,a.x[1],"b.""q""","c.y,z"'
+
+
+def test_result_csv_round_trip_keeps_every_bit_and_name(tmp_path):
+    from cosim.engine.results import Result
+
+    r = _awkward_result()
+    back = Result.read_csv(r.write_csv(tmp_path / "result.csv"))
+    assert back.columns == r.columns
+    assert back.data.tobytes() == r.data.tobytes()       # nan, -0.0 and subnormals included
+    empty = Result(["time", "a.x"], np.empty((0, 2)))
+    assert Result.read_csv(empty.write_csv(tmp_path / "empty.csv")).data.shape == (0, 2)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("", "empty, no header line"),
+    ("time,a\n0.0,1.0\n0.001,oops\n", "line 3: could not convert string to float: 'oops'"),
+    ("time,a\n0.0,1.0\n0.001\n", "a row of 1 values under a header of 2 columns"),
+])
+def test_result_csv_that_is_not_a_table_gives_one_line(tmp_path, text, message):
+    from cosim.engine.results import Result
+
+    path = tmp_path / "bad.csv"
+    path.write_text(text)
+    with pytest.raises(ValueError) as err:
+        Result.read_csv(path)
+    assert str(err.value) == f"{path}: {message}"

@@ -7,6 +7,7 @@ round-trips), so reading the file back gives the same float64 values bit for bit
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 from pathlib import Path
@@ -171,10 +172,17 @@ class Result:
 
     # --- files
     def write_csv(self, path: str | Path) -> Path:
-        """Write ``time`` and every column at full precision (repr: exact round trip)."""
+        """Write ``time`` and every column at full precision: each float as its ``repr``, the
+        shortest string that round-trips, so reading gives the same bits.
+
+        The csv module writes the header (a name with a comma or a quote gets quoted). The
+        rows are the bytes ``csv.writer`` would write (it too writes a float as its repr, and a
+        repr needs no quoting; tests/test_metrics.py checks the bytes against it), joined
+        here because csv.writer's per-character scan made the 8001 x 60 table of an 8 s run
+        40 % slower to write."""
         path = Path(path)
-        with open(path, "w", newline="\n") as f:
-            f.write(",".join(self.columns) + "\n")
+        with open(path, "w", newline="") as f:
+            csv.writer(f, lineterminator="\n").writerow(self.columns)
             for start in range(0, len(self), _CSV_CHUNK):   # bounded memory for long runs
                 f.write("".join(",".join(map(repr, row)) + "\n"
                                 for row in self.data[start:start + _CSV_CHUNK].tolist()))
@@ -182,10 +190,21 @@ class Result:
 
     @classmethod
     def read_csv(cls, path: str | Path) -> "Result":
-        """Read a file written by ``write_csv`` (status unknown: "ok")."""
-        with open(path) as f:
-            columns = f.readline().strip().split(",")
-            rows = [[float(v) for v in line.split(",")] for line in f if line.strip()]
+        """Read a file written by ``write_csv`` (status unknown: "ok"); ValueError naming the
+        file and line for one that is not such a table."""
+        with open(path, newline="") as f:
+            columns = next(csv.reader(f), None)
+            if not columns:
+                raise ValueError(f"{path}: empty, no header line")
+            reader = csv.reader(f, quoting=csv.QUOTE_NONNUMERIC)   # unquoted cells: float
+            try:
+                rows = [row for row in reader if row]
+            except ValueError as exc:
+                raise ValueError(f"{path}: line {reader.line_num + 1}: {exc}") from None
+        bad = next((i for i, row in enumerate(rows) if len(row) != len(columns)), None)
+        if bad is not None:
+            raise ValueError(f"{path}: a row of {len(rows[bad])} values under a header of "
+                             f"{len(columns)} columns")
         return cls(columns, np.array(rows, dtype=float).reshape(len(rows), len(columns)))
 
     def write_metrics(self, path: str | Path) -> Path:
