@@ -219,3 +219,48 @@ def test_result_csv_that_is_not_a_table_gives_one_line(tmp_path, text, message):
     with pytest.raises(ValueError) as err:
         Result.read_csv(path)
     assert str(err.value) == f"{path}: {message}"
+
+
+# --- the memory check (cosim.engine.results) ----------------------------------------------------
+def test_available_memory_is_psutils_capped_by_the_cgroup_room(tmp_path, monkeypatch):
+    """psutil's figure alone without a cgroup limit; the room under the limit when that is
+    smaller; "max" and v1's huge number for no limit are no limit."""
+    import collections
+
+    import psutil
+
+    from cosim.engine import results
+
+    memory = collections.namedtuple("svmem", "available")
+    monkeypatch.setattr(psutil, "virtual_memory", lambda: memory(8_000_000_000))
+    files = []
+    monkeypatch.setattr(results, "_cgroup_files", lambda: files)
+    assert results.available_memory() == 8_000_000_000
+    for name, limit, used in (("v2", "max", "5"), ("v1", str(2 ** 63 - 4096), "5"),
+                              ("tight", "3000000000", "500000000")):
+        (tmp_path / f"{name}.limit").write_text(limit + "\n")
+        (tmp_path / f"{name}.used").write_text(used + "\n")
+        files.append((tmp_path / f"{name}.limit", tmp_path / f"{name}.used"))
+        expected = 2_500_000_000 if name == "tight" else 8_000_000_000
+        assert results.available_memory() == expected, name
+    files.append((tmp_path / "missing.limit", tmp_path / "missing.used"))   # skipped
+    assert results.available_memory() == 2_500_000_000
+
+
+def test_a_table_too_large_is_refused_with_the_figures(monkeypatch):
+    """The message of docs/bad_inputs.md, from its own figures: 1,000,000,001 rows of
+    50 float64 columns plus the time grid's 64 bytes a row against 24.8 GB."""
+    from cosim.engine import results
+    from cosim.engine.errors import ConfigurationError
+
+    monkeypatch.setattr(results, "available_memory", lambda: 24_800_000_000)
+    with pytest.raises(ConfigurationError) as err:
+        results.check_table_fits(1_000_000_001, 50)
+    assert str(err.value) == (
+        "the run would record 1,000,000,001 rows x 50 columns: the table needs 464 GB, more "
+        "than 80% of the 24.8 GB available; shorten the stop time or lengthen the step size")
+    with pytest.raises(ConfigurationError, match="3 tables need 1.39 TB, more than 80%"):
+        results.check_table_fits(1_000_000_001, 50, runs=3)
+    assert results.check_table_fits(8001, 50) == 8001 * (8 * 50 + 64)
+    monkeypatch.setattr(results, "available_memory", lambda: None)    # unknown: no refusal
+    assert results.check_table_fits(1_000_000_001, 50) == 464_000_000_464

@@ -27,17 +27,18 @@ MEMORY_SHARE = 0.8
 
 
 def available_memory() -> int | None:
-    """Bytes this process can still allocate: MemAvailable, capped by a cgroup v2 limit
-    (a container's); None where neither can be read."""
-    avail = None
+    """Bytes this process can still allocate: psutil's available memory (the kernel's
+    MemAvailable), capped by the room left under this process's cgroup memory limit (a
+    container's); None where neither can be read.
+
+    psutil does not read cgroup limits (it reports the host's memory inside a container), so
+    the limit files (v2 ``memory.max``, v1 ``memory.limit_in_bytes``) are read here."""
+    import psutil   # here, not at import: the pytest plugin cosim.testing imports this module
+
     try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    avail = int(line.split()[1]) * 1024
-                    break
-    except OSError:
-        pass
+        avail = int(psutil.virtual_memory().available)
+    except (OSError, RuntimeError):   # no /proc (a sandbox): the cgroup may still say
+        avail = None
     for limit_file, used_file in _cgroup_files():
         try:
             limit = open(limit_file).read().strip()
