@@ -1,4 +1,4 @@
-"""SSP 1.0 system files (cosim/ssp.py, build_fmus.build_ssp): schema, content, OSP step, libcosim.
+"""SSP archives (cosim/engine/ssp.py, build_fmus.build_ssp): schema, content, OSP step, libcosim.
 
 Oracles: the normative SSP 1.0 XSDs that fmpy ships (validated with lxml, a dependency of fmpy),
 fmpy's own SSD reader, the ``System`` the file was written from, and libcosim's clock after
@@ -194,3 +194,22 @@ def test_libcosim_takes_the_step_from_the_annotation(fmu_dir, tmp_path, step, st
         # libcosim deleted its extracted FMUs: forget their modules (the engine does the same).
         forget_vanished_modules()
 
+
+
+def test_ssd_text_uses_the_literal_prefixes_and_escapes_names(fmu_dir, tmp_path):
+    """libcosim matches the prefixes ssd:, ssc:, ssv:, osp: literally, so the raw text (not
+    only the parsed namespaces) must use them, each declared once on the root; a system name
+    with markup in it comes back from lxml as the same attribute value."""
+    import re
+
+    name = 'a<b>&"c\''
+    path = write_ssp(default_system(2, "bsmc", fmu_dir), tmp_path / "s.ssp", 1e-3, name=name)
+    with zipfile.ZipFile(path) as zf:
+        text = zf.read(SSD_NAME).decode("utf-8")
+    assert text.startswith('<?xml version="1.0" encoding="UTF-8"?>\n'
+                           '<ssd:SystemStructureDescription ')
+    assert dict(re.findall(r'xmlns:(\w+)="([^"]*)"', text)) == NS
+    assert len(re.findall(r"xmlns:", text)) == len(NS)
+    assert set(re.findall(r"</?(\w+):", text)) == set(NS)
+    root = lxml_etree.fromstring(text.encode("utf-8"))
+    assert root.get("name") == name and root.find("ssd:System", NS).get("name") == name

@@ -1,4 +1,4 @@
-"""SSP 1.0 system files written from a ``System`` (the one system definition, cosim/system.py).
+"""SSP 1.0 system files written from a ``System`` (cosim/engine/system.py, the one definition).
 
 An ``.ssp`` archive is a zip holding ``SystemStructure.ssd`` and the FMUs under ``resources/``:
 
@@ -23,11 +23,13 @@ applies all of them. libcosim applies each component's first set whatever its na
 set, the one ``from_ssp_file`` uses), so the name changes nothing there (tests/test_ssp.py,
 tests/test_libcosim.py, tests/test_ecos.py).
 
-The annotation is the form libcosim's SSP parser reads (src/cosim/ssp/ssp_parser.cpp: it looks
-for ``osp:Algorithm/osp:FixedStepAlgorithm@baseStepSize`` under the DefaultExperiment's
+The annotation is the form libcosim's SSP parser reads (it looks for
+``osp:Algorithm/osp:FixedStepAlgorithm@baseStepSize`` under the DefaultExperiment's
 annotations). libcosim's parser matches the literal prefixes ``ssd:``, ``ssc:``, ``ssv:`` and
-``osp:``, so the prefixes here are fixed. The SSD validates against the SSP 1.0 XSD that fmpy ships
-(tests/test_ssp.py). The archive is deterministic: same system, same bytes.
+``osp:``, so the prefixes here are fixed: the document is built with ElementTree, with these
+prefixes (and ``ssm:``) registered for their namespaces (``NAMESPACES``). The SSD validates
+against the SSP 1.0 XSD that fmpy ships (tests/test_ssp.py). The archive is deterministic:
+same system, same bytes.
 
 Values are written exactly: Real with ``repr`` (the shortest string that round-trips), Integer as
 a decimal, Boolean as ``true``/``false``.
@@ -35,9 +37,9 @@ a decimal, Boolean as ``true``/``false``.
 
 from __future__ import annotations
 
+import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
-from xml.sax.saxutils import quoteattr
 
 from dualarm.errors import TimingError
 from dualarm.timing import check_step_size
@@ -47,7 +49,11 @@ from .system import ConfigurationError, System, check_system, coerce_value
 NS_SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 NS_SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 NS_SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+NS_SSM = "http://ssp-standard.org/SSP1/SystemStructureParameterMapping"
 NS_OSP = "http://opensimulationplatform.com/SSP/OSPAnnotations"
+#: {prefix: namespace}, registered with ElementTree under these usual prefixes (libcosim
+#: matches them literally); a document declares the ones it uses.
+NAMESPACES = {"ssd": NS_SSD, "ssc": NS_SSC, "ssv": NS_SSV, "ssm": NS_SSM, "osp": NS_OSP}
 #: The annotation type libcosim reads the fixed step from.
 OSP_ANNOTATION = "com.opensimulationplatform"
 SSD_NAME = "SystemStructure.ssd"
@@ -56,6 +62,9 @@ SSD_NAME = "SystemStructure.ssd"
 PARAMETER_SET = "parameters"
 _ZIP_DATE = (2020, 1, 1, 0, 0, 0)   # fixed timestamps: the same system gives the same bytes
 _TYPES = {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean", "String": "String"}
+
+for _prefix, _uri in NAMESPACES.items():
+    ET.register_namespace(_prefix, _uri)
 
 
 def _type(var, label: str) -> str:
@@ -90,6 +99,23 @@ def resource_names(system: System) -> dict:
     return names
 
 
+def _element(parent, tag: str, attrs: dict | None = None) -> ET.Element:
+    """A child of ``parent`` (None: a root) named "prefix:Local" (a prefix of ``NAMESPACES``);
+    attributes in the order given."""
+    prefix, local = tag.split(":")
+    name = f"{{{NAMESPACES[prefix]}}}{local}"
+    if parent is None:
+        return ET.Element(name, attrs or {})
+    return ET.SubElement(parent, name, attrs or {})
+
+
+def _chain(parent, *tags: str) -> ET.Element:
+    """Nested elements, each the only child of the one before; returns the innermost."""
+    for tag in tags:
+        parent = _element(parent, tag)
+    return parent
+
+
 def system_structure(system: System, step_size: float, stop_time: float | None = None,
                      name: str = "dualarm") -> str:
     """The SystemStructure.ssd text of ``system`` with the fixed step ``step_size`` [s]."""
@@ -99,62 +125,49 @@ def system_structure(system: System, step_size: float, stop_time: float | None =
         raise ConfigurationError(str(exc)) from None
     infos = check_system(system)
     sources = resource_names(system)
-    out = ['<?xml version="1.0" encoding="UTF-8"?>',
-           f'<ssd:SystemStructureDescription xmlns:ssd="{NS_SSD}" xmlns:ssc="{NS_SSC}" '
-           f'xmlns:ssv="{NS_SSV}" xmlns:osp="{NS_OSP}" name={quoteattr(name)} version="1.0">',
-           f'  <ssd:System name={quoteattr(name)}>',
-           '    <ssd:Elements>']
+    root = _element(None, "ssd:SystemStructureDescription", {"name": name, "version": "1.0"})
+    ssd_system = _element(root, "ssd:System", {"name": name})
+    elements = _element(ssd_system, "ssd:Elements")
     for inst in system.instances:
         info = infos[inst.name]
-        out.append(f'      <ssd:Component name={quoteattr(inst.name)} '
-                   f'type="application/x-fmu-sharedlibrary" '
-                   f'source={quoteattr(sources[inst.name])}>')
-        out.append('        <ssd:Connectors>')
+        component = _element(elements, "ssd:Component", {
+            "name": inst.name, "type": "application/x-fmu-sharedlibrary",
+            "source": sources[inst.name]})
+        connectors = _element(component, "ssd:Connectors")
         bound = [info.variables[n] for n in inst.parameters]
         for var in [v for v in info.description.modelVariables
                     if v.causality in ("input", "output")] + bound:
-            label = f"{inst.name}.{var.name}"
-            out.append(f'          <ssd:Connector name={quoteattr(var.name)} '
-                       f'kind="{var.causality}"><ssc:{_type(var, label)}/></ssd:Connector>')
-        out.append('        </ssd:Connectors>')
+            connector = _element(connectors, "ssd:Connector",
+                                 {"name": var.name, "kind": var.causality})
+            _element(connector, f"ssc:{_type(var, f'{inst.name}.{var.name}')}")
         if inst.parameters:
-            out += ['        <ssd:ParameterBindings>',
-                    '          <ssd:ParameterBinding>',
-                    '            <ssd:ParameterValues>',
-                    f'              <ssv:ParameterSet version="1.0" '
-                    f'name={quoteattr(PARAMETER_SET)}>',
-                    '                <ssv:Parameters>']
+            values = _chain(component, "ssd:ParameterBindings", "ssd:ParameterBinding",
+                            "ssd:ParameterValues")
+            parameter_set = _element(values, "ssv:ParameterSet",
+                                     {"version": "1.0", "name": PARAMETER_SET})
+            parameters = _element(parameter_set, "ssv:Parameters")
             for pname, value in inst.parameters.items():
                 var = info.variables[pname]
                 label = f"{inst.name}.{pname}"
-                out.append(f'                  <ssv:Parameter name={quoteattr(pname)}>'
-                           f'<ssv:{_type(var, label)} '
-                           f'value={quoteattr(_value(var, value, label))}/></ssv:Parameter>')
-            out += ['                </ssv:Parameters>',
-                    '              </ssv:ParameterSet>',
-                    '            </ssd:ParameterValues>',
-                    '          </ssd:ParameterBinding>',
-                    '        </ssd:ParameterBindings>']
-        out.append('      </ssd:Component>')
-    out += ['    </ssd:Elements>', '    <ssd:Connections>']
+                parameter = _element(parameters, "ssv:Parameter", {"name": pname})
+                _element(parameter, f"ssv:{_type(var, label)}",
+                         {"value": _value(var, value, label)})
+    connections = _element(ssd_system, "ssd:Connections")
     for c in system.connections:
-        out.append(f'      <ssd:Connection startElement={quoteattr(c.src)} '
-                   f'startConnector={quoteattr(c.src_var)} endElement={quoteattr(c.dst)} '
-                   f'endConnector={quoteattr(c.dst_var)}/>')
-    stop = "" if stop_time is None else f' stopTime="{float(stop_time)!r}"'
-    out += ['    </ssd:Connections>',
-            '  </ssd:System>',
-            f'  <ssd:DefaultExperiment startTime="0.0"{stop}>',
-            '    <ssd:Annotations>',
-            f'      <ssc:Annotation type="{OSP_ANNOTATION}">',
-            '        <osp:Algorithm>',
-            f'          <osp:FixedStepAlgorithm baseStepSize="{float(step_size)!r}"/>',
-            '        </osp:Algorithm>',
-            '      </ssc:Annotation>',
-            '    </ssd:Annotations>',
-            '  </ssd:DefaultExperiment>',
-            '</ssd:SystemStructureDescription>', '']
-    return "\n".join(out)
+        _element(connections, "ssd:Connection", {
+            "startElement": c.src, "startConnector": c.src_var, "endElement": c.dst,
+            "endConnector": c.dst_var})
+    times = {"startTime": "0.0"}
+    if stop_time is not None:
+        times["stopTime"] = repr(float(stop_time))
+    experiment = _element(root, "ssd:DefaultExperiment", times)
+    annotation = _element(_element(experiment, "ssd:Annotations"), "ssc:Annotation",
+                          {"type": OSP_ANNOTATION})
+    _element(_element(annotation, "osp:Algorithm"), "osp:FixedStepAlgorithm",
+             {"baseStepSize": repr(float(step_size))})
+    ET.indent(root, space="  ")
+    return ('<?xml version="1.0" encoding="UTF-8"?>\n'
+            + ET.tostring(root, encoding="unicode") + "\n")
 
 
 def write_ssp(system: System, path: str | Path, step_size: float,

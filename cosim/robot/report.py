@@ -7,8 +7,7 @@
   carry, for max |e| and RMSE) and a column per run, and the ratio of every other run to the
   reference run (FNN-BSMC when it ran, else the first) for the carry-phase errors.
 - ``run_label``, ``status_text``, ``controller_name``: the titles shared by the plots and the
-  HTML reports (``cosim.robot.html_report``; ``write_run_report`` and ``write_compare_report`` are
-  re-exported here).
+  HTML reports (``cosim.robot.html_report``).
 
 Everything reads ``result.metrics`` (docs/interface.md §7) and copes with a result that lacks
 the robot's metrics (a test-double system) or that failed, showing "–" for a missing value.
