@@ -99,20 +99,13 @@ def resource_names(system: System) -> dict:
     return names
 
 
-def _element(parent, tag: str, attrs: dict | None = None) -> ET.Element:
-    """A child of ``parent`` (None: a root) named "prefix:Local" (a prefix of ``NAMESPACES``);
-    attributes in the order given."""
-    prefix, local = tag.split(":")
-    name = f"{{{NAMESPACES[prefix]}}}{local}"
-    if parent is None:
-        return ET.Element(name, attrs or {})
-    return ET.SubElement(parent, name, attrs or {})
-
-
-def _chain(parent, *tags: str) -> ET.Element:
-    """Nested elements, each the only child of the one before; returns the innermost."""
-    for tag in tags:
-        parent = _element(parent, tag)
+def _element(parent: ET.Element, path: str, **attrs: str) -> ET.Element:
+    """The elements of ``path`` ("ssd:A/ssv:B", prefixes of ``NAMESPACES``), each inside the
+    one before, under ``parent``; the last gets ``attrs`` (in their order) and is returned."""
+    for tag in path.split("/"):
+        prefix, local = tag.split(":")
+        parent = ET.SubElement(parent, f"{{{NAMESPACES[prefix]}}}{local}")
+    parent.attrib.update(attrs)
     return parent
 
 
@@ -125,46 +118,37 @@ def system_structure(system: System, step_size: float, stop_time: float | None =
         raise ConfigurationError(str(exc)) from None
     infos = check_system(system)
     sources = resource_names(system)
-    root = _element(None, "ssd:SystemStructureDescription", {"name": name, "version": "1.0"})
-    ssd_system = _element(root, "ssd:System", {"name": name})
+    root = ET.Element(f"{{{NS_SSD}}}SystemStructureDescription", name=name, version="1.0")
+    ssd_system = _element(root, "ssd:System", name=name)
     elements = _element(ssd_system, "ssd:Elements")
     for inst in system.instances:
         info = infos[inst.name]
-        component = _element(elements, "ssd:Component", {
-            "name": inst.name, "type": "application/x-fmu-sharedlibrary",
-            "source": sources[inst.name]})
+        component = _element(elements, "ssd:Component", name=inst.name,
+                             type="application/x-fmu-sharedlibrary", source=sources[inst.name])
         connectors = _element(component, "ssd:Connectors")
         bound = [info.variables[n] for n in inst.parameters]
         for var in [v for v in info.description.modelVariables
                     if v.causality in ("input", "output")] + bound:
-            connector = _element(connectors, "ssd:Connector",
-                                 {"name": var.name, "kind": var.causality})
+            connector = _element(connectors, "ssd:Connector", name=var.name, kind=var.causality)
             _element(connector, f"ssc:{_type(var, f'{inst.name}.{var.name}')}")
         if inst.parameters:
-            values = _chain(component, "ssd:ParameterBindings", "ssd:ParameterBinding",
-                            "ssd:ParameterValues")
-            parameter_set = _element(values, "ssv:ParameterSet",
-                                     {"version": "1.0", "name": PARAMETER_SET})
-            parameters = _element(parameter_set, "ssv:Parameters")
+            parameters = _element(_element(
+                component, "ssd:ParameterBindings/ssd:ParameterBinding/ssd:ParameterValues/"
+                "ssv:ParameterSet", version="1.0", name=PARAMETER_SET), "ssv:Parameters")
             for pname, value in inst.parameters.items():
                 var = info.variables[pname]
                 label = f"{inst.name}.{pname}"
-                parameter = _element(parameters, "ssv:Parameter", {"name": pname})
-                _element(parameter, f"ssv:{_type(var, label)}",
-                         {"value": _value(var, value, label)})
+                _element(_element(parameters, "ssv:Parameter", name=pname),
+                         f"ssv:{_type(var, label)}", value=_value(var, value, label))
     connections = _element(ssd_system, "ssd:Connections")
     for c in system.connections:
-        _element(connections, "ssd:Connection", {
-            "startElement": c.src, "startConnector": c.src_var, "endElement": c.dst,
-            "endConnector": c.dst_var})
-    times = {"startTime": "0.0"}
-    if stop_time is not None:
-        times["stopTime"] = repr(float(stop_time))
-    experiment = _element(root, "ssd:DefaultExperiment", times)
-    annotation = _element(_element(experiment, "ssd:Annotations"), "ssc:Annotation",
-                          {"type": OSP_ANNOTATION})
-    _element(_element(annotation, "osp:Algorithm"), "osp:FixedStepAlgorithm",
-             {"baseStepSize": repr(float(step_size))})
+        _element(connections, "ssd:Connection", startElement=c.src, startConnector=c.src_var,
+                 endElement=c.dst, endConnector=c.dst_var)
+    stop = {} if stop_time is None else {"stopTime": repr(float(stop_time))}
+    experiment = _element(root, "ssd:DefaultExperiment", startTime="0.0", **stop)
+    annotation = _element(experiment, "ssd:Annotations/ssc:Annotation", type=OSP_ANNOTATION)
+    _element(annotation, "osp:Algorithm/osp:FixedStepAlgorithm",
+             baseStepSize=repr(float(step_size)))
     ET.indent(root, space="  ")
     return ('<?xml version="1.0" encoding="UTF-8"?>\n'
             + ET.tostring(root, encoding="unicode") + "\n")
