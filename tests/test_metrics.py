@@ -210,6 +210,7 @@ def test_result_csv_round_trip_keeps_every_bit_and_name(tmp_path):
     ("", "empty, no header line"),
     ("time,a\n0.0,1.0\n0.001,oops\n", "line 3: could not convert string to float: 'oops'"),
     ("time,a\n0.0,1.0\n0.001\n", "a row of 1 values under a header of 2 columns"),
+    ("t,a\n0.0,1.0\n", "data of shape (1, 2) does not match 2 columns starting with 'time'"),
 ])
 def test_result_csv_that_is_not_a_table_gives_one_line(tmp_path, text, message):
     from cosim.engine.results import Result

@@ -206,7 +206,10 @@ class Result:
         if bad is not None:
             raise ValueError(f"{path}: a row of {len(rows[bad])} values under a header of "
                              f"{len(columns)} columns")
-        return cls(columns, np.array(rows, dtype=float).reshape(len(rows), len(columns)))
+        try:
+            return cls(columns, np.array(rows, dtype=float).reshape(len(rows), len(columns)))
+        except ValueError as exc:   # a header that does not start with "time"
+            raise ValueError(f"{path}: {exc}") from None
 
     def write_metrics(self, path: str | Path) -> Path:
         """Write ``status`` and the metrics as JSON (non-finite numbers as null)."""
