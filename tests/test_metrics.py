@@ -161,3 +161,107 @@ def test_carry_metrics_of_a_cosimulation_from_its_csv(fmu_dir, tmp_path):
     assert all(2.0 <= t <= 2.5 for t in m["max_abs_error_carry_time"])
     whole = [max(abs(v) for v in e[:, i]) for i in range(4)]
     assert m["max_abs_error"] == pytest.approx(whole, rel=1e-12)
+
+
+# --- result.csv (cosim.engine.results) ---------------------------------------------------------
+AWKWARD = [0.1 + 0.2, -0.0, 5e-324, 1e300, -1e-300, np.nextafter(1.0, 2.0), math.inf, -math.inf,
+           math.nan, 123456789.0, 1e16, 2.0 ** -1074 * 3]
+
+
+def _awkward_result():
+    from cosim.engine.results import Result
+
+    rng = np.random.default_rng(7)
+    data = rng.standard_normal((50, 4)) * 10.0 ** rng.integers(-300, 300, (50, 4))
+    data[:len(AWKWARD), 1] = AWKWARD
+    data[:, 0] = np.arange(50) * H
+    return Result(["time", "a.x[1]", 'b."q"', "c.y,z"], data)
+
+
+def test_result_csv_is_what_the_csv_module_writes(tmp_path):
+    """The file's bytes equal csv.writer's for the same header and rows (the oracle: the
+    standard library's dialect, with floats as repr); a name with a quote or a comma is
+    quoted."""
+    import csv
+    import io
+
+    r = _awkward_result()
+    expected = io.StringIO(newline="")
+    writer = csv.writer(expected, lineterminator="\n")
+    writer.writerow(r.columns)
+    writer.writerows(r.data.tolist())
+    text = r.write_csv(tmp_path / "result.csv").read_bytes().decode()
+    assert text == expected.getvalue()
+    assert text.splitlines()[0] == 'time,a.x[1],"b.""q""","c.y,z"'
+
+
+def test_result_csv_round_trip_keeps_every_bit_and_name(tmp_path):
+    from cosim.engine.results import Result
+
+    r = _awkward_result()
+    back = Result.read_csv(r.write_csv(tmp_path / "result.csv"))
+    assert back.columns == r.columns
+    assert back.data.tobytes() == r.data.tobytes()       # nan, -0.0 and subnormals included
+    empty = Result(["time", "a.x"], np.empty((0, 2)))
+    assert Result.read_csv(empty.write_csv(tmp_path / "empty.csv")).data.shape == (0, 2)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("", "empty, no header line"),
+    ("time,a\n0.0,1.0\n0.001,oops\n", "line 3: could not convert string to float: 'oops'"),
+    ("time,a\n0.0,1.0\n0.001\n", "a row of 1 values under a header of 2 columns"),
+    ("t,a\n0.0,1.0\n", "data of shape (1, 2) does not match 2 columns starting with 'time'"),
+])
+def test_result_csv_that_is_not_a_table_gives_one_line(tmp_path, text, message):
+    from cosim.engine.results import Result
+
+    path = tmp_path / "bad.csv"
+    path.write_text(text)
+    with pytest.raises(ValueError) as err:
+        Result.read_csv(path)
+    assert str(err.value) == f"{path}: {message}"
+
+
+# --- the memory check (cosim.engine.results) ----------------------------------------------------
+def test_available_memory_is_psutils_capped_by_the_cgroup_room(tmp_path, monkeypatch):
+    """psutil's figure alone without a cgroup limit; the room under the limit when that is
+    smaller; "max" and v1's huge number for no limit are no limit."""
+    import collections
+
+    import psutil
+
+    from cosim.engine import results
+
+    memory = collections.namedtuple("svmem", "available")
+    monkeypatch.setattr(psutil, "virtual_memory", lambda: memory(8_000_000_000))
+    files = []
+    monkeypatch.setattr(results, "_cgroup_files", lambda: files)
+    assert results.available_memory() == 8_000_000_000
+    for name, limit, used in (("v2", "max", "5"), ("v1", str(2 ** 63 - 4096), "5"),
+                              ("tight", "3000000000", "500000000")):
+        (tmp_path / f"{name}.limit").write_text(limit + "\n")
+        (tmp_path / f"{name}.used").write_text(used + "\n")
+        files.append((tmp_path / f"{name}.limit", tmp_path / f"{name}.used"))
+        expected = 2_500_000_000 if name == "tight" else 8_000_000_000
+        assert results.available_memory() == expected, name
+    files.append((tmp_path / "missing.limit", tmp_path / "missing.used"))   # skipped
+    assert results.available_memory() == 2_500_000_000
+
+
+def test_a_table_too_large_is_refused_with_the_figures(monkeypatch):
+    """The message of docs/bad_inputs.md, from its own figures: 1,000,000,001 rows of
+    50 float64 columns plus the time grid's 64 bytes a row against 24.8 GB."""
+    from cosim.engine import results
+    from cosim.engine.errors import ConfigurationError
+
+    monkeypatch.setattr(results, "available_memory", lambda: 24_800_000_000)
+    with pytest.raises(ConfigurationError) as err:
+        results.check_table_fits(1_000_000_001, 50)
+    assert str(err.value) == (
+        "the run would record 1,000,000,001 rows x 50 columns: the table needs 464 GB, more "
+        "than 80% of the 24.8 GB available; shorten the stop time or lengthen the step size")
+    with pytest.raises(ConfigurationError, match="3 tables need 1.39 TB, more than 80%"):
+        results.check_table_fits(1_000_000_001, 50, runs=3)
+    assert results.check_table_fits(8001, 50) == 8001 * (8 * 50 + 64)
+    monkeypatch.setattr(results, "available_memory", lambda: None)    # unknown: no refusal
+    assert results.check_table_fits(1_000_000_001, 50) == 464_000_000_464

@@ -7,6 +7,7 @@ round-trips), so reading the file back gives the same float64 values bit for bit
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 from pathlib import Path
@@ -26,17 +27,18 @@ MEMORY_SHARE = 0.8
 
 
 def available_memory() -> int | None:
-    """Bytes this process can still allocate: MemAvailable, capped by a cgroup v2 limit
-    (a container's); None where neither can be read."""
-    avail = None
+    """Bytes this process can still allocate: psutil's available memory (the kernel's
+    MemAvailable), capped by the room left under this process's cgroup memory limit (a
+    container's); None where neither can be read.
+
+    psutil does not read cgroup limits (it reports the host's memory inside a container), so
+    the limit files (v2 ``memory.max``, v1 ``memory.limit_in_bytes``) are read here."""
+    import psutil   # here, not at import: the pytest plugin cosim.testing imports this module
+
     try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    avail = int(line.split()[1]) * 1024
-                    break
-    except OSError:
-        pass
+        avail = int(psutil.virtual_memory().available)
+    except (OSError, RuntimeError):   # no /proc (a sandbox): the cgroup may still say
+        avail = None
     for limit_file, used_file in _cgroup_files():
         try:
             limit = open(limit_file).read().strip()
@@ -171,10 +173,17 @@ class Result:
 
     # --- files
     def write_csv(self, path: str | Path) -> Path:
-        """Write ``time`` and every column at full precision (repr: exact round trip)."""
+        """Write ``time`` and every column at full precision: each float as its ``repr``, the
+        shortest string that round-trips, so reading gives the same bits.
+
+        The csv module writes the header (a name with a comma or a quote gets quoted). The
+        rows are the bytes ``csv.writer`` would write (it too writes a float as its repr, and a
+        repr needs no quoting; tests/test_metrics.py checks the bytes against it), joined
+        here because csv.writer's per-character scan made the 8001 x 60 table of an 8 s run
+        40 % slower to write."""
         path = Path(path)
-        with open(path, "w", newline="\n") as f:
-            f.write(",".join(self.columns) + "\n")
+        with open(path, "w", newline="") as f:
+            csv.writer(f, lineterminator="\n").writerow(self.columns)
             for start in range(0, len(self), _CSV_CHUNK):   # bounded memory for long runs
                 f.write("".join(",".join(map(repr, row)) + "\n"
                                 for row in self.data[start:start + _CSV_CHUNK].tolist()))
@@ -182,11 +191,25 @@ class Result:
 
     @classmethod
     def read_csv(cls, path: str | Path) -> "Result":
-        """Read a file written by ``write_csv`` (status unknown: "ok")."""
-        with open(path) as f:
-            columns = f.readline().strip().split(",")
-            rows = [[float(v) for v in line.split(",")] for line in f if line.strip()]
-        return cls(columns, np.array(rows, dtype=float).reshape(len(rows), len(columns)))
+        """Read a file written by ``write_csv`` (status unknown: "ok"); ValueError naming the
+        file and line for one that is not such a table."""
+        with open(path, newline="") as f:
+            columns = next(csv.reader(f), None)
+            if not columns:
+                raise ValueError(f"{path}: empty, no header line")
+            reader = csv.reader(f, quoting=csv.QUOTE_NONNUMERIC)   # unquoted cells: float
+            try:
+                rows = [row for row in reader if row]
+            except ValueError as exc:
+                raise ValueError(f"{path}: line {reader.line_num + 1}: {exc}") from None
+        bad = next((i for i, row in enumerate(rows) if len(row) != len(columns)), None)
+        if bad is not None:
+            raise ValueError(f"{path}: a row of {len(rows[bad])} values under a header of "
+                             f"{len(columns)} columns")
+        try:
+            return cls(columns, np.array(rows, dtype=float).reshape(len(rows), len(columns)))
+        except ValueError as exc:   # a header that does not start with "time"
+            raise ValueError(f"{path}: {exc}") from None
 
     def write_metrics(self, path: str | Path) -> Path:
         """Write ``status`` and the metrics as JSON (non-finite numbers as null)."""

@@ -7,8 +7,7 @@
   carry, for max |e| and RMSE) and a column per run, and the ratio of every other run to the
   reference run (FNN-BSMC when it ran, else the first) for the carry-phase errors.
 - ``run_label``, ``status_text``, ``controller_name``: the titles shared by the plots and the
-  HTML reports (``cosim.robot.html_report``; ``write_run_report`` and ``write_compare_report`` are
-  re-exported here).
+  HTML reports (``cosim.robot.html_report``).
 
 Everything reads ``result.metrics`` (docs/interface.md §7) and copes with a result that lacks
 the robot's metrics (a test-double system) or that failed, showing "–" for a missing value.
@@ -17,6 +16,8 @@ the robot's metrics (a test-double system) or that failed, showing "–" for a m
 from __future__ import annotations
 
 from pathlib import Path
+
+from ..engine.progress import speed_text
 
 #: The run the compare ratios divide by, when it ran.
 REFERENCE = "fnn-bsmc"
@@ -80,20 +81,6 @@ def fmt(value, digits: int = 4) -> str:
     if 10 ** digits <= abs(value) < 1e7:
         return f"{value:.0f}"
     return f"{value:.{digits}g}"
-
-
-def speed_text(real_time_factor) -> str:
-    """"x6.0 real time", "x0.25 real time", "250x slower than real time" (never "x0.00")."""
-    r = real_time_factor
-    if not isinstance(r, (int, float)) or not r > 0:
-        return ""
-    if r >= 10:
-        return f"x{r:.0f} real time"
-    if r >= 1:
-        return f"x{r:.1f} real time"
-    if r >= 0.1:
-        return f"x{r:.2f} real time"
-    return f"{1 / r:.0f}x slower than real time"
 
 
 def _joint_values(metrics: dict, key: str) -> list | None:
@@ -172,15 +159,17 @@ def windows_note(results: dict) -> str:
     return note
 
 
-def _md_cell(text: str) -> str:
-    return text.replace("|", r"\|")
-
-
 def compare_table(results: dict, case: int) -> str:
-    """Markdown: a row per metric (per joint for the joint metrics), a column per run."""
+    """Markdown: a row per metric (per joint for the joint metrics), a column per run.
+
+    The table is tabulate's "pipe" format (GitHub's), with the cells' text kept as it is
+    (no number parsing) and the value columns aligned right. tabulate does not escape a "|"
+    inside a cell, which would split it ("max |e|"): that is done here."""
+    from tabulate import tabulate   # here, not at import: cosim.robot.api imports this module
+
     header, rows = compare_rows(results)
-    lines = [f"# Case {case}: " + " vs ".join(results), "", windows_note(results), "",
-             "| " + " | ".join(map(_md_cell, header)) + " |",
-             "|---|" + "---|" * (len(header) - 1)]
-    lines += ["| " + " | ".join(map(_md_cell, row)) + " |" for row in rows]
-    return "\n".join(lines) + "\n"
+    cells = [[text.replace("|", r"\|") for text in row] for row in [header, *rows]]
+    table = tabulate(cells[1:], headers=cells[0], tablefmt="pipe", disable_numparse=True,
+                     colalign=["left"] + ["right"] * (len(header) - 1))
+    return "\n".join([f"# Case {case}: " + " vs ".join(results), "", windows_note(results), "",
+                      table]) + "\n"
