@@ -10,19 +10,15 @@ also the Model Exchange plant ``DualArmRobotME.fmu`` (``PLANT_ME``; ``--no-me`` 
 ``build_all(..., me=True)`` builds it).
 
 **One interface, two exporters.** Both versions build from the same wrapper scripts, the same
-math package and the same interface definitions. An FMI 2.0 FMU bundles the glue
-``dualarm_fmi``; an FMI 3.0 FMU bundles ``dualarm_fmi3`` (its own slave, on pythonfmu3, which
-registers vectors as arrays) together with the version-free glue modules of ``dualarm_fmi``
-(``SHARED_GLUE``), and its wrapper script is the FMI 2.0 one with its glue imports pointed at
-``dualarm_fmi3_<tag>`` and ``Fmi3Slave`` added to its class line (pythonfmu3 finds the model
-class by that name on the class line). The SSP files are FMI 2.0 only (libcosim has no FMI 3.0). The SSP 1.0 system files ``case1.ssp``,
-``case2.ssp`` (FNN-BSMC) and ``case1-bsmc.ssp``, ``case2-bsmc.ssp`` (the FMUs inside,
-parameters bound inline, the 1 ms step in the OSP annotation; cosim/ssp.py) go to
-``--ssp-dest`` (default: ``ssp`` next to the FMU folder, i.e. <dest>/../ssp).
+math package and the same interface definitions. Every FMU bundles the math package
+``dualarm``, the FMI-version-free glue ``dualarm_fmi_core`` and its version's glue:
+``dualarm_fmi`` (pythonfmu) for FMI 2.0, ``dualarm_fmi3`` (pythonfmu3, which registers vectors
+as arrays) for FMI 3.0. The SSP files are FMI 2.0 only (libcosim has no FMI 3.0). The SSP 1.0
+system files ``case1.ssp``, ``case2.ssp`` (FNN-BSMC) and ``case1-bsmc.ssp``, ``case2-bsmc.ssp``
+(the FMUs inside, parameters bound inline, the 1 ms step in the OSP annotation; cosim/ssp.py) go
+to ``--ssp-dest`` (default: ``ssp`` next to the FMU folder, i.e. <dest>/../ssp).
 
-Each FMU bundles its wrapper script, the math package ``dualarm`` and the FMI glue
-``dualarm_fmi`` in ``resources/``; the host needs only Python and numpy. The FMUs can get, set
-and serialise their state.
+The host needs only Python and numpy. The FMUs can get, set and serialise their state.
 
 **Compiled math.** Where Cython and a C compiler are present, the hot modules of the bundled
 ``dualarm_<tag>`` are also compiled for the building interpreter (compile_math.py) and sit
@@ -33,12 +29,16 @@ bundles the ``.py`` files only. Compiled modules are cached by content under
 
 **Each build owns its module names.** A pythonfmu FMU runs in the host's interpreter, where
 all FMUs share one ``sys.modules``: two FMUs that bundle a package of one name get whichever
-was imported first. So the bundled copies are named for their content: ``dualarm_<tag>``,
-``dualarm_fmi_<tag>`` and ``<script stem>_<tag>``, where ``<tag>`` is the first 10 hex digits
-of the SHA-256 of every bundled source file (``source_tag``); the import statements of the
-bundled files are rewritten to those names. FMUs built from the same sources share the tag and
-may share the modules (they are the same code); FMUs from different sources never do, and
-neither collides with an installed ``dualarm`` (the one cosim and the monolithic run use).
+was imported first. So the packages are bundled under names for their content:
+``dualarm_<tag>``, ``dualarm_fmi_core_<tag>``, ``dualarm_fmi_<tag>`` / ``dualarm_fmi3_<tag>``,
+where ``<tag>`` is the first 10 hex digits of the SHA-256 of every bundled source file
+(``source_tag``). The packages are copied unchanged; no source text is rewritten. The FMU's
+script is a small generated loader, ``<stem>_<tag>.py`` (FMI 3.0: ``<stem>3_<tag>.py``), beside
+the wrapper ``<stem>.py``: it imports the wrapper and the glue with their real import names
+mapped to this build's tagged ones (``dualarm_fmi_core.bundle``). FMUs built from the same
+sources share the tag and may share the modules (they are the same code); FMUs from different
+sources never do, and neither collides with an installed ``dualarm`` (the one cosim and the
+monolithic run use).
 """
 
 from __future__ import annotations
@@ -48,17 +48,15 @@ import contextlib
 import hashlib
 import importlib.util
 import io
-import re
+import shutil
 import sys
 import tempfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent
 SOURCES = REPO / "fmu_sources"
-PACKAGES = ("dualarm", "dualarm_fmi")
-FMI3_GLUE = "dualarm_fmi3"
-#: The modules of dualarm_fmi that import no FMI library, bundled into the FMI 3.0 glue too.
-SHARED_GLUE = ("core.py", "controller.py", "source.py", "state_codec.py", "exit_guard.py")
+MATH, CORE = "dualarm", "dualarm_fmi_core"
+GLUE = {2: "dualarm_fmi", 3: "dualarm_fmi3"}
 DEFAULT_DEST = REPO / "build" / "fmus"   # fixed, whatever the cwd; a relative --dest is cwd's
 DEFAULT_DEST3 = REPO / "build" / "fmus3"
 FMI_CHOICES = ("2", "3", "all")
@@ -80,11 +78,6 @@ SSP_FILES = {"case1": (1, "fnn-bsmc"), "case2": (2, "fnn-bsmc"),
 SSP_STEP_SIZE = 1e-3   # [s], the master's default step
 SSP_STOP_TIME = 8.0    # [s], the master's default stop time
 
-#: ``from dualarm... import`` / ``import dualarm_fmi...`` at the start of a line
-#: (``dualarm_fmi3``: the FMI 3.0-only Model Exchange wrapper imports its glue by that name).
-_IMPORT = re.compile(r"^(\s*(?:from|import)\s+)(dualarm_fmi3|dualarm_fmi|dualarm)\b",
-                     re.MULTILINE)
-
 
 def _interface():
     """dualarm.interface from this source tree (never from an installed copy)."""
@@ -95,9 +88,9 @@ def _interface():
 
 
 def _bundled_sources() -> list[Path]:
-    files = [p for package in PACKAGES + (FMI3_GLUE,)
+    files = [p for package in (MATH, CORE) + tuple(GLUE.values())
              for p in sorted((SOURCES / package).rglob("*.py"))]
-    files += sorted((SOURCES / "dualarm").glob("*.pxd"))   # the compiled modules' types
+    files += sorted((SOURCES / MATH).glob("*.pxd"))   # the compiled modules' types
     interface = _interface()
     return files + [SOURCES / fmu.script for fmu in interface.FMUS + (interface.PLANT_ME,)]
 
@@ -111,56 +104,62 @@ def source_tag() -> str:
     return digest.hexdigest()[:TAG_LENGTH]
 
 
-#: A wrapper's model class line (exactly one per wrapper script).
-_CLASS = re.compile(r"^class (\w+)\(([^)]*)\):", re.MULTILINE)
+_LOADER = '''"""The script of {model}.fmu (FMI {fmi}.0), generated by build_fmus.py: the model
+class of the wrapper {wrapper}.py beside it, imported with this build's package names
+(dualarm_fmi_core.bundle).
+"""
+
+{imports}from {core}.bundle import load_model
+
+{binding}
+'''
 
 
-def _renamed(text: str, tag: str, fmi: int = 2) -> str:
-    names = {"dualarm": "dualarm", "dualarm_fmi3": "dualarm_fmi3",
-             "dualarm_fmi": "dualarm_fmi" if fmi == 2 else "dualarm_fmi3"}
-    return _IMPORT.sub(lambda m: f"{m.group(1)}{names[m.group(2)]}_{tag}", text)
+def loader_text(tag: str, fmi: int, wrapper: str, class_name: str) -> str:
+    """The FMU script that loads ``class_name`` from ``<wrapper>.py`` (module docstring).
+    pythonfmu3 finds the model class by a class line that names Fmi3Slave, so an FMI 3.0
+    loader derives it; pythonfmu 0.7 finds it among the script's names."""
+    call = f"load_model(globals(), {tag!r}, {fmi}, {wrapper!r}, {class_name!r})"
+    if fmi == 2:
+        imports, binding = "", f"{class_name} = {call}"
+    else:
+        imports = "from pythonfmu3 import Fmi3Slave\n\n"
+        binding = (f"_Model = {call}\n\n\nclass {class_name}(_Model, Fmi3Slave):\n"
+                   f'    """{class_name} of {wrapper}.py (the class line pythonfmu3 finds)."""')
+    return _LOADER.format(model=class_name, fmi=fmi, wrapper=wrapper, imports=imports,
+                          core=f"{CORE}_{tag}", binding=binding)
 
 
-def _fmi3_script(text: str, name: str) -> str:
-    """An FMI 2.0 wrapper (imports renamed) as pythonfmu3 finds it: Fmi3Slave on the class
-    line (it is already a base of the glue's DualArmSlave, so the class is the same)."""
-    if len(_CLASS.findall(text)) != 1:
-        raise RuntimeError(f"the wrapper of {name} must have exactly one top-level class")
-    return _CLASS.sub(lambda m: "from pythonfmu3 import Fmi3Slave  # pythonfmu3's class finder"
-                      f"\n\n\nclass {m.group(1)}({m.group(2)}, Fmi3Slave):", text)
-
-
-def _copy_module(src: Path, dst: Path, tag: str, fmi: int) -> None:
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    dst.write_text(_renamed(src.read_text(encoding="utf-8"), tag, fmi), encoding="utf-8")
+def _copy_package(name: str, target: Path) -> Path:
+    """fmu_sources/<name> as ``target``: its .py files (and the math package's .pxd files,
+    which the compiler reads), unchanged."""
+    folder = SOURCES / name
+    for src in sorted([*folder.rglob("*.py"), *folder.glob("*.pxd")]):
+        dst = target / src.relative_to(folder)
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(src, dst)
+    return target
 
 
 def _stage(staging: Path, tag: str, fmi: int = 2,
-           me: bool = False) -> tuple[list[Path], dict[str, Path]]:
-    """Copy the packages and scripts under their tagged names, imports rewritten; return
-    (package folders, {model identifier: staged script}). FMI 3.0: the math package, the
-    FMI 3.0 glue with SHARED_GLUE, the wrappers as ``<stem>3_<tag>`` (module docstring)."""
-    packages = []
-    glue = {2: [("dualarm_fmi", SOURCES / "dualarm_fmi", None)],
-            3: [(FMI3_GLUE, SOURCES / FMI3_GLUE, None),
-                (FMI3_GLUE, SOURCES / "dualarm_fmi", SHARED_GLUE)]}[fmi]
-    for package, folder, only in [("dualarm", SOURCES / "dualarm", None)] + glue:
-        target = staging / f"{package}_{tag}"
-        # The .pxd files (the compiled modules' types) go along: the compiler reads them.
-        for src in sorted([*folder.rglob("*.py"), *folder.glob("*.pxd")]):
-            if only is None or src.name in only:
-                _copy_module(src, target / src.relative_to(folder), tag, fmi)
-        if target not in packages:
-            packages.append(target)
+           me: bool = False) -> tuple[list[Path], dict[str, tuple[Path, Path]]]:
+    """Copy the packages under their tagged names and write each FMU's loader; return
+    (package folders, {model identifier: (loader script, wrapper file)}) (module docstring)."""
+    packages = [_copy_package(name, staging / f"{name}_{tag}")
+                for name in (MATH, CORE, GLUE[fmi])]
     scripts = {}
     fmus = _interface().FMUS + ((_interface().PLANT_ME,) if me and fmi == 3 else ())
     for fmu in fmus:
-        src = SOURCES / fmu.script
-        dst = staging / (f"{src.stem}_{tag}.py" if fmi == 2 else f"{src.stem}3_{tag}.py")
-        text = _renamed(src.read_text(encoding="utf-8"), tag, fmi)
-        dst.write_text(text if fmi == 2 else _fmi3_script(text, fmu.model_identifier),
-                       encoding="utf-8")
-        scripts[fmu.model_identifier] = dst
+        wrapper = SOURCES / fmu.script
+        # The loader finds its wrapper beside it, in the build as in the FMU's resources/;
+        # a folder of their own keeps the other wrappers out of the builder's sys.path.
+        folder = staging / fmu.model_identifier
+        folder.mkdir()
+        shutil.copyfile(wrapper, folder / wrapper.name)
+        loader = folder / f"{wrapper.stem}{'' if fmi == 2 else '3'}_{tag}.py"
+        loader.write_text(loader_text(tag, fmi, wrapper.stem, fmu.model_identifier),
+                          encoding="utf-8")
+        scripts[fmu.model_identifier] = (loader, folder / wrapper.name)
     return packages, scripts
 
 
@@ -196,8 +195,8 @@ def build_all(dest: Path, fmi: int = 2, me: bool = False, pure: bool = False,
     tag = source_tag()
     built = {}
     with tempfile.TemporaryDirectory(prefix="dualarm_fmus_") as staging:
-        project_files, scripts = _stage(Path(staging), tag, fmi, me)
-        line = _compile_math(Path(staging) / f"dualarm_{tag}", pure)
+        packages, scripts = _stage(Path(staging), tag, fmi, me)
+        line = _compile_math(Path(staging) / f"{MATH}_{tag}", pure)
         if say is not None:
             say(line)
         # The builder imports each staged script by its stem (it puts the script's folder on
@@ -206,8 +205,8 @@ def build_all(dest: Path, fmi: int = 2, me: bool = False, pure: bool = False,
         # the tagged modules are dropped after every FMU so that the next imports afresh.
         sys.path.insert(0, staging)
         try:
-            for name, script in scripts.items():
-                built[name] = build_fmu(name, script, dest, project_files, fmi)
+            for name, (script, wrapper) in scripts.items():
+                built[name] = build_fmu(name, script, dest, packages + [wrapper], fmi)
                 _forget(tag)
         finally:
             sys.path.remove(staging)
@@ -247,8 +246,10 @@ def _compile_math_module():
 
 
 def _forget(tag: str) -> None:
-    for module in [m for m in sys.modules if m.endswith(f"_{tag}") or f"_{tag}." in m]:
+    """Drop the modules of build ``tag`` and its import finder (dualarm_fmi_core.bundle)."""
+    for module in [m for m in sys.modules if f"_{tag}" in m]:
         del sys.modules[module]
+    sys.meta_path[:] = [f for f in sys.meta_path if f"_{tag}" not in type(f).__module__]
 
 
 def build_ssp(fmu_dir: Path, ssp_dest: Path | None = None) -> dict[str, Path]:

@@ -158,11 +158,15 @@ def build_floor(real_fmu_dir: Path, dest: Path, flavour: str) -> Path:
             sys.path.insert(0, str(staging / "pkg"))
         for fmu in sorted(Path(real_fmu_dir).glob("*.fmu")):
             cls, text = wrapper_source(fmu, flavour)
-            text = build_fmus._renamed(text, tag)
-            script = staging / f"{cls.lower()}.py"
+            script = staging / cls / f"{cls.lower()}.py"
+            script.parent.mkdir()
             script.write_text(text)
+            wrapper = [] if flavour != "glue" else [script]   # the glue's: through a loader
+            if wrapper:
+                script = script.with_name(f"{cls.lower()}_{tag}.py")
+                script.write_text(build_fmus.loader_text(tag, 2, wrapper[0].stem, cls))
             with contextlib.redirect_stdout(io.StringIO()):
                 built = Path(FmuBuilder.build_FMU(script, dest=staging / "out",
-                                                  project_files=project_files))
+                                                  project_files=project_files + wrapper))
             built.replace(dest / fmu.name)
     return dest

@@ -4,15 +4,12 @@
 K-hat is the nominal model (its parameters are the plant's names). The gain parameters are
 ``c1_nominal`` and ``c2_nominal``: FMI forbids a parameter and an output of one name, and the
 outputs ``c1``, ``c2`` report the gains in force. Variables: dualarm.interface.BSMC; sampling:
-dualarm_fmi.controller.
+dualarm_fmi_core.controller.
 """
 
 from dualarm.bsmc import BsmcController as _Controller
 from dualarm.interface import BSMC
-from dualarm_fmi import keep_namespace
-from dualarm_fmi.controller import ControllerSlave
-
-keep_namespace(globals())   # pythonfmu 0.7 instantiation bug: see dualarm_fmi.workarounds
+from dualarm_fmi import ControllerSlave
 
 
 class BsmcController(ControllerSlave):

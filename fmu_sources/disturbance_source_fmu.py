@@ -8,10 +8,7 @@ Variables: dualarm.interface.DISTURBANCE.
 
 from dualarm.disturbance import DisturbanceSource as _Source
 from dualarm.interface import DISTURBANCE
-from dualarm_fmi import keep_namespace
-from dualarm_fmi.source import SourceSlave
-
-keep_namespace(globals())   # pythonfmu 0.7 instantiation bug: see dualarm_fmi.workarounds
+from dualarm_fmi import SourceSlave
 
 
 class DisturbanceSource(SourceSlave):

@@ -10,9 +10,7 @@ Variables: dualarm.interface.PLANT.
 from dualarm.interface import PLANT
 from dualarm.params import from_flat
 from dualarm.plant import OUTPUTS, RobotPlant
-from dualarm_fmi import DualArmSlave, keep_namespace
-
-keep_namespace(globals())   # pythonfmu 0.7 instantiation bug: see dualarm_fmi.workarounds
+from dualarm_fmi import DualArmSlave
 
 # The output buffer is filled from RobotPlant.output_values in one assignment: its order
 # (OUTPUTS, load_position = x_load, y_load) must be the interface's.

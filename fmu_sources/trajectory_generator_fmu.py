@@ -7,10 +7,7 @@ Variables: dualarm.interface.TRAJECTORY.
 
 from dualarm.interface import TRAJECTORY
 from dualarm.trajectory import VALUES, Reference
-from dualarm_fmi import keep_namespace
-from dualarm_fmi.source import SourceSlave
-
-keep_namespace(globals())   # pythonfmu 0.7 instantiation bug: see dualarm_fmi.workarounds
+from dualarm_fmi import SourceSlave
 
 # publish fills the output buffer from Reference.values in one assignment: its order (VALUES)
 # must be the interface's.

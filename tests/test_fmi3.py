@@ -55,15 +55,18 @@ def test_zip_layout_is_self_contained_and_tagged(fmi3_paths, name):
         files = set(zf.namelist())
         text = zf.read(f"resources/{script}").decode()
     for required in (f"binaries/x86_64-linux/{name}.so", f"resources/{script}",
+                     f"resources/{by_model_identifier(name).script}",
                      "resources/pythonfmu3/fmi3slave.py",
                      f"resources/dualarm_{tag}/interface.py",
                      f"resources/dualarm_fmi3_{tag}/slave.py",
-                     f"resources/dualarm_fmi3_{tag}/core.py",        # shared with FMI 2.0
-                     f"resources/dualarm_fmi3_{tag}/controller.py",
-                     f"resources/dualarm_fmi3_{tag}/state_codec.py"):
+                     f"resources/dualarm_fmi_core_{tag}/core.py",        # shared with FMI 2.0
+                     f"resources/dualarm_fmi_core_{tag}/controller.py",
+                     f"resources/dualarm_fmi_core_{tag}/state_codec.py"):
         assert required in files, required
     assert not [f for f in files if f.startswith(("resources/dualarm/", "resources/dualarm_fmi/",
-                                                  "resources/dualarm_fmi_", "resources/pythonfmu/"))]
+                                                  "resources/dualarm_fmi_core/",
+                                                  f"resources/dualarm_fmi_{tag}",
+                                                  "resources/pythonfmu/"))]
     assert not re.search(r"^\s*(from|import)\s+dualarm(_fmi)?\b(?!_)", text, re.MULTILINE)
     assert re.search(r"^class \w+\(.*\bFmi3Slave\):", text, re.MULTILINE)
 

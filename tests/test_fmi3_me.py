@@ -199,7 +199,7 @@ def test_a_host_that_loaded_the_fmus_exits_without_touching_freed_memory(me_path
                                                                          tmp_path):
     """pythonfmu3's and pythonfmu 0.7's binaries release their interpreter guard twice at exit,
     the second time in freed memory; that aborted a CI run once ("corrupted double-linked
-    list"). The FMUs release it once themselves (dualarm_fmi/exit_guard.py, bundled into both
+    list"). The FMUs release it once themselves (dualarm_fmi_core/exit_guard.py, bundled into both
     versions). Whether the double release aborts depends on the heap; valgrind sees every one
     of them (invalid reads in finalizePythonInterpreter for each FMU without the cure). Here:
     the FMI 3.0 CS and ME plants and the FMI 2.0 plant, in one host."""

@@ -79,27 +79,41 @@ def _tagged(script: str, tag: str) -> str:
 
 @pytest.mark.parametrize("name", list(SCRIPTS))
 def test_zip_layout(fmu_paths, name):
-    """The script and both packages under the build's content-tagged names (build_fmus.py)."""
+    """The loader script, the wrapper and the three packages under the build's content-tagged
+    names (build_fmus.py); the packages are the source tree's files, byte for byte."""
     _need(fmu_paths, name)
     tag = _tag()
     with zipfile.ZipFile(fmu_paths[name]) as zf:
         files = set(zf.namelist())
         script = zf.read(f"resources/{_tagged(SCRIPTS[name], tag)}").decode()
+        bundled = {f: zf.read(f) for f in files if f.endswith(".py")}
     for required in ("modelDescription.xml", f"binaries/linux64/{name}.so",
                      f"resources/{_tagged(SCRIPTS[name], tag)}",
+                     f"resources/{SCRIPTS[name]}",
                      f"resources/dualarm_{tag}/__init__.py",
                      f"resources/dualarm_{tag}/params.py",
                      f"resources/dualarm_{tag}/interface.py",
+                     f"resources/dualarm_fmi_core_{tag}/core.py",
+                     f"resources/dualarm_fmi_core_{tag}/bundle.py",
+                     f"resources/dualarm_fmi_core_{tag}/state_codec.py",
                      f"resources/dualarm_fmi_{tag}/__init__.py",
-                     f"resources/dualarm_fmi_{tag}/slave.py",
-                     f"resources/dualarm_fmi_{tag}/state_codec.py"):
+                     f"resources/dualarm_fmi_{tag}/slave.py"):
         assert required in files, required
     assert not [f for f in files if "__pycache__" in f or f.endswith(".pyc")]
-    # No untagged copy, and the script imports the tagged names only.
-    assert not [f for f in files if f.startswith(("resources/dualarm/", "resources/dualarm_fmi/"))]
-    assert not re.search(r"^\s*(from|import)\s+dualarm(_fmi)?\b(?!_)", script, re.MULTILINE)
-    # Only the packages, never the wrappers' folder: no other FMU's script inside.
-    others = {f"resources/{_tagged(s, tag)}" for n, s in SCRIPTS.items() if n != name}
+    # No untagged package, and the loader imports the tagged names only.
+    assert not [f for f in files if f.startswith(("resources/dualarm/", "resources/dualarm_fmi/",
+                                                  "resources/dualarm_fmi_core/"))]
+    assert not re.search(r"^\s*(from|import)\s+dualarm(_fmi)?(_core)?\b(?!_)", script,
+                         re.MULTILINE)
+    # Copied, not rewritten: every bundled glue and math file is its source file.
+    for package in ("dualarm", "dualarm_fmi_core", "dualarm_fmi"):
+        for src in (REPO / "fmu_sources" / package).glob("*.py"):
+            assert bundled[f"resources/{package}_{tag}/{src.name}"] == src.read_bytes(), src
+    wrapper = REPO / "fmu_sources" / SCRIPTS[name]
+    assert bundled[f"resources/{SCRIPTS[name]}"] == wrapper.read_bytes()
+    # Only its own wrapper: no other FMU's script or loader inside.
+    others = {f"resources/{s}" for n, s in SCRIPTS.items() if n != name}
+    others |= {f"resources/{_tagged(s, tag)}" for n, s in SCRIPTS.items() if n != name}
     assert not files & others
 
 
@@ -192,7 +206,9 @@ _ISOLATED_RUN = textwrap.dedent("""
     print(json.dumps({"finite": all(math.isfinite(v) for v in values),
                       "dualarm": sys.modules["dualarm_" + tag].__file__,
                       "dualarm_fmi": sys.modules["dualarm_fmi_" + tag].__file__,
-                      "untagged": [m for m in ("dualarm", "dualarm_fmi") if m in sys.modules],
+                      "dualarm_fmi_core": sys.modules["dualarm_fmi_core_" + tag].__file__,
+                      "untagged": [m for m in ("dualarm", "dualarm_fmi", "dualarm_fmi_core")
+                                   if m in sys.modules],
                       "sys_path": [str(Path(p or ".").resolve()) for p in sys.path]}))
 """)
 
@@ -230,7 +246,7 @@ def test_runs_alone_from_its_own_resources(fmu_paths, name, tmp_path):
     assert result["finite"]
     assert result["untagged"] == []
     resources = (folder / "resources").resolve()
-    for module in ("dualarm", "dualarm_fmi"):
+    for module in ("dualarm", "dualarm_fmi", "dualarm_fmi_core"):
         assert Path(result[module]).resolve().is_relative_to(resources), result[module]
     for entry in result["sys_path"]:
         assert Path(entry) not in (REPO, REPO / "fmu_sources"), entry

@@ -3,7 +3,7 @@
 # Python floats, and every other function keeps Python's semantics exactly. The grasp solve is
 # called as a C function (cimport); the .py imports the same name for the pure path.
 import cython
-from dualarm.grasp cimport solve_grasp
+from .grasp cimport solve_grasp
 
 @cython.locals(q1=cython.double, q2=cython.double, q3=cython.double, q4=cython.double,
                qd1=cython.double, qd2=cython.double, qd3=cython.double, qd4=cython.double,

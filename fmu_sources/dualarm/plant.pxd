@@ -1,7 +1,7 @@
 # Types for the compiled build of plant.py (as dynamics.pxd): the RK4 stages on C doubles,
 # calling the forward dynamics as a C function (cimport).
 import cython
-from dualarm.dynamics cimport forward_scalars
+from .dynamics cimport forward_scalars
 
 @cython.locals(half=cython.double, sixth=cython.double, grasped=cython.bint,
                guessed=cython.bint, branches=cython.int,

@@ -1,7 +1,7 @@
 # Types for the compiled build of trajectory.py (as dynamics.pxd): one arm's joint reference
 # on C doubles; the kinematics are called as C functions (cimport).
 import cython
-from dualarm.kinematics cimport (arm_inverse_kinematics, arm_jacobian_derivative_entries,
+from .kinematics cimport (arm_inverse_kinematics, arm_jacobian_derivative_entries,
                                  arm_jacobian_entries)
 
 cpdef double _nearest_turn(double angle, double anchor)

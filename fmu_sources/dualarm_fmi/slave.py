@@ -42,11 +42,14 @@ from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variab
 from dualarm.interface import FmuDefinition, Port
 from dualarm.params import flat_variables
 
-from .core import FmiUsageError, SlaveCore, with_unit
-from .exit_guard import release_interpreter_state_at_exit
+from dualarm_fmi_core.controller import ControllerCore
+from dualarm_fmi_core.core import FmiUsageError, SlaveCore, with_unit
+from dualarm_fmi_core.exit_guard import release_interpreter_state_at_exit
+from dualarm_fmi_core.source import SourceCore
 from .workarounds import Real, fmi_entry as _fmi_entry, keep_namespace
 
-__all__ = ["DualArmSlave", "FmiUsageError", "keep_namespace"]
+__all__ = ["ControllerSlave", "DualArmSlave", "FmiUsageError", "SourceSlave",
+           "keep_namespace"]
 
 
 _FMI_TYPE = {bool: Boolean, int: Integer, float: Real}
@@ -243,3 +246,11 @@ class DualArmSlave(SlaveCore, Fmi2Slave):
 
     # pythonfmu calls _fmu_state_to_bytes / _fmu_state_from_bytes on the class, not on the
     # instance: SlaveCore's static methods (the model name travels inside the state).
+
+
+class ControllerSlave(ControllerCore, DualArmSlave):
+    """A controller FMU: the hooks of dualarm_fmi_core.controller on this slave."""
+
+
+class SourceSlave(SourceCore, DualArmSlave):
+    """A source FMU: the hooks of dualarm_fmi_core.source on this slave."""

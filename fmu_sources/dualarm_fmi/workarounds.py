@@ -4,7 +4,8 @@
   same double (pi/2 becomes 1.570796326794897); a host that sets parameters from the XML start
   values would then run with other numbers than the defaults. ``repr`` is the shortest exact
   form.
-- ``keep_namespace``: fmi2Instantiate (``findClass``) re-executes the wrapper script with the
+- ``keep_namespace``: fmi2Instantiate (``findClass``) re-executes the FMU's script (the loader
+  that build_fmus.py generates; ``dualarm_fmi_core.bundle.load_model`` calls this) with the
   module's ``__dict__`` as globals and then releases that dict although it only borrowed it.
 - ``fmi_entry``: the C++ error path (``handle_py_exception``) releases its references to the
   model class, the instance and the instance's log queue, keeps the pointers, and releases them
@@ -39,11 +40,11 @@ class Real(_PythonfmuReal):
 
 
 def keep_namespace(namespace: dict) -> None:
-    """Call as ``keep_namespace(globals())`` at the top level of every wrapper script.
+    """Called with the globals of the FMU's script every time that script runs.
 
     Each instantiation re-runs this call, so it adds exactly the reference it will lose (plus
     one harmless extra reference from the first import); without it, after a few instances the
-    wrapper module's namespace is freed under the running code (segfault on the next
+    script's namespace is freed under the running code (segfault on the next
     instantiation).
     """
     ctypes.pythonapi.Py_IncRef(ctypes.py_object(namespace))

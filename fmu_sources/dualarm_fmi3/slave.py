@@ -3,9 +3,9 @@
 ``DualArmSlave`` is a pythonfmu3 ``Fmi3Slave`` with the same class attribute and hooks as the
 FMI 2.0 glue (``dualarm_fmi.slave``): ``definition`` (the FMU's
 ``dualarm.interface.FmuDefinition``), ``build(flat)``, ``start(t0)``, ``advance(t, h)``,
-``object_state()`` / ``set_object_state(state)``. The wrappers and the shared glue modules
-(``controller``, ``source``, ``core``, ``state_codec``, written once in ``dualarm_fmi/``) are
-the same text for both versions; build_fmus.py bundles them under this package.
+``object_state()`` / ``set_object_state(state)``, both on ``dualarm_fmi_core.core.SlaveCore``.
+The wrappers are the same text for both versions (they import their glue as ``dualarm_fmi``,
+which an FMI 3.0 FMU maps to this package: ``dualarm_fmi_core.bundle``).
 
 Variables, from the one interface definition:
 - a port of size n is one Float64 array of dimension n (``q``, ``tau``, ``F``), a scalar port
@@ -34,12 +34,15 @@ from pythonfmu3 import (Boolean, Dimension, Fmi3Causality, Fmi3Initial, Fmi3Slav
 from dualarm.interface import FmuDefinition, Port
 from dualarm.params import flat_variables
 
-from .core import FmiUsageError, SlaveCore, with_unit
-from .exit_guard import release_interpreter_state_at_exit
+from dualarm_fmi_core.controller import ControllerCore
+from dualarm_fmi_core.core import FmiUsageError, SlaveCore, with_unit
+from dualarm_fmi_core.exit_guard import release_interpreter_state_at_exit
+from dualarm_fmi_core.source import SourceCore
 from .units import unit_definition, unit_of
 from .workarounds import Float64, fmi_entry as _fmi_entry, keep_namespace
 
-__all__ = ["DualArmSlave", "FmiUsageError", "keep_namespace"]
+__all__ = ["ControllerSlave", "DualArmSlave", "FmiUsageError", "SourceSlave",
+           "keep_namespace"]
 
 _FMI_TYPE = {bool: Boolean, int: Int32, float: Float64}
 _ELEMENT = re.compile(r"(.+)\[(\d+)\]")
@@ -281,3 +284,11 @@ class DualArmSlave(SlaveCore, Fmi3Slave):
         self.restore_now(state)
 
     # The hooks (build, start, advance, object_state, set_object_state) are SlaveCore's.
+
+
+class ControllerSlave(ControllerCore, DualArmSlave):
+    """A controller FMU: the hooks of dualarm_fmi_core.controller on this slave."""
+
+
+class SourceSlave(SourceCore, DualArmSlave):
+    """A source FMU: the hooks of dualarm_fmi_core.source on this slave."""

@@ -15,9 +15,10 @@
   FMI entry point is wrapped so that it takes one extra reference to those three objects just
   before the exception leaves Python. pythonfmu3 then logs "Fatal py exception encountered:
   [call]" and ``repr(exception)`` on the last line, as pythonfmu 0.7 does.
-- ``keep_namespace``: a no-op kept for the wrappers' shared text. pythonfmu 0.7 re-ran the
-  wrapper script at each instantiation and over-released its namespace; pythonfmu3 imports the
-  script as a module once, and does not.
+- ``keep_namespace``: a no-op, so that the FMU's loader (``dualarm_fmi_core.bundle``) calls
+  the glue's ``keep_namespace`` whatever the version. pythonfmu 0.7 re-runs the script at each
+  instantiation and over-releases its namespace; pythonfmu3 imports the script as a module
+  once, and does not.
 - fmi3EnterInitializationMode of pythonfmu3 drops ``startTime`` (it never calls the slave's
   ``setup_experiment``): these FMUs start at t = 0 (cosim refuses another start time for an
   FMI 3.0 instance).

@@ -1,4 +1,4 @@
-"""The controller FMU glue shared by BsmcController and FnnBsmcController.
+"""The hooks of the controller FMUs BsmcController and FnnBsmcController, for both FMI versions.
 
 Variables: the controllers' ``dualarm.interface`` definitions (inputs q, qd, q_ref, qd_ref,
 qdd_ref [1..4]; outputs tau, s [1..4], c1, c2; parameters the flat names of the controller's
@@ -16,14 +16,15 @@ from typing import Any
 
 from dualarm.params import from_flat
 
-from .slave import DualArmSlave
 
 
-class ControllerSlave(DualArmSlave):
-    """Wraps a controller object with ``reset()``, ``step(t, h, q, qd, q_ref, qd_ref,
-    qdd_ref) -> ControllerOutput(tau, s, c1, c2)``, ``get_state()`` and ``set_state()``.
+class ControllerCore:
+    """The ``SlaveCore`` hooks of a slave that wraps a controller object with ``reset()``,
+    ``step(t, h, q, qd, q_ref, qd_ref, qdd_ref) -> ControllerOutput(tau, s, c1, c2)``,
+    ``get_state()`` and ``set_state()``.
 
-    A subclass sets ``definition`` and ``controller_class``.
+    Each glue's ``ControllerSlave`` puts it before its ``DualArmSlave``; a wrapper sets
+    ``definition`` and ``controller_class``.
     """
 
     controller_class: type

@@ -3,10 +3,9 @@
 ``SlaveCore`` is a mixin over the attributes every slave of this glue has (``flat``,
 ``inputs``, ``outputs``, ``t0``, ``t_next``, ``h_last``, ``initialized`` and the hooks
 ``build``, ``start``, ``advance``, ``object_state``, ``set_object_state``). It imports no FMI
-library, so build_fmus.py bundles this module, with ``controller.py``, ``source.py`` and
-``state_codec.py``, into the FMI 3.0 glue too (``dualarm_fmi3``): the sampling, the
-communication-point rule and the state format are then one code for both FMI versions (the
-FMI 2.0 slave, slave.py, and the FMI 3.0 one both inherit it).
+library: the FMI 2.0 slave (``dualarm_fmi.slave``) and the FMI 3.0 slave
+(``dualarm_fmi3.slave``) both inherit it, so the sampling, the communication-point rule and
+the state format are one code for both FMI versions.
 """
 
 from __future__ import annotations

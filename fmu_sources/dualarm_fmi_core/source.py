@@ -1,4 +1,4 @@
-"""The FMU interface shared by the sources TrajectoryGenerator and DisturbanceSource.
+"""The hooks of the source FMUs TrajectoryGenerator and DisturbanceSource, for both FMI versions.
 
 A source's outputs are a pure function of t (docs/design.md, sampling semantics): after
 initialization it publishes its values at the start time, after ``doStep(t, h)`` its values at
@@ -12,13 +12,14 @@ from __future__ import annotations
 
 from dualarm.params import from_flat
 
-from .slave import DualArmSlave
 
 
-class SourceSlave(DualArmSlave):
-    """Wraps ``source_class(params)`` (an object with ``.params``) as ``self.source``.
+class SourceCore:
+    """The ``SlaveCore`` hooks of a slave that wraps ``source_class(params)`` (an object with
+    ``.params``) as ``self.source``.
 
-    A subclass sets ``definition`` and ``source_class`` and implements :meth:`publish`.
+    Each glue's ``SourceSlave`` puts it before its ``DualArmSlave``; a wrapper sets
+    ``definition`` and ``source_class`` and implements :meth:`publish`.
     """
 
     source_class: type
