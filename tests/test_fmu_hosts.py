@@ -1,0 +1,179 @@
+"""The FMUs as citizens of a host process that loads, runs, frees and loads again (issue 22.1).
+
+fmpy's ``simulate_fmu``, libcosim and Ecos extract an FMU (or an SSP archive) into a temporary
+folder and delete it after the run. Every FMU of a build bundles the same tagged packages, so
+the second FMU of a build finds them in ``sys.modules`` with their folder gone; before
+dualarm_fmi_core.bundle imported every module at once, that second FMU failed with
+ModuleNotFoundError (an FMI 3.0 FMU segfaulted the host).
+
+Each host runs a sequence of FMUs of two builds (this session's and a modified copy built
+from other sources, "B", whose disturbance has three times the initial load mass) and of both
+FMI versions in one process, in an order that returns to FMUs already run. The oracle of each
+run is the same FMU (or archive) run alone in a fresh process: the values must be the same
+bit for bit. Every host runs in a subprocess, so that a crash fails the test, not the session.
+"""
+
+from __future__ import annotations
+
+import ctypes.util
+import json
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from conftest import load_build_module, missing_tool
+
+REPO = Path(__file__).resolve().parents[1]
+STOP = 0.05          # [s] 50 steps of 1 ms: past the first doStep of every FMU, cheap
+
+
+@pytest.fixture(scope="module")
+def builds(fmu_paths, tmp_path_factory) -> dict:
+    """{"A2", "A3", "B2", "B3"}: {model identifier: path}; A is this session's build (FMI 3.0
+    built here), B the modified copy (pure math: its tag differs, so it needs no compiler)."""
+    root = tmp_path_factory.mktemp("hosts")
+    a3 = load_build_module().build_all(root / "a3", fmi=3)
+    src = root / "src"
+    shutil.copytree(REPO / "fmu_sources", src / "fmu_sources",
+                    ignore=shutil.ignore_patterns("__pycache__", "*.so", "*.c"))
+    shutil.copy(REPO / "build_fmus.py", src / "build_fmus.py")
+    disturbance = src / "fmu_sources" / "dualarm" / "disturbance.py"
+    old = "    return p.load_mass_initial\n"
+    assert old in disturbance.read_text()
+    disturbance.write_text(disturbance.read_text().replace(
+        old, "    return 3.0 * p.load_mass_initial\n"))
+    p = subprocess.run([sys.executable, str(src / "build_fmus.py"), "--fmi", "all", "--pure",
+                        "--no-ssp", "--no-me", "--dest", str(root / "b")],
+                       capture_output=True, text=True, timeout=600, cwd=root)
+    assert p.returncode == 0, p.stderr
+    b2 = {f.stem: f for f in (root / "b").glob("*.fmu")}
+    b3 = {f.stem: f for f in (root / "b3").glob("*.fmu")}
+    return {"A2": dict(fmu_paths), "A3": a3, "B2": b2, "B3": b3}
+
+
+def _run(code: str, *args) -> list:
+    p = subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True,
+                       text=True, timeout=300, cwd=REPO)
+    assert p.returncode == 0, f"exit {p.returncode}\n{p.stderr[-3000:]}"
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def _alone_and_in_turn(code: str, items: list) -> None:
+    """Run ``items`` one after another in one process, and each alone in a fresh one."""
+    in_turn = _run(code, *items)
+    alone = {item: _run(code, item)[0] for item in dict.fromkeys(items)}
+    assert len(in_turn) == len(items)
+    for item, values in zip(items, in_turn):
+        assert values == alone[item], item
+
+
+# --- fmpy ---------------------------------------------------------------------------------
+
+_FMPY = textwrap.dedent(f"""
+    import json, sys
+    from fmpy import simulate_fmu
+    out = []
+    for path in sys.argv[1:]:
+        result = simulate_fmu(path, stop_time={STOP}, output_interval=1e-3)
+        out.append([[float(v) for v in __import__("numpy").ravel(result[n])]
+                    for n in result.dtype.names])
+    print(json.dumps(out))
+""")
+
+
+def test_fmpy_simulates_fmus_of_both_builds_and_versions_in_turn(builds):
+    """simulate_fmu deletes each FMU's folder after its run; then FMUs of the same build,
+    of another build and of the other FMI version, and the first FMU again."""
+    a2, a3, b2, b3 = (builds[k] for k in ("A2", "A3", "B2", "B3"))
+    items = [a2["DualArmRobot"], a2["BsmcController"], a3["DualArmRobot"],
+             b2["DisturbanceSource"], a3["DisturbanceSource"], a2["DualArmRobot"],
+             b3["DisturbanceSource"], a3["FnnBsmcController"], a2["TrajectoryGenerator"],
+             a3["TrajectoryGenerator"], a2["DisturbanceSource"], b3["DualArmRobot"],
+             a3["BsmcController"], a3["DualArmRobot"], a2["FnnBsmcController"]]
+    _alone_and_in_turn(_FMPY, items)
+    # Each build ran its own code: B's load mass is three times A's before the step at 4 s.
+    load_mass = {k: _run(_FMPY, builds[k]["DisturbanceSource"])[0][-1][-1]
+                 for k in ("A2", "B2", "A3", "B3")}
+    assert load_mass == {"A2": 0.5, "B2": 1.5, "A3": 0.5, "B3": 1.5}
+
+
+# --- libcosimpy ---------------------------------------------------------------------------
+
+_LIBCOSIM = textwrap.dedent(f"""
+    import gc, json, sys
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    log_output_level(CosimLogLevel.WARNING)
+    out = []
+    for ssp in sys.argv[1:]:
+        execution = CosimExecution.from_ssp_file(ssp)
+        observer = CosimObserver.create_last_value()
+        execution.add_observer(observer)
+        assert execution.simulate_until(int({STOP} * 1e9))
+        values = []
+        for name in ("plant", "controller", "disturbance"):
+            index = execution.slave_index_from_instance_name(name)
+            refs = [v.reference for v in execution.slave_variables(index)
+                    if int(getattr(v.causality, "value", v.causality)) == 2
+                    and int(getattr(v.type, "value", v.type)) == 0]     # Real outputs
+            assert refs, name
+            values.append(list(observer.last_real_values(index, refs)))
+        out.append(values)
+        del observer, execution
+        gc.collect()
+    print(json.dumps(out))
+""")
+
+
+@pytest.fixture(scope="module")
+def archives(builds, fmu_dir, tmp_path_factory) -> dict:
+    """SSP archives of build A (build_fmus.build_ssp) and a Case 2 BSMC archive of build B."""
+    from cosim.dualarm_system import default_system
+    from cosim.ssp import write_ssp
+
+    root = tmp_path_factory.mktemp("archives")
+    a = load_build_module().build_ssp(fmu_dir, root / "a")
+    b_dir = next(iter(builds["B2"].values())).parent
+    b = write_ssp(default_system(2, "bsmc", b_dir), root / "b-case2-bsmc.ssp", 1e-3, STOP)
+    return {"A:case1-bsmc": a["case1-bsmc"], "A:case2": a["case2"], "B:case2-bsmc": b}
+
+
+def test_libcosim_runs_archives_of_both_builds_in_turn(archives):
+    pytest.importorskip("libcosimpy")
+    items = [archives[k] for k in ("A:case1-bsmc", "B:case2-bsmc", "A:case2",
+                                   "A:case1-bsmc", "B:case2-bsmc")]
+    _alone_and_in_turn(_LIBCOSIM, items)
+
+
+# --- ecospy ---------------------------------------------------------------------------------
+
+_ECOS = textwrap.dedent(f"""
+    import json, sys
+    from ecospy import EcosSimulation
+    out = []
+    for ssp in sys.argv[1:]:
+        sim = EcosSimulation(step_size=1e-3, ssp_path=ssp)
+        sim.init(parameter_set="parameters")
+        sim.step({round(STOP / 1e-3)})
+        out.append([sim.get_real(f"plant::q[{{i}}]") for i in range(1, 5)]
+                   + [sim.get_real(f"controller::tau[{{i}}]") for i in range(1, 5)]
+                   + [sim.get_real("disturbance::load_mass")])
+        sim.terminate()
+        sim.free()
+    print(json.dumps(out))
+""")
+
+
+def test_ecos_runs_archives_of_both_builds_in_turn(archives):
+    """ecospy's Python API (a Python host: no preload needed), two builds' archives in turn."""
+    if ctypes.util.find_library("tbb") is None:
+        missing_tool("libtbb.so.12 is missing (Debian: apt-get install -y libtbb12)")
+    pytest.importorskip("ecospy")
+    items = [archives[k] for k in ("A:case1-bsmc", "B:case2-bsmc", "A:case2",
+                                   "A:case1-bsmc")]
+    _alone_and_in_turn(_ECOS, items)
