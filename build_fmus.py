@@ -62,15 +62,19 @@ DEFAULT_DEST3 = REPO / "build" / "fmus3"
 FMI_CHOICES = ("2", "3", "all")
 TAG_LENGTH = 10
 
-BUILD_OPTIONS = {"canGetAndSetFMUstate": True, "canSerializeFMUstate": True}
+#: needsExecutionTool is false: pythonfmu's default (true) says that the FMU needs a separate
+#: simulation tool, which it does not (it needs a Python runtime, a dependency like a shared
+#: library; docs/other_tools.md), and PyFMI refuses every FMU that declares it.
+BUILD_OPTIONS = {"canGetAndSetFMUstate": True, "canSerializeFMUstate": True,
+                 "needsExecutionTool": False}
 #: pythonfmu3's option names; canHandleVariableCommunicationStepSize is given because
 #: pythonfmu3 0.3.4 writes it with the value of its last common option otherwise.
 BUILD_OPTIONS3 = {"canGetAndSetFMUState": True, "canSerializeFMUState": True,
-                  "canHandleVariableCommunicationStepSize": True}
+                  "canHandleVariableCommunicationStepSize": True, "needsExecutionTool": False}
 #: The Model Exchange plant's options; needsCompletedIntegratorStep is given for the same
 #: pythonfmu3 bug (it would get the value of the last common option).
 BUILD_OPTIONS_ME = {"canGetAndSetFMUState": True, "canSerializeFMUState": True,
-                    "needsCompletedIntegratorStep": False}
+                    "needsCompletedIntegratorStep": False, "needsExecutionTool": False}
 
 #: SSP file stem -> (case, controller); the system itself is cosim's default_system.
 SSP_FILES = {"case1": (1, "fnn-bsmc"), "case2": (2, "fnn-bsmc"),

@@ -21,7 +21,9 @@ import shutil
 import subprocess
 import sys
 import textwrap
+import zipfile
 from pathlib import Path
+from xml.etree import ElementTree
 
 import pytest
 
@@ -36,7 +38,7 @@ def builds(fmu_paths, tmp_path_factory) -> dict:
     """{"A2", "A3", "B2", "B3"}: {model identifier: path}; A is this session's build (FMI 3.0
     built here), B the modified copy (pure math: its tag differs, so it needs no compiler)."""
     root = tmp_path_factory.mktemp("hosts")
-    a3 = load_build_module().build_all(root / "a3", fmi=3)
+    a3 = load_build_module().build_all(root / "a3", fmi=3, me=True)
     src = root / "src"
     shutil.copytree(REPO / "fmu_sources", src / "fmu_sources",
                     ignore=shutil.ignore_patterns("__pycache__", "*.so", "*.c"))
@@ -177,3 +179,23 @@ def test_ecos_runs_archives_of_both_builds_in_turn(archives):
     items = [archives[k] for k in ("A:case1-bsmc", "B:case2-bsmc", "A:case2",
                                    "A:case1-bsmc")]
     _alone_and_in_turn(_ECOS, items)
+
+
+# --- what a host reads before it loads anything ------------------------------------------------
+
+
+def test_no_fmu_declares_that_it_needs_an_execution_tool(builds):
+    """needsExecutionTool="false" in every interface element of every FMU, FMI 2.0 and 3.0,
+    CS and ME (issue 22.3): the FMUs need a Python runtime, not a separate tool, and PyFMI
+    refuses an FMU that says it needs one (docs/other_tools.md)."""
+    checked = 0
+    for paths in (builds["A2"], builds["A3"]):
+        for name, path in paths.items():
+            with zipfile.ZipFile(path) as zf:
+                root = ElementTree.fromstring(zf.read("modelDescription.xml"))
+            kinds = [e for e in root if e.tag in ("CoSimulation", "ModelExchange")]
+            assert kinds, name
+            for element in kinds:
+                assert element.get("needsExecutionTool") == "false", (name, element.tag)
+                checked += 1
+    assert checked == 11          # five FMI 2.0, five FMI 3.0 CS, the ME plant
