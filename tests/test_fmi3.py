@@ -189,7 +189,9 @@ def test_model_info_shows_arrays_as_fmi2_scalar_names(fmi3_paths, fmu_paths, nam
     for n, v2 in info2.variables.items():
         v3 = info3.variables[n]
         assert (v3.type, v3.causality) == (v2.type, v2.causality), n
-        assert float(v3.start) == float(v2.start) if v2.type == "Real" else True
+        assert (v3.start is None) == (v2.start is None), n     # outputs: calculated, no start
+        if v2.type == "Real" and v2.start is not None:
+            assert float(v3.start) == float(v2.start), n
     if name == "DualArmRobot":
         q = [info3.variables[f"q[{i}]"] for i in range(1, 5)]
         assert len({v.valueReference for v in q}) == 1

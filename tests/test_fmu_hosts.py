@@ -199,3 +199,91 @@ def test_no_fmu_declares_that_it_needs_an_execution_tool(builds):
                 assert element.get("needsExecutionTool") == "false", (name, element.tag)
                 checked += 1
     assert checked == 11          # five FMI 2.0, five FMI 3.0 CS, the ME plant
+
+
+_DECLARED = textwrap.dedent("""
+    import json, math, sys, tempfile
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    from fmpy.fmi3 import FMU3Slave
+
+    def changed(v, value):
+        if v.type in ("Real", "Float64"):
+            return value * (1 + 1e-3) if value != 0.0 else 1e-3
+        if v.name == "scenario":
+            return 1 if value == 2 else 2
+        return value          # the other integers and flags choose a variant: kept
+
+    def parse(v):
+        text = str(v.start).split()
+        kind = {"Boolean": lambda s: s.lower() in ("true", "1"), "Integer": int,
+                "Int32": int}.get(v.type, float)
+        return [kind(s) for s in text]
+
+    def run(path, change):
+        md = read_model_description(path)
+        fmi3 = md.fmiVersion.startswith("3")
+        folder = extract(path, tempfile.mkdtemp())
+        cls = FMU3Slave if fmi3 else FMU2Slave
+        s = cls(guid=md.guid, unzipDirectory=folder, instanceName="declared",
+                modelIdentifier=md.coSimulation.modelIdentifier)
+        s.instantiate()
+        setters = ({"Float64": s.setFloat64, "Int32": s.setInt32, "Boolean": s.setBoolean}
+                   if fmi3 else {"Real": s.setReal, "Integer": s.setInteger,
+                                 "Boolean": s.setBoolean})
+        knowns = [v for v in md.modelVariables if v.causality in ("parameter", "input")]
+        def set_all(variables):
+            for v in variables:
+                values = [changed(v, x) for x in parse(v)] if change else parse(v)
+                setters[v.type]([v.valueReference], values)
+        # FMI allows setting parameters and inputs before and during initialisation:
+        # half of them before enterInitializationMode, the rest inside it.
+        set_all(knowns[::2])
+        if fmi3:
+            s.enterInitializationMode(startTime=0.0)
+        else:
+            s.setupExperiment(startTime=0.0)
+            s.enterInitializationMode()
+        set_all(knowns[1::2])
+        s.exitInitializationMode()
+        out = {}
+        for v in md.modelVariables:
+            if v.causality != "output":
+                continue
+            n = math.prod(int(d.start) for d in getattr(v, "dimensions", []) or [])
+            got = s.getFloat64([v.valueReference], n) if fmi3 else s.getReal([v.valueReference])
+            out[v.name] = {"initial": v.initial, "start": None if v.start is None
+                           else parse(v), "value": [float(x) for x in got],
+                           "variability": v.variability}
+        s.terminate()
+        s.freeInstance()
+        params = {v.name: v.variability for v in md.modelVariables
+                  if v.causality == "parameter"}
+        return {"outputs": out, "parameters": params}
+
+    print(json.dumps({p: [run(p, False), run(p, True)] for p in sys.argv[1:]}))
+""")
+
+
+@pytest.mark.parametrize("version", ["A2", "A3"])
+def test_declarations_match_what_the_fmus_compute(builds, version):
+    """Every FMU instantiated with its defaults and with every Real parameter (and the
+    scenario) changed, set half before and half during initialisation (both allowed by FMI,
+    so both must be accepted): an output whose first value moves with the parameters is
+    initial="calculated" with no start; an output declared exact would have to show its
+    start in both runs (issue 22.2). Parameters are fixed: the FMUs read them at
+    exitInitializationMode only."""
+    paths = [p for name, p in builds[version].items() if name != "DualArmRobotME"]
+    runs = _run(_DECLARED, *paths)
+    for path, (defaults, changed) in runs.items():
+        moved = 0
+        for name, decl in defaults["outputs"].items():
+            assert decl["variability"] == "continuous", (path, name)
+            value, other = decl["value"], changed["outputs"][name]["value"]
+            if decl["initial"] == "exact":
+                assert decl["start"] == value == other, (path, name)
+            else:
+                assert decl["initial"] in ("calculated", None) and decl["start"] is None
+            moved += value != other
+        assert moved > 0, path               # the changes reached the outputs
+        assert set(defaults["parameters"].values()) == {"fixed"}, path

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from typing import Any, Iterable
+from xml.etree.ElementTree import SubElement
 
 import numpy as np
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer
@@ -93,9 +94,9 @@ class DualArmSlave(SlaveCore, Fmi2Slave):
         self.output_buffer = self._pack("outputs")  # all outputs, flat, in interface order
         self._io_pos = {group: {vr: i for i, vr in enumerate(vrs)}
                         for group, vrs in self._io_vrs.items()}
-        # The outputs at t = 0 for the default parameters: the start values that the builder
-        # reads from this fresh instance into modelDescription.xml are then the values that
-        # initialisation with the defaults publishes.
+        # The defaults are checked at instantiation (a wrapper whose defaults fail cannot be
+        # built), and a host that reads an output before initialisation gets the value at
+        # t = 0 for them. The outputs are initial="calculated" (_register_port).
         self.build(dict(self.flat))
         self.start(0.0)
 
@@ -132,7 +133,9 @@ class DualArmSlave(SlaveCore, Fmi2Slave):
         self.flat[name] = value
 
     def _register_port(self, port: Port, group: str) -> None:
-        """Register ``port`` as Real inputs (continuous) or outputs (continuous, exact).
+        """Register ``port`` as Real inputs (continuous) or outputs (continuous, calculated:
+        every output's value at initialisation depends on the parameters or the inputs, or
+        could in another FMU of this glue, so none declares a start value).
 
         Values live in ``self.inputs[name]`` / ``self.outputs[name]`` (shape (length,))."""
         store = getattr(self, group)
@@ -146,11 +149,25 @@ class DualArmSlave(SlaveCore, Fmi2Slave):
                            self.inputs[n].__setitem__(i, value))
             else:
                 var = Real(fmi_name, causality=Fmi2Causality.output,
-                           variability=Fmi2Variability.continuous, initial=Fmi2Initial.exact,
-                           description=port.text,
+                           variability=Fmi2Variability.continuous,
+                           initial=Fmi2Initial.calculated, description=port.text,
                            getter=lambda n=port.name, i=i: self.outputs[n][i])
             self.register_variable(var)
             self._io_vrs[group].append(var.value_reference)
+
+    def to_xml(self, model_options: dict | None = None):
+        """pythonfmu's model description, plus the ``<InitialUnknowns>`` that FMI 2.0 requires
+        for calculated outputs (pythonfmu 0.7 writes none; without dependencies listed, each
+        depends on every known, which is true of the plant's qdd and F)."""
+        root = super().to_xml({} if model_options is None else model_options)
+        indices = [i + 1 for i, v in enumerate(self.vars.values())
+                   if v.causality == Fmi2Causality.output
+                   and v.initial == Fmi2Initial.calculated]
+        if indices:
+            unknowns = SubElement(root.find("ModelStructure"), "InitialUnknowns")
+            for index in indices:
+                SubElement(unknowns, "Unknown", attrib={"index": str(index)})
+        return root
 
     # --- fast value access (module docstring, "Speed") --------------------------------------
 

@@ -149,7 +149,8 @@ class DualArmSlave(SlaveCore, Fmi3Slave):
         return unit
 
     def _register_port(self, port: Port, group: str, first: int) -> None:
-        """``port`` as a Float64 input (continuous) or output (continuous, exact)."""
+        """``port`` as a Float64 input (continuous) or output (continuous, calculated, as in
+        the FMI 2.0 glue: its value at initialisation depends on parameters or inputs)."""
         store = getattr(self, group)
         store[port.name] = np.full(port.length, float(port.start))
         extra = {} if port.size is None else {"dimensions": [Dimension(start=str(port.size))]}
@@ -165,7 +166,8 @@ class DualArmSlave(SlaveCore, Fmi3Slave):
                           unit=self._unit(port.text), getter=getter, setter=setter, **extra)
         else:
             var = Float64(port.name, causality=Fmi3Causality.output,
-                          variability=Fmi3Variability.continuous, initial=Fmi3Initial.exact,
+                          variability=Fmi3Variability.continuous,
+                          initial=Fmi3Initial.calculated,
                           description=port.text, unit=self._unit(port.text), getter=getter,
                           **extra)
         self.register_variable(var)
