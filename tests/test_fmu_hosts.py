@@ -16,6 +16,7 @@ bit for bit. Every host runs in a subprocess, so that a crash fails the test, no
 from __future__ import annotations
 
 import ctypes.util
+import functools
 import json
 import shutil
 import subprocess
@@ -287,3 +288,72 @@ def test_declarations_match_what_the_fmus_compute(builds, version):
             moved += value != other
         assert moved > 0, path               # the changes reached the outputs
         assert set(defaults["parameters"].values()) == {"fixed"}, path
+
+
+@functools.cache
+def _pint_registry():
+    pint = pytest.importorskip("pint")
+    registry = pint.UnitRegistry()
+    registry.define("fmi_rad = [fmi_angle]")
+    return registry
+
+
+@functools.cache
+def _si_exponents(unit: str) -> dict:
+    """The SI exponents of a unit string by pint, an oracle independent of the glue's parser;
+    rad becomes a base dimension of its own, as FMI counts it (pint's radian is 1)."""
+    import re
+
+    registry = _pint_registry()
+    text = re.sub(r"\brad\b", "fmi_rad", unit)
+    text = re.sub(r"([A-Za-z_]+)(-?\d+)", r"\1**\2", text)
+    dims = registry.Quantity(1.0, text).to_base_units().dimensionality
+    names = {"[mass]": "kg", "[length]": "m", "[time]": "s", "[current]": "A",
+             "[temperature]": "K", "[substance]": "mol", "[luminosity]": "cd",
+             "[fmi_angle]": "rad"}
+    return {names[d]: int(p) for d, p in dims.items() if p}
+
+
+@pytest.mark.parametrize("version", ["A2", "A3"])
+def test_every_real_carries_its_unit_defined_in_si_base_units(builds, version):
+    """Issue 22.8: a Real/Float64 whose description ends in a unit has ``unit=`` that unit,
+    defined in UnitDefinitions with the SI exponents pint computes; a description that lists
+    several units (z_scale) has none. The FMI 2.0 and 3.0 FMUs define the same units."""
+    from fmpy import read_model_description
+    from fmpy.validation import validate_fmu
+
+    checked = 0
+    for name, path in builds[version].items():
+        md = read_model_description(str(path))
+        defined = {u.name: {k: int(getattr(u.baseUnit, k)) for k in
+                            ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+                            if u.baseUnit is not None and getattr(u.baseUnit, k)}
+                   for u in md.unitDefinitions}
+        assert defined, name
+        for v in md.modelVariables:
+            if v.type not in ("Real", "Float64") or v.causality == "independent":
+                continue
+            bracket = v.description.rpartition("[")[2].rstrip("]")
+            if "," in bracket:
+                assert v.unit is None, (name, v.name)
+                continue
+            assert v.unit == bracket, (name, v.name, v.unit)
+            assert defined[v.unit] == _si_exponents(v.unit), (name, v.unit)
+            checked += 1
+        assert validate_fmu(str(path)) == [], name
+    assert checked > 100
+
+
+@pytest.mark.parametrize("version", ["A2", "A3"])
+def test_fmutool_finds_the_model_descriptions_conformant(builds, version):
+    """fmu_manipulation_toolbox (formerly fmutool) checks each modelDescription.xml against
+    the FMI XSDs and its semantic rules (docs/other_tools.md)."""
+    fmutool = shutil.which("fmutool", path=str(Path(sys.executable).parent))
+    if fmutool is None:
+        pytest.skip("fmutool is not installed (pip install fmu_manipulation_toolbox==2.0)")
+    for name, path in builds[version].items():
+        p = subprocess.run([fmutool, "-input", str(path), "-check"], capture_output=True,
+                           text=True, timeout=120)
+        log = p.stdout + p.stderr
+        assert p.returncode == 0 and "No semantic error" in log, (name, log[-2000:])
+        assert "seems to be compliant" in log and "ERROR" not in log, (name, log[-2000:])

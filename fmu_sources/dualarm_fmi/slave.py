@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 from typing import Any, Iterable
-from xml.etree.ElementTree import SubElement
+from xml.etree.ElementTree import Element, SubElement
 
 import numpy as np
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer
@@ -47,6 +47,7 @@ from dualarm_fmi_core.controller import ControllerCore
 from dualarm_fmi_core.core import FmiUsageError, SlaveCore, with_unit
 from dualarm_fmi_core.exit_guard import release_interpreter_state_at_exit
 from dualarm_fmi_core.source import SourceCore
+from dualarm_fmi_core.units import exponents, unit_of
 from .workarounds import Real, fmi_entry as _fmi_entry, keep_namespace
 
 __all__ = ["ControllerSlave", "DualArmSlave", "FmiUsageError", "SourceSlave",
@@ -70,6 +71,7 @@ class DualArmSlave(SlaveCore, Fmi2Slave):
         super().__init__(**kwargs)
         release_interpreter_state_at_exit(self.resources)
         self.flat: dict[str, Any] = {}          # parameter values by flat FMI name
+        self._units: dict[str, dict] = {}       # unit -> SI exponents, for UnitDefinitions
         self.inputs: dict[str, np.ndarray] = {}
         self.outputs: dict[str, np.ndarray] = {}
         self._io_vrs: dict[str, list] = {"inputs": [], "outputs": []}
@@ -120,11 +122,22 @@ class DualArmSlave(SlaveCore, Fmi2Slave):
         """Register one fixed parameter stored in ``self.flat[name]``."""
         self.flat[name] = default
         convert = {Real: float, Integer: int, Boolean: bool}[kind]
+        description = with_unit(description)
+        extra = {"unit": self._unit(description)} if kind is Real else {}
         self.register_variable(kind(
             name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
-            description=with_unit(description),
-            getter=lambda n=name: self.flat[n],
-            setter=lambda value, n=name, c=convert: self._set_parameter(n, c(value))))
+            description=description, getter=lambda n=name: self.flat[n],
+            setter=lambda value, n=name, c=convert: self._set_parameter(n, c(value)), **extra))
+
+    def _unit(self, description: str) -> str | None:
+        """The unit in brackets at the end of ``description``, recorded for UnitDefinitions
+        (None when it is not a unit expression, e.g. a list of units)."""
+        unit = unit_of(description)
+        powers = None if unit is None else exponents(unit)
+        if powers is None:
+            return None
+        self._units[unit] = powers
+        return unit
 
     def _set_parameter(self, name: str, value: Any) -> None:
         if self.initialized:
@@ -144,6 +157,7 @@ class DualArmSlave(SlaveCore, Fmi2Slave):
             if group == "inputs":
                 var = Real(fmi_name, causality=Fmi2Causality.input,
                            variability=Fmi2Variability.continuous, description=port.text,
+                           unit=self._unit(port.text),
                            getter=lambda n=port.name, i=i: self.inputs[n][i],
                            setter=lambda value, n=port.name, i=i:
                            self.inputs[n].__setitem__(i, value))
@@ -151,15 +165,23 @@ class DualArmSlave(SlaveCore, Fmi2Slave):
                 var = Real(fmi_name, causality=Fmi2Causality.output,
                            variability=Fmi2Variability.continuous,
                            initial=Fmi2Initial.calculated, description=port.text,
+                           unit=self._unit(port.text),
                            getter=lambda n=port.name, i=i: self.outputs[n][i])
             self.register_variable(var)
             self._io_vrs[group].append(var.value_reference)
 
     def to_xml(self, model_options: dict | None = None):
-        """pythonfmu's model description, plus the ``<InitialUnknowns>`` that FMI 2.0 requires
-        for calculated outputs (pythonfmu 0.7 writes none; without dependencies listed, each
-        depends on every known, which is true of the plant's qdd and F)."""
+        """pythonfmu's model description, plus the ``<UnitDefinitions>`` of the variables'
+        units (SI exponents, dualarm_fmi_core.units) and the ``<InitialUnknowns>`` that FMI
+        2.0 requires for calculated outputs (pythonfmu 0.7 writes neither; without
+        dependencies listed, each depends on every known, which is true of qdd and F)."""
         root = super().to_xml({} if model_options is None else model_options)
+        # UnitDefinitions follow the interface element (FMI 2.0 schema order).
+        definitions = Element("UnitDefinitions")
+        for unit, powers in sorted(self._units.items()):
+            SubElement(SubElement(definitions, "Unit", name=unit), "BaseUnit",
+                       {k: str(v) for k, v in powers.items()})
+        root.insert(list(root).index(root.find("CoSimulation")) + 1, definitions)
         indices = [i + 1 for i, v in enumerate(self.vars.values())
                    if v.causality == Fmi2Causality.output
                    and v.initial == Fmi2Initial.calculated]

@@ -3,7 +3,7 @@
 - ``Real``: pythonfmu writes a Real start value as ``f"{start:.16g}"``, which is not always the
   same double (pi/2 becomes 1.570796326794897); a host that sets parameters from the XML start
   values would then run with other numbers than the defaults. ``repr`` is the shortest exact
-  form.
+  form. pythonfmu's Real has no ``unit`` either; this one writes it.
 - ``keep_namespace``: fmi2Instantiate (``findClass``) re-executes the FMU's script (the loader
   that build_fmus.py generates; ``dualarm_fmi_core.bundle.load_model`` calls this) with the
   module's ``__dict__`` as globals and then releases that dict although it only borrowed it.
@@ -30,11 +30,18 @@ __all__ = ["Real", "fmi_entry", "keep_namespace"]
 
 
 class Real(_PythonfmuReal):
-    """A Real whose start value in modelDescription.xml round-trips exactly."""
+    """A Real whose start value in modelDescription.xml round-trips exactly, with the ``unit``
+    attribute that pythonfmu's Real lacks (a name of the model's UnitDefinitions)."""
+
+    def __init__(self, name: str, unit: str | None = None, **kwargs) -> None:
+        super().__init__(name, **kwargs)
+        self.unit = unit
 
     def to_xml(self) -> Element:
         parent = ScalarVariable.to_xml(self)
         attrib = {} if self.start is None else {"start": repr(float(self.start))}
+        if self.unit is not None:
+            attrib["unit"] = self.unit
         SubElement(parent, "Real", attrib)
         return parent
 

@@ -12,7 +12,7 @@ Variables, from the one interface definition:
   a scalar (``x_load``, ``load_mass``);
 - the flat parameters ``m[1]`` ... ``m[4]`` of a parameter set are one fixed Float64 array
   ``m`` of dimension 4; integers are Int32, flags Boolean, both scalars;
-- every Float64 has the ``unit`` attribute (UnitDefinitions, dualarm_fmi3.units) and the same
+- every Float64 has the ``unit`` attribute (UnitDefinitions, dualarm_fmi_core.units) and the same
   description as in FMI 2.0, its unit in brackets.
 
 Values live where the FMI 2.0 glue keeps them (``self.flat`` by the flat names ``m[1]``,
@@ -38,7 +38,8 @@ from dualarm_fmi_core.controller import ControllerCore
 from dualarm_fmi_core.core import FmiUsageError, SlaveCore, with_unit
 from dualarm_fmi_core.exit_guard import release_interpreter_state_at_exit
 from dualarm_fmi_core.source import SourceCore
-from .units import unit_definition, unit_of
+from dualarm_fmi_core.units import unit_of
+from .units import unit_definition
 from .workarounds import Float64, fmi_entry as _fmi_entry, keep_namespace
 
 __all__ = ["ControllerSlave", "DualArmSlave", "FmiUsageError", "SourceSlave",

@@ -1,51 +1,16 @@
-"""FMI 3.0 unit definitions of the interface's unit strings ("N m s/rad", "kg m2", "1/s2").
+"""FMI 3.0 unit definitions (pythonfmu3's ``Unit``) of the interface's unit strings.
 
-A unit string is a product of symbols with optional integer powers ("m2"), a "/" starting the
-denominator. Each symbol is an SI base unit or N, Hz (FMI 3.0 counts rad as a base unit). A
-string that is not of this form (a parameter that lists several units, "rad, rad/s, rad/s2")
-gets no unit attribute: its description still says it.
+The exponents are ``dualarm_fmi_core.units``' (the FMI 2.0 glue writes the same definitions).
 """
 
 from __future__ import annotations
 
-import re
-
 from pythonfmu3 import Unit
 
-_BASE = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
-_DERIVED = {"N": {"kg": 1, "m": 1, "s": -2}, "Hz": {"s": -1}}
-_TOKEN = re.compile(r"([A-Za-z]+)(-?\d+)?")
-
-
-def exponents(unit: str) -> dict | None:
-    """{base unit: power} of ``unit`` ({} for "1"), None when it is not a unit expression."""
-    numerator, _, denominator = unit.partition("/")
-    powers: dict = {}
-    for part, sign in ((numerator, 1), (denominator, -1)):
-        for token in part.split():
-            if token == "1":
-                continue
-            m = _TOKEN.fullmatch(token)
-            if m is None:
-                return None
-            symbol, power = m.group(1), sign * int(m.group(2) or 1)
-            if symbol in _BASE:
-                powers[symbol] = powers.get(symbol, 0) + power
-            elif symbol in _DERIVED:
-                for base, p in _DERIVED[symbol].items():
-                    powers[base] = powers.get(base, 0) + power * p
-            else:
-                return None
-    return {k: v for k, v in powers.items() if v}
+from dualarm_fmi_core.units import exponents
 
 
 def unit_definition(unit: str) -> Unit | None:
-    """The pythonfmu3 ``Unit`` of ``unit``, or None (module docstring)."""
+    """The pythonfmu3 ``Unit`` of ``unit``, or None when it is not a unit expression."""
     powers = exponents(unit)
     return None if powers is None else Unit(unit, **powers)
-
-
-def unit_of(description: str) -> str | None:
-    """The unit in brackets at the end of a description ("joint angle [rad]" -> "rad")."""
-    m = re.search(r"\[([^\[\]]*)\]\s*$", description)
-    return m.group(1) if m else None
