@@ -28,9 +28,10 @@ import re
 from typing import Any, Iterable
 
 import numpy as np
-from pythonfmu3 import (Boolean, Dimension, Fmi3Causality, Fmi3Initial, Fmi3Slave,
-                        Fmi3Variability, Int32)
+from pythonfmu3 import (Boolean, Dimension, Fmi3Causality, Fmi3Initial, Fmi3Slave, Fmi3Status,
+                        Fmi3StepResult, Fmi3Variability, Int32)
 
+from dualarm.errors import DivergenceError, InputError
 from dualarm.interface import FmuDefinition, Port
 from dualarm.params import flat_variables
 
@@ -46,6 +47,9 @@ __all__ = ["ControllerSlave", "DualArmSlave", "FmiUsageError", "SourceSlave",
            "keep_namespace"]
 
 _FMI_TYPE = {bool: Boolean, int: Int32, float: Float64}
+#: What fmi3DoStep reports as fmi3Error instead of Fatal (do_step).
+STEP_ERRORS = (FmiUsageError, InputError, DivergenceError)
+_ERROR = Fmi3StepResult(status=Fmi3Status.error)
 _ELEMENT = re.compile(r"(.+)\[(\d+)\]")
 
 
@@ -269,8 +273,19 @@ class DualArmSlave(SlaveCore, Fmi3Slave):
         self.time = self.t0
 
     @_fmi_entry
-    def do_step(self, current_time: float, step_size: float) -> bool:
-        self.step_now(current_time, step_size)
+    def do_step(self, current_time: float, step_size: float):
+        """fmi3DoStep. A usage error (a communication point out of order, a step size that is
+        not positive, a non-finite input) and a diverging model return fmi3Error with the
+        reason logged: pythonfmu3 takes a step result's ``status`` as the call's status, and
+        FMI 3.0 lets a host reset the instance or restore a state after fmi3Error. The
+        message's last line is the exception's repr, as in pythonfmu3's Fatal text (cosim
+        reads that line). Any other exception stays Fatal (docs/fmi_notes.md §5)."""
+        try:
+            self.step_now(current_time, step_size)
+        except STEP_ERRORS as exc:
+            self.log(f"doStep(t={current_time!r} s, h={step_size!r} s) failed:\n{exc!r}",
+                     status=Fmi3Status.error)
+            return _ERROR
         self.time = current_time + step_size
         return True
 
