@@ -366,7 +366,8 @@ def _variable_sections(paths: dict[str, Path], suffix: str) -> list:
                 continue
             lines += [f"**{causality}s**", "", "| name | type | start | description |",
                       "|---|---|---|---|"]
-            lines += [f"| `{v.name}` | {_type_text(v)} | {v.start} | {v.description} |"
+            lines += [f"| `{v.name}` | {_type_text(v)} | "
+                      f"{'(calculated)' if v.start is None else v.start} | {v.description} |"
                       for v in variables]
             lines.append("")
     return lines
