@@ -25,8 +25,8 @@ import numpy as np
 
 from .errors import InputError
 from .sliding_mode import (INPUT_NAMES, Blocks, ControllerOutput, NominalModel,  # noqa: F401
-                           checked_inputs, matrix_blocks, sliding_mode_law, switching_function,
-                           validate_inputs)
+                           checked_inputs, matrix_blocks, saturated, sliding_mode_law,
+                           switching_function, validate_inputs)
 from .vectors import four_floats
 
 
@@ -106,5 +106,6 @@ class BsmcController:
                                   model.k_hat(float(t), q, qd, q_ref, qd_ref, qdd_ref), self._c1,
                                   self._c2, self._lam, p.sigma, model.mass_blocks(q),
                                   model.mass_derivative_blocks(q, qd) if p.mdot_term else None,
-                                  p.switching, p.boundary_layer)
-        return ControllerOutput(np.array(tau), np.array(s), self._c1, self._c2)
+                                  p.switching, p.boundary_layer, t)
+        return ControllerOutput(np.array(saturated(tau, p.tau_max)), np.array(s), self._c1,
+                                self._c2)

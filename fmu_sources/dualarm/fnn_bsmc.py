@@ -44,7 +44,8 @@ import numpy as np
 from .errors import InputError
 from .fuzzy import FuzzyGainModifier
 from .rbf import input_normalisation, rbf_activations, rbf_centres, weight_derivative
-from .sliding_mode import ControllerOutput, NominalModel, checked_inputs, sliding_mode_law
+from .sliding_mode import (ControllerOutput, NominalModel, checked_inputs, saturated,
+                           sliding_mode_law)
 
 
 class FnnBsmcController:
@@ -113,7 +114,7 @@ class FnnBsmcController:
         tau, s = sliding_mode_law(q, qd, q_ref, qd_ref, qdd_ref, K_hat, c1, c2, self._lam,
                                   p.sigma, model.mass_blocks(q),
                                   model.mass_derivative_blocks(q, qd) if p.mdot_term else None,
-                                  p.switching, p.boundary_layer)
+                                  p.switching, p.boundary_layer, t)
         s = np.array(s)
         # Euler: W + h dW/dt, with the increment h dW/dt = h Gamma (H s' - delta W) formed as
         # weight_derivative with the gain h gamma (Gamma is scalar) and W added in place to
@@ -121,4 +122,4 @@ class FnnBsmcController:
         dW = weight_derivative(W, H, s, h * p.gamma, p.delta)
         dW += W
         self.W = dW
-        return ControllerOutput(np.array(tau), s, c1, c2)
+        return ControllerOutput(np.array(saturated(tau, p.tau_max)), s, c1, c2)

@@ -44,6 +44,7 @@ _CHECKS = {
     "positive": (lambda v: math.isfinite(v) and v > 0.0, "finite and > 0"),
     "nonnegative": (lambda v: math.isfinite(v) and v >= 0.0, "finite and >= 0"),
     "count": (lambda v: v >= 1, "an integer >= 1"),
+    "bound": (lambda v: v > 0.0 and not math.isnan(v), "> 0 (inf: no bound)"),
 }
 
 
@@ -205,6 +206,8 @@ class SlidingModeParams:
                                  "positive")
     mdot_term: bool = field(default=True, metadata=_p(
         "include the M-dot z2 term of s-dot (off: the paper-literal eq. 21)"))
+    tau_max: float = _num(math.inf, "torque bound: each joint torque is saturated to "
+                          "+-tau_max (inf: no bound)", "N m", "bound")
 
     def __post_init__(self) -> None:
         _validate_fields(self)

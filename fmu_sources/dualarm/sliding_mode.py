@@ -28,7 +28,8 @@ sw = sign (the paper's), tanh(s / eps) or sat(s / eps) = clip(s / eps, -1, 1) (b
 K_hat is what sets the controllers apart: the BSMC's nominal model (``bsmc``), the FNN-BSMC's
 RBF estimate (``fnn_bsmc``, eq. 26, with fuzzy c1, c2).
 
-Contents: ``sliding_mode_law`` (the law on Python floats), ``switching_values`` /
+Contents: ``sliding_mode_law`` (the law on Python floats), ``saturated`` (the torque bound
+``tau_max``), ``switching_values`` /
 ``switching_function``, ``checked_inputs`` / ``validate_inputs`` (the step inputs, checked),
 ``ControllerOutput``, ``matrix_blocks`` and ``NominalModel`` (the controllers' nominal robot
 model: M, dM/dt, and the BSMC's K_hat).
@@ -91,7 +92,7 @@ def switching_function(s, kind: str, boundary_layer: float) -> np.ndarray:
 
 def sliding_mode_law(q, qd, q_ref, qd_ref, qdd_ref, K_hat, c1: float, c2: float, lam,
                      sigma: float, M: Blocks, Mdot: Blocks | None, switching: str,
-                     boundary_layer: float) -> tuple[list, list]:
+                     boundary_layer: float, t: float | None = None) -> tuple[list, list]:
     """The sliding-mode law, eq. (21), on Python floats (the hot path of both controllers).
 
     Vector arguments are sequences of four floats, M and Mdot ``Blocks`` (Mdot None drops the
@@ -127,8 +128,21 @@ def sliding_mode_law(q, qd, q_ref, qd_ref, qdd_ref, K_hat, c1: float, c2: float,
              u[2] + (n33 * z3 + n34 * z4), u[3] + (n34 * z3 + n44 * z4)]
     if not math.isfinite(u[0] + u[1] + u[2] + u[3]):
         # Only reachable with absurd inputs (|qd| ~ 1e154 overflows qd^2): never publish NaN.
-        raise InputError(f"the control law overflows for these inputs (tau={[-v for v in u]})")
+        # (A sum that overflows with four finite torques is no failure.)
+        for j, v in enumerate(u):
+            if not math.isfinite(v):
+                at = "" if t is None else f" at t={float(t)!r} s"
+                raise InputError(f"torque tau[{j + 1}]={-v!r} N m{at} is not finite: the control "
+                                 f"law overflows for these inputs (tau={[-v for v in u]})")
     return [-u[0], -u[1], -u[2], -u[3]], s                             # eq. (21)
+
+
+def saturated(tau: list, tau_max: float) -> list:
+    """Each joint's torque clipped to [-tau_max, tau_max] [N m]; ``tau`` itself when tau_max
+    is inf (the default: no bound, the torque unchanged bit for bit)."""
+    if tau_max == math.inf:
+        return tau
+    return [min(max(v, -tau_max), tau_max) for v in tau]
 
 
 def matrix_blocks(A) -> Blocks:

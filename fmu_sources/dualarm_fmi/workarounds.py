@@ -26,6 +26,8 @@ from xml.etree.ElementTree import Element, SubElement
 from pythonfmu import Real as _PythonfmuReal
 from pythonfmu.variables import ScalarVariable
 
+from dualarm_fmi_core.core import xml_double
+
 __all__ = ["Real", "fmi_entry", "keep_namespace"]
 
 
@@ -39,7 +41,7 @@ class Real(_PythonfmuReal):
 
     def to_xml(self) -> Element:
         parent = ScalarVariable.to_xml(self)
-        attrib = {} if self.start is None else {"start": repr(float(self.start))}
+        attrib = {} if self.start is None else {"start": xml_double(self.start)}
         if self.unit is not None:
             attrib["unit"] = self.unit
         SubElement(parent, "Real", attrib)

@@ -31,6 +31,8 @@ import functools
 
 from pythonfmu3 import Float64 as _PythonfmuFloat64
 
+from dualarm_fmi_core.core import xml_double
+
 __all__ = ["Float64", "fmi_entry", "keep_namespace"]
 
 
@@ -51,7 +53,7 @@ class Float64(_PythonfmuFloat64):
             node.set("derivative", str(int(derivative)))
         if self.start is not None:
             values = list(self.start) if self.dimensions else [self.start]
-            node.set("start", " ".join(repr(float(v)) for v in values))
+            node.set("start", " ".join(xml_double(v) for v in values))
         return node
 
 

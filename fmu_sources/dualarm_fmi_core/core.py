@@ -26,6 +26,17 @@ def with_unit(description: str) -> str:
     return description if "[" in description else f"{description} [1]"
 
 
+def xml_double(value) -> str:
+    """``repr`` of a float, the shortest exact form, and xs:double's INF, -INF, NaN (an
+    infinite default, such as tau_max's, is written so that schema validation accepts it)."""
+    value = float(value)
+    if value != value:
+        return "NaN"
+    if value in (float("inf"), float("-inf")):
+        return "INF" if value > 0 else "-INF"
+    return repr(value)
+
+
 def declared_parameter_starts(resources: str | None) -> dict:
     """{name: [start texts]} of the parameters declared in the modelDescription.xml of the FMU
     whose resources folder is ``resources`` (FMI 2.0: the start of the type element; FMI 3.0:
