@@ -55,15 +55,18 @@ def test_zip_layout_is_self_contained_and_tagged(fmi3_paths, name):
         files = set(zf.namelist())
         text = zf.read(f"resources/{script}").decode()
     for required in (f"binaries/x86_64-linux/{name}.so", f"resources/{script}",
+                     f"resources/{by_model_identifier(name).script}",
                      "resources/pythonfmu3/fmi3slave.py",
                      f"resources/dualarm_{tag}/interface.py",
                      f"resources/dualarm_fmi3_{tag}/slave.py",
-                     f"resources/dualarm_fmi3_{tag}/core.py",        # shared with FMI 2.0
-                     f"resources/dualarm_fmi3_{tag}/controller.py",
-                     f"resources/dualarm_fmi3_{tag}/state_codec.py"):
+                     f"resources/dualarm_fmi_core_{tag}/core.py",        # shared with FMI 2.0
+                     f"resources/dualarm_fmi_core_{tag}/controller.py",
+                     f"resources/dualarm_fmi_core_{tag}/state_codec.py"):
         assert required in files, required
     assert not [f for f in files if f.startswith(("resources/dualarm/", "resources/dualarm_fmi/",
-                                                  "resources/dualarm_fmi_", "resources/pythonfmu/"))]
+                                                  "resources/dualarm_fmi_core/",
+                                                  f"resources/dualarm_fmi_{tag}",
+                                                  "resources/pythonfmu/"))]
     assert not re.search(r"^\s*(from|import)\s+dualarm(_fmi)?\b(?!_)", text, re.MULTILINE)
     assert re.search(r"^class \w+\(.*\bFmi3Slave\):", text, re.MULTILINE)
 
@@ -186,7 +189,9 @@ def test_model_info_shows_arrays_as_fmi2_scalar_names(fmi3_paths, fmu_paths, nam
     for n, v2 in info2.variables.items():
         v3 = info3.variables[n]
         assert (v3.type, v3.causality) == (v2.type, v2.causality), n
-        assert float(v3.start) == float(v2.start) if v2.type == "Real" else True
+        assert (v3.start is None) == (v2.start is None), n     # outputs: calculated, no start
+        if v2.type == "Real" and v2.start is not None:
+            assert float(v3.start) == float(v2.start), n
     if name == "DualArmRobot":
         q = [info3.variables[f"q[{i}]"] for i in range(1, 5)]
         assert len({v.valueReference for v in q}) == 1

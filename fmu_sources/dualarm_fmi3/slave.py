@@ -3,16 +3,16 @@
 ``DualArmSlave`` is a pythonfmu3 ``Fmi3Slave`` with the same class attribute and hooks as the
 FMI 2.0 glue (``dualarm_fmi.slave``): ``definition`` (the FMU's
 ``dualarm.interface.FmuDefinition``), ``build(flat)``, ``start(t0)``, ``advance(t, h)``,
-``object_state()`` / ``set_object_state(state)``. The wrappers and the shared glue modules
-(``controller``, ``source``, ``core``, ``state_codec``, written once in ``dualarm_fmi/``) are
-the same text for both versions; build_fmus.py bundles them under this package.
+``object_state()`` / ``set_object_state(state)``, both on ``dualarm_fmi_core.core.SlaveCore``.
+The wrappers are the same text for both versions (they import their glue as ``dualarm_fmi``,
+which an FMI 3.0 FMU maps to this package: ``dualarm_fmi_core.bundle``).
 
 Variables, from the one interface definition:
 - a port of size n is one Float64 array of dimension n (``q``, ``tau``, ``F``), a scalar port
   a scalar (``x_load``, ``load_mass``);
 - the flat parameters ``m[1]`` ... ``m[4]`` of a parameter set are one fixed Float64 array
   ``m`` of dimension 4; integers are Int32, flags Boolean, both scalars;
-- every Float64 has the ``unit`` attribute (UnitDefinitions, dualarm_fmi3.units) and the same
+- every Float64 has the ``unit`` attribute (UnitDefinitions, dualarm_fmi_core.units) and the same
   description as in FMI 2.0, its unit in brackets.
 
 Values live where the FMI 2.0 glue keeps them (``self.flat`` by the flat names ``m[1]``,
@@ -28,20 +28,28 @@ import re
 from typing import Any, Iterable
 
 import numpy as np
-from pythonfmu3 import (Boolean, Dimension, Fmi3Causality, Fmi3Initial, Fmi3Slave,
-                        Fmi3Variability, Int32)
+from pythonfmu3 import (Boolean, Dimension, Fmi3Causality, Fmi3Initial, Fmi3Slave, Fmi3Status,
+                        Fmi3StepResult, Fmi3Variability, Int32)
 
+from dualarm.errors import DivergenceError, InputError
 from dualarm.interface import FmuDefinition, Port
 from dualarm.params import flat_variables
 
-from .core import FmiUsageError, SlaveCore, with_unit
-from .exit_guard import release_interpreter_state_at_exit
-from .units import unit_definition, unit_of
+from dualarm_fmi_core.controller import ControllerCore
+from dualarm_fmi_core.core import FmiUsageError, SlaveCore, with_unit
+from dualarm_fmi_core.exit_guard import release_interpreter_state_at_exit
+from dualarm_fmi_core.source import SourceCore
+from dualarm_fmi_core.units import unit_of
+from .units import unit_definition
 from .workarounds import Float64, fmi_entry as _fmi_entry, keep_namespace
 
-__all__ = ["DualArmSlave", "FmiUsageError", "keep_namespace"]
+__all__ = ["ControllerSlave", "DualArmSlave", "FmiUsageError", "SourceSlave",
+           "keep_namespace"]
 
 _FMI_TYPE = {bool: Boolean, int: Int32, float: Float64}
+#: What fmi3DoStep reports as fmi3Error instead of Fatal (do_step).
+STEP_ERRORS = (FmiUsageError, InputError, DivergenceError)
+_ERROR = Fmi3StepResult(status=Fmi3Status.error)
 _ELEMENT = re.compile(r"(.+)\[(\d+)\]")
 
 
@@ -84,6 +92,7 @@ class DualArmSlave(SlaveCore, Fmi3Slave):
                 offsets[group] += port.length
         self.input_buffer = self._pack("inputs")
         self.output_buffer = self._pack("outputs")
+        self.adopt_declared_starts(self.resources)
         self.build(dict(self.flat))
         self.start(0.0)
 
@@ -146,7 +155,8 @@ class DualArmSlave(SlaveCore, Fmi3Slave):
         return unit
 
     def _register_port(self, port: Port, group: str, first: int) -> None:
-        """``port`` as a Float64 input (continuous) or output (continuous, exact)."""
+        """``port`` as a Float64 input (continuous) or output (continuous, calculated, as in
+        the FMI 2.0 glue: its value at initialisation depends on parameters or inputs)."""
         store = getattr(self, group)
         store[port.name] = np.full(port.length, float(port.start))
         extra = {} if port.size is None else {"dimensions": [Dimension(start=str(port.size))]}
@@ -162,7 +172,8 @@ class DualArmSlave(SlaveCore, Fmi3Slave):
                           unit=self._unit(port.text), getter=getter, setter=setter, **extra)
         else:
             var = Float64(port.name, causality=Fmi3Causality.output,
-                          variability=Fmi3Variability.continuous, initial=Fmi3Initial.exact,
+                          variability=Fmi3Variability.continuous,
+                          initial=Fmi3Initial.calculated,
                           description=port.text, unit=self._unit(port.text), getter=getter,
                           **extra)
         self.register_variable(var)
@@ -263,8 +274,19 @@ class DualArmSlave(SlaveCore, Fmi3Slave):
         self.time = self.t0
 
     @_fmi_entry
-    def do_step(self, current_time: float, step_size: float) -> bool:
-        self.step_now(current_time, step_size)
+    def do_step(self, current_time: float, step_size: float):
+        """fmi3DoStep. A usage error (a communication point out of order, a step size that is
+        not positive, a non-finite input) and a diverging model return fmi3Error with the
+        reason logged: pythonfmu3 takes a step result's ``status`` as the call's status, and
+        FMI 3.0 lets a host reset the instance or restore a state after fmi3Error. The
+        message's last line is the exception's repr, as in pythonfmu3's Fatal text (cosim
+        reads that line). Any other exception stays Fatal (docs/fmi_notes.md §5)."""
+        try:
+            self.step_now(current_time, step_size)
+        except STEP_ERRORS as exc:
+            self.log(f"doStep(t={current_time!r} s, h={step_size!r} s) failed:\n{exc!r}",
+                     status=Fmi3Status.error)
+            return _ERROR
         self.time = current_time + step_size
         return True
 
@@ -281,3 +303,11 @@ class DualArmSlave(SlaveCore, Fmi3Slave):
         self.restore_now(state)
 
     # The hooks (build, start, advance, object_state, set_object_state) are SlaveCore's.
+
+
+class ControllerSlave(ControllerCore, DualArmSlave):
+    """A controller FMU: the hooks of dualarm_fmi_core.controller on this slave."""
+
+
+class SourceSlave(SourceCore, DualArmSlave):
+    """A source FMU: the hooks of dualarm_fmi_core.source on this slave."""

@@ -15,9 +15,10 @@
   FMI entry point is wrapped so that it takes one extra reference to those three objects just
   before the exception leaves Python. pythonfmu3 then logs "Fatal py exception encountered:
   [call]" and ``repr(exception)`` on the last line, as pythonfmu 0.7 does.
-- ``keep_namespace``: a no-op kept for the wrappers' shared text. pythonfmu 0.7 re-ran the
-  wrapper script at each instantiation and over-released its namespace; pythonfmu3 imports the
-  script as a module once, and does not.
+- ``keep_namespace``: a no-op, so that the FMU's loader (``dualarm_fmi_core.bundle``) calls
+  the glue's ``keep_namespace`` whatever the version. pythonfmu 0.7 re-runs the script at each
+  instantiation and over-releases its namespace; pythonfmu3 imports the script as a module
+  once, and does not.
 - fmi3EnterInitializationMode of pythonfmu3 drops ``startTime`` (it never calls the slave's
   ``setup_experiment``): these FMUs start at t = 0 (cosim refuses another start time for an
   FMI 3.0 instance).
@@ -29,6 +30,8 @@ import ctypes
 import functools
 
 from pythonfmu3 import Float64 as _PythonfmuFloat64
+
+from dualarm_fmi_core.core import xml_double
 
 __all__ = ["Float64", "fmi_entry", "keep_namespace"]
 
@@ -50,7 +53,7 @@ class Float64(_PythonfmuFloat64):
             node.set("derivative", str(int(derivative)))
         if self.start is not None:
             values = list(self.start) if self.dimensions else [self.start]
-            node.set("start", " ".join(repr(float(v)) for v in values))
+            node.set("start", " ".join(xml_double(v) for v in values))
         return node
 
 

@@ -3,17 +3,18 @@
 ``SlaveCore`` is a mixin over the attributes every slave of this glue has (``flat``,
 ``inputs``, ``outputs``, ``t0``, ``t_next``, ``h_last``, ``initialized`` and the hooks
 ``build``, ``start``, ``advance``, ``object_state``, ``set_object_state``). It imports no FMI
-library, so build_fmus.py bundles this module, with ``controller.py``, ``source.py`` and
-``state_codec.py``, into the FMI 3.0 glue too (``dualarm_fmi3``): the sampling, the
-communication-point rule and the state format are then one code for both FMI versions (the
-FMI 2.0 slave, slave.py, and the FMI 3.0 one both inherit it).
+library: the FMI 2.0 slave (``dualarm_fmi.slave``) and the FMI 3.0 slave
+(``dualarm_fmi3.slave``) both inherit it, so the sampling, the communication-point rule and
+the state format are one code for both FMI versions.
 """
 
 from __future__ import annotations
 
 import copy
 import math
+from pathlib import Path
 from typing import Any
+from xml.etree import ElementTree
 
 import numpy as np
 
@@ -23,6 +24,43 @@ from . import state_codec
 def with_unit(description: str) -> str:
     """Every description carries a unit in brackets; dimensionless ones get ``[1]``."""
     return description if "[" in description else f"{description} [1]"
+
+
+def xml_double(value) -> str:
+    """``repr`` of a float, the shortest exact form, and xs:double's INF, -INF, NaN (an
+    infinite default, such as tau_max's, is written so that schema validation accepts it)."""
+    value = float(value)
+    if value != value:
+        return "NaN"
+    if value in (float("inf"), float("-inf")):
+        return "INF" if value > 0 else "-INF"
+    return repr(value)
+
+
+def declared_parameter_starts(resources: str | None) -> dict:
+    """{name: [start texts]} of the parameters declared in the modelDescription.xml of the FMU
+    whose resources folder is ``resources`` (FMI 2.0: the start of the type element; FMI 3.0:
+    the variable's, array elements separated by spaces); {} when there is none, as while the
+    FMU is built."""
+    path = Path(resources).parent / "modelDescription.xml" if resources else None
+    if path is None or not path.is_file():
+        return {}
+    starts = {}
+    for var in ElementTree.parse(path).getroot().iter():
+        if var.get("causality") != "parameter":
+            continue
+        start = var.get("start")
+        if var.tag == "ScalarVariable":            # FMI 2.0: <Real start=.../> inside
+            start = next((c.get("start") for c in var if c.get("start") is not None), None)
+        if start is not None:
+            starts[var.get("name")] = start.split()
+    return starts
+
+
+def _parsed(kind: type, text: str):
+    if kind is bool:
+        return text.lower() in ("true", "1")
+    return kind(text)
 
 
 class FmiUsageError(ValueError):
@@ -51,6 +89,18 @@ class SlaveCore:
 
     def set_object_state(self, state: Any) -> None:
         """Restore what :meth:`object_state` returned."""
+
+    def adopt_declared_starts(self, resources: str | None) -> None:
+        """Take the parameter values from the FMU's own modelDescription.xml: its declared
+        start values are then what the FMU runs with, also where a tool changed them (the
+        FMUs inside an SSP archive declare the archive's bindings; build_fmus.build_ssp). An
+        FMU as built declares the exact defaults (``repr``), so nothing changes there."""
+        for name, texts in declared_parameter_starts(resources).items():
+            names = [name] if name in self.flat else \
+                [f"{name}[{i}]" for i in range(1, len(texts) + 1)]
+            for flat_name, text in zip(names, texts):
+                if flat_name in self.flat:
+                    self.flat[flat_name] = _parsed(type(self.flat[flat_name]), text)
 
     def _pack(self, group: str) -> np.ndarray:
         """One flat array of the group's values; the per-name arrays become views of it."""
