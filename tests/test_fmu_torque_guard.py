@@ -1,10 +1,12 @@
 """The controllers guard their torque (issue 22.6; docs/model.md, "The torque bound").
 
 A torque that is not finite is an InputError naming the joint and the time, never a step
-that returns; ``tau_max`` (default inf: no bound, the results unchanged bit for bit, which
+that returns; a finite torque beyond ``tau_limit`` (default 1e6 N m, five orders above what the
+dual-arm loop uses) is a DivergenceError naming the joint, the value and the time;
+``tau_max`` (default inf: no bound, the results unchanged bit for bit, which
 tests/test_pre_optimisation.py and tests/test_cosim_vs_monolithic.py pin) saturates each
 joint's torque to [-tau_max, tau_max]. Oracles: the same controller without a bound, clipped
-by numpy; the FMU's failure status and log.
+by numpy, or with no limit; the FMU's failure status and log.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import numpy as np
 import pytest
 
 from dualarm.bsmc import BsmcController
-from dualarm.errors import InputError, ParameterError
+from dualarm.errors import DivergenceError, InputError, ParameterError
 from dualarm.fnn_bsmc import FnnBsmcController
 from dualarm.params import BsmcParams, FnnBsmcParams
 
@@ -67,10 +69,32 @@ def test_a_torque_that_is_not_finite_names_the_joint_and_the_time(cls, params):
         ctrl.step(0.25, 1e-3, **state)
 
 
+@pytest.mark.parametrize("cls, params", CONTROLLERS)
+def test_a_torque_beyond_the_limit_fails_naming_joint_value_and_time(cls, params):
+    free = _steps(cls, params(tau_limit=math.inf), n=1)[0]          # the oracle: no limit
+    worst = int(np.argmax(np.abs(free)))
+    size = np.sort(np.abs(free))
+    limit = 0.5 * float(size[-1] + size[-2])                       # only that joint beyond
+    assert sum(abs(free) > limit) == 1
+    ctrl = cls(params(tau_limit=limit))
+    ctrl.reset()
+    with pytest.raises(DivergenceError, match=rf"torque tau\[{worst + 1}\]={re.escape(repr(float(free[worst])))} N m "
+                                              rf"at t=0\.5 s is beyond tau_limit="):
+        ctrl.step(0.5, 1e-3, **STATE)
+    # the limit applies before the bound: saturating does not hide a diverged loop
+    ctrl = cls(params(tau_limit=limit, tau_max=1e-3))
+    ctrl.reset()
+    with pytest.raises(DivergenceError, match="beyond tau_limit"):
+        ctrl.step(0.5, 1e-3, **STATE)
+    # the default limit leaves these torques (several N m) alone, bit for bit
+    assert list(_steps(cls, params(), n=1)[0]) == list(free)
+
+
 @pytest.mark.parametrize("value", [0.0, -1.0, math.nan])
-def test_tau_max_must_be_positive(value):
-    with pytest.raises(ParameterError, match="tau_max"):
-        dataclasses.replace(BsmcParams(), tau_max=value)
+@pytest.mark.parametrize("name", ["tau_max", "tau_limit"])
+def test_tau_max_and_tau_limit_must_be_positive(name, value):
+    with pytest.raises(ParameterError, match=name):
+        dataclasses.replace(BsmcParams(), **{name: value})
 
 
 _FMU = textwrap.dedent("""
@@ -98,7 +122,7 @@ _FMU = textwrap.dedent("""
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
-def test_the_fmus_saturate_and_fail_on_a_torque_that_is_not_finite(fmu_paths, tmp_path, fmi):
+def test_the_fmus_saturate_and_fail_on_a_torque_not_finite_or_beyond_the_limit(fmu_paths, tmp_path, fmi):
     from conftest import load_build_module
 
     path = fmu_paths["BsmcController"] if fmi == 2 else \
@@ -116,3 +140,8 @@ def test_the_fmus_saturate_and_fail_on_a_torque_that_is_not_finite(fmu_paths, tm
     failed = run(math.inf, 1e200)
     assert "error" in failed and any(re.search(r"tau\[[1-4]\]=\S+ N m at t=0\.0 s is not finite", m)
                                      for m in failed["log"]), failed
+    # a finite torque of ~1e200 N m (qd = 1e100 rad/s): beyond tau_limit, never an OK step
+    huge = run(math.inf, 1e100)
+    assert "error" in huge and any(re.search(r"tau\[[1-4]\]=\S+ N m at t=0\.0 s is beyond "
+                                             r"tau_limit=1000000\.0 N m", m)
+                                   for m in huge["log"]), huge

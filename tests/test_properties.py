@@ -142,9 +142,9 @@ def test_divergence_error_census():
 
 # --- controllers ------------------------------------------------------------------------------
 
-def _controllers(fuzzy: bool = True):
-    return (BsmcController(BsmcParams()),
-            FnnBsmcController(FnnBsmcParams(fuzzy=fuzzy), n_grid=201))
+def _controllers(fuzzy: bool = True, **limits):
+    return (BsmcController(BsmcParams(**limits)),
+            FnnBsmcController(FnnBsmcParams(fuzzy=fuzzy, **limits), n_grid=201))
 
 
 @_settings(150)
@@ -166,11 +166,18 @@ def test_controller_torque_finite_for_any_large_finite_input(t, x):
     # Any finite input up to 1e50 in magnitude: the law's products have at most three input
     # factors (C ~ qd^2, s z1'z2 / s's ~ x^3 / x^2), far below the float range (1.8e308).
     # (Beyond ~1e150, qd^2 sin q and s's overflow and the torque is inf or nan; the plant then
-    # rejects it with an InputError. The review reports that.)
+    # rejects it with an InputError. The review reports that.) The law's arithmetic is what is
+    # checked, so without the torque limit; with the default limit such a torque is refused.
     q, qd, q_ref, qd_ref, qdd_ref = np.array(x).reshape(5, 4)
-    for ctrl in _controllers():
-        out = ctrl.step(t, 1e-3, q, qd, q_ref, qd_ref, qdd_ref)
+    for free, limited in zip(_controllers(tau_limit=math.inf), _controllers()):
+        out = free.step(t, 1e-3, q, qd, q_ref, qd_ref, qdd_ref)
         assert np.isfinite(out.tau).all()
+        if np.abs(out.tau).max() > limited.params.tau_limit:
+            with pytest.raises(DivergenceError, match="beyond tau_limit"):
+                limited.step(t, 1e-3, q, qd, q_ref, qd_ref, qdd_ref)
+        else:
+            assert list(limited.step(t, 1e-3, q, qd, q_ref, qd_ref, qdd_ref).tau) == \
+                list(out.tau)
 
 
 @_settings(150)

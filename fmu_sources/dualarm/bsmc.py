@@ -107,5 +107,5 @@ class BsmcController:
                                   self._c2, self._lam, p.sigma, model.mass_blocks(q),
                                   model.mass_derivative_blocks(q, qd) if p.mdot_term else None,
                                   p.switching, p.boundary_layer, t)
-        return ControllerOutput(np.array(saturated(tau, p.tau_max)), np.array(s), self._c1,
+        return ControllerOutput(np.array(saturated(tau, p.tau_max, p.tau_limit, t)), np.array(s), self._c1,
                                 self._c2)

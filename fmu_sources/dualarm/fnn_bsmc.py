@@ -122,4 +122,4 @@ class FnnBsmcController:
         dW = weight_derivative(W, H, s, h * p.gamma, p.delta)
         dW += W
         self.W = dW
-        return ControllerOutput(np.array(saturated(tau, p.tau_max)), s, c1, c2)
+        return ControllerOutput(np.array(saturated(tau, p.tau_max, p.tau_limit, t)), s, c1, c2)

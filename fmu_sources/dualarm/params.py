@@ -208,6 +208,9 @@ class SlidingModeParams:
         "include the M-dot z2 term of s-dot (off: the paper-literal eq. 21)"))
     tau_max: float = _num(math.inf, "torque bound: each joint torque is saturated to "
                           "+-tau_max (inf: no bound)", "N m", "bound")
+    tau_limit: float = _num(1e6, "torque limit: a joint torque beyond +-tau_limit before the "
+                            "bound fails the step, the loop having diverged (inf: no limit)",
+                            "N m", "bound")
 
     def __post_init__(self) -> None:
         _validate_fields(self)

@@ -48,7 +48,7 @@ from typing import NamedTuple, Sequence
 import numpy as np
 
 from . import dynamics, kinematics
-from .errors import InputError
+from .errors import DivergenceError, InputError
 from .timing import check_step_size, event_threshold
 
 INPUT_NAMES = ("q", "qd", "q_ref", "qd_ref", "qdd_ref")
@@ -137,9 +137,19 @@ def sliding_mode_law(q, qd, q_ref, qd_ref, qdd_ref, K_hat, c1: float, c2: float,
     return [-u[0], -u[1], -u[2], -u[3]], s                             # eq. (21)
 
 
-def saturated(tau: list, tau_max: float) -> list:
+def saturated(tau: list, tau_max: float, tau_limit: float = math.inf, t=None) -> list:
     """Each joint's torque clipped to [-tau_max, tau_max] [N m]; ``tau`` itself when tau_max
-    is inf (the default: no bound, the torque unchanged bit for bit)."""
+    is inf (the default: no bound, the torque unchanged bit for bit).
+
+    A torque beyond ``tau_limit`` (before the bound) raises DivergenceError naming the joint,
+    the value and the time ``t`` [s]: a controller that computes 1e240 N m (a plant unlike
+    its nominal model, a step far too long) has lost the loop, and publishing the number, or
+    its saturated copy, as an OK step would hide that."""
+    for j, v in enumerate(tau):
+        if not -tau_limit <= v <= tau_limit:
+            at = "" if t is None else f" at t={float(t)!r} s"
+            raise DivergenceError(f"torque tau[{j + 1}]={v!r} N m{at} is beyond "
+                                  f"tau_limit={tau_limit!r} N m: the control loop diverged")
     if tau_max == math.inf:
         return tau
     return [min(max(v, -tau_max), tau_max) for v in tau]
