@@ -3,7 +3,7 @@
 Ecos is an independent FMI host that is not Python (C++, fmilib), run here as the documented
 command of docs/other_tools.md: ``ecos simulate --path X.ssp --stopTime T --stepSize 0.001
 --parameterSet parameters`` with libpython preloaded. It applies inline SSP bindings only with
-``--parameterSet NAME`` and one name per run, so cosim/ssp.py names every component's set
+``--parameterSet NAME`` and one name per run, so cosim/engine/ssp.py names every component's set
 ``PARAMETER_SET``; these tests prove that one name reaches every component.
 
 What Ecos does (read from its source, measured here): Jacobi (every FMU steps from t_k with its

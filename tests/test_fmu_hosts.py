@@ -136,8 +136,8 @@ _LIBCOSIM = textwrap.dedent(f"""
 @pytest.fixture(scope="module")
 def archives(builds, fmu_dir, tmp_path_factory) -> dict:
     """SSP archives of build A (build_fmus.build_ssp) and a Case 2 BSMC archive of build B."""
-    from cosim.dualarm_system import default_system
-    from cosim.ssp import write_ssp
+    from cosim.robot.system import default_system
+    from cosim.engine.ssp import write_ssp
 
     root = tmp_path_factory.mktemp("archives")
     a = load_build_module().build_ssp(fmu_dir, root / "a")

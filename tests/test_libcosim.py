@@ -1,4 +1,4 @@
-"""The libcosim engine (cosim/libcosim_engine.py) against the fmpy master, and Jacobi vs
+"""The libcosim engine (cosim/engine/libcosim.py) against the fmpy master, and Jacobi vs
 Gauss-Seidel on the recorded columns.
 
 Oracles and tolerances:

@@ -1,6 +1,6 @@
 """FMI 3.0 instances on ``fmpy.fmi3.FMU3Slave``, with the interface of ``FmuInstance``.
 
-The master (cosim/master.py) picks this class for an FMU whose fmiVersion is 3.0 and drives it
+The master (cosim/engine/master.py) picks this class for an FMU whose fmiVersion is 3.0 and drives it
 exactly like an FMI 2.0 instance: ``instantiate``, ``call``, ``set_inputs_from``,
 ``set_inputs``, ``do_step``, ``get_outputs``, ``free``, the ``outputs`` view into the current
 row, ``initialized`` and ``fmu.enterInitializationMode`` / ``fmu.exitInitializationMode``.
