@@ -26,6 +26,7 @@ import logging
 #: public name -> the module that defines it
 _EXPORTS = {
     "run": "cosim.robot.api", "compare": "cosim.robot.api", "run_system": "cosim.robot.api",
+    "run_ssp": "cosim.robot.api",
     "default_system": "cosim.robot.system", "CONTROLLER_CHOICES": "cosim.robot.system",
     "sweep": "cosim.sweeps.sweep",
     "simulate": "cosim.engine.master",

@@ -117,6 +117,7 @@ class FmuInstance:
         self._in_ptr = None
         self._n_in = 0
         self._n_real_out = len(self._real_vr)
+        self._typed_in, self._conversion, self._linear = [], None, None
         # The raw ctypes functions of the stepping calls (set after instantiate): fmpy's
         # wrappers add a Python call, argument logging hooks and a status check per call,
         # about a third of the cost of a small FMU's step; the status is checked here instead.
@@ -140,7 +141,63 @@ class FmuInstance:
                           + (", ".join(bad[:3]) if bad else "(sum overflows)"), phase=phase)
 
     # --- wiring
-    def set_inputs_from(self, names: list, src_index: list) -> None:
+    def _split_inputs(self, names: list, src_index: list, connections: list | None) -> tuple:
+        """(names, row entries) of the Real inputs, for the fast path; the Integer and Boolean
+        inputs go to ``_typed_in`` (set one by one), and the transformations of the Real
+        ones (by their position among them, cosim.engine.system.Connection) to
+        ``_conversion`` and ``_linear``."""
+        conns = list(connections) if connections is not None else [None] * len(names)
+        real, self._typed_in = [], []
+        for name, src, c in zip(names, src_index, conns):
+            var = self.info.variables[name]
+            if var.type == "Real":
+                real.append((name, src, c))
+            else:
+                self._typed_in.append((var, src))
+        converted = [(k, c.conversion) for k, (_, _, c) in enumerate(real)
+                     if c is not None and c.conversion is not None]
+        linear = [(k, c.factor, c.offset) for k, (_, _, c) in enumerate(real)
+                  if c is not None and c.linear]
+        self._conversion = None if not converted else (
+            np.array([k for k, _ in converted], dtype=np.intp),
+            *(np.array([conv[i] for _, conv in converted], dtype=float) for i in range(4)))
+        self._linear = None if not linear else tuple(
+            np.array(column, dtype=np.intp if i == 0 else float)
+            for i, column in enumerate(zip(*linear)))
+        return [n for n, _, _ in real], [s for _, s, _ in real]
+
+    def _transform(self, values: np.ndarray) -> None:
+        """The connections' unit conversions, then their linear transformations, in place
+        on the Real inputs in their order (Connection.value on each)."""
+        if self._conversion is not None:
+            k, f_s, o_s, f_d, o_d = self._conversion
+            values[k] = (values[k] * f_s + o_s - o_d) / f_d
+        if self._linear is not None:
+            k, factor, offset = self._linear
+            values[k] = values[k] * factor + offset
+
+    def _set_typed(self, current: np.ndarray, t: float, phase: str) -> None:
+        """Set the Integer and Boolean inputs from the row (exact: the row holds them as
+        doubles, and every 32-bit integer is one)."""
+        for var, src in self._typed_in:
+            value = current[src]
+            if var.type == "Boolean":
+                self.call("setBoolean", t, self._setter("Boolean", var), [var.valueReference],
+                          [bool(value)], phase=phase)
+            else:
+                self.call("setInteger", t, self._setter("Integer", var), [var.valueReference],
+                          [int(value)], phase=phase)
+
+    def _setter(self, kind: str, var):
+        return self.fmu.setBoolean if kind == "Boolean" else self.fmu.setInteger
+
+    def set_inputs_from(self, names: list, src_index: list,
+                        connections: list | None = None) -> None:
+        """Inputs ``names`` from the row entries ``src_index``, through ``connections``
+        (their transformations; None: none)."""
+        names, src_index = self._split_inputs(names, src_index, connections)
+        if not names:
+            return
         vrs = [self.info.variables[n].valueReference for n in names]
         self.in_vr = (ctypes.c_uint * len(vrs))(*vrs)
         self.in_buf = np.zeros(len(vrs))
@@ -203,12 +260,15 @@ class FmuInstance:
 
     def set_inputs(self, current: np.ndarray, t: float, phase: str = "step") -> None:
         """Set the inputs from their sources' entries of the current row."""
-        if self.in_vr is None:
-            return
-        np.take(current, self.in_src, out=self.in_buf)
-        status = self._set_real(self.component, self.in_vr, self._n_in, self._in_ptr)
-        if status > 1:
-            raise self.failed("setReal", "fmi2SetReal", status, t, phase)
+        if self.in_vr is not None:
+            np.take(current, self.in_src, out=self.in_buf)
+            if self._conversion is not None or self._linear is not None:
+                self._transform(self.in_buf)
+            status = self._set_real(self.component, self.in_vr, self._n_in, self._in_ptr)
+            if status > 1:
+                raise self.failed("setReal", "fmi2SetReal", status, t, phase)
+        if self._typed_in:
+            self._set_typed(current, t, phase)
 
     def do_step(self, t: float, h: float) -> None:
         status = self._do_step(self.component, t, h, fmi2True)

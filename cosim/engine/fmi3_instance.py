@@ -76,6 +76,7 @@ class FmuInstance3(FmuInstance):
         self.in_src = np.zeros(0, dtype=np.intp)
         self.in_pos = None
         self._in_ptr = None
+        self._typed_in, self._conversion, self._linear = [], None, None
         self._set = self._do_step = self._get = None
         self._event, self._terminate, self._early = fmi3Boolean(), fmi3Boolean(), fmi3Boolean()
         self._last = fmi3Float64()
@@ -83,8 +84,17 @@ class FmuInstance3(FmuInstance):
                        ctypes.byref(self._early), ctypes.byref(self._last))
 
     # --- wiring
-    def set_inputs_from(self, names: list, src_index: list) -> None:
-        """Inputs ``names`` (scalar names) from the row entries ``src_index``."""
+    def _setter(self, kind: str, var):
+        return getattr(self.fmu, _SETTERS[var.fmi3_type])
+
+    def set_inputs_from(self, names: list, src_index: list,
+                        connections: list | None = None) -> None:
+        """Inputs ``names`` (scalar names) from the row entries ``src_index``, through
+        ``connections`` (their transformations; None: none). Integer and Boolean inputs are
+        scalars (cosim.engine.system.check_system), set one by one."""
+        names, src_index = self._split_inputs(names, src_index, connections)
+        if not names:
+            return
         elements = [self.info.variables[n] for n in names]
         arrays = list(dict.fromkeys(e.valueReference for e in elements))
         first = {e.valueReference: e for e in self.info.description.modelVariables
@@ -164,16 +174,23 @@ class FmuInstance3(FmuInstance):
         self._on_log(env, None, status, category, message)
 
     def set_inputs(self, current: np.ndarray, t: float, phase: str = "step") -> None:
-        if self.in_vr is None:
-            return
-        if self.in_pos is None:
-            np.take(current, self.in_src, out=self.in_buf)
-        else:
-            np.take(current, self.in_src, out=self._in_tmp)
-            self.in_buf[self.in_pos] = self._in_tmp
-        status = self._set(self.component, self.in_vr, self._n_in_vr, self._in_ptr, self._n_in)
-        if status > 1:
-            raise self.failed("setFloat64", "fmi3SetFloat64", status, t, phase)
+        if self.in_vr is not None:
+            transform = self._conversion is not None or self._linear is not None
+            if self.in_pos is None:
+                np.take(current, self.in_src, out=self.in_buf)
+                if transform:
+                    self._transform(self.in_buf)
+            else:
+                np.take(current, self.in_src, out=self._in_tmp)
+                if transform:
+                    self._transform(self._in_tmp)
+                self.in_buf[self.in_pos] = self._in_tmp
+            status = self._set(self.component, self.in_vr, self._n_in_vr, self._in_ptr,
+                               self._n_in)
+            if status > 1:
+                raise self.failed("setFloat64", "fmi3SetFloat64", status, t, phase)
+        if self._typed_in:
+            self._set_typed(current, t, phase)
 
     def do_step(self, t: float, h: float) -> None:
         status = self._do_step(self.component, t, h, fmi3True, *self._flags)

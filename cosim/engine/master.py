@@ -168,7 +168,7 @@ def execute(p: Plan, data: np.ndarray, monitor: Monitor, throttle: Throttle | No
         conns = [c for c in system.connections if c.dst == name]
         if conns:
             slave.set_inputs_from([c.dst_var for c in conns],
-                                  [index[f"{c.src}.{c.src_var}"] for c in conns])
+                                  [index[f"{c.src}.{c.src_var}"] for c in conns], conns)
     position = {inst.name: i for i, inst in enumerate(system.instances)}
     order = [slaves[n] for n in system.step_order]
     cells = monitor.cells

@@ -46,15 +46,56 @@ class Instance:
 
 @dataclass(frozen=True)
 class Connection:
-    """``dst.dst_var`` (an input) takes the value of ``src.src_var`` (an output)."""
+    """``dst.dst_var`` (an input) takes the value of ``src.src_var`` (an output).
+
+    Both ends have one type: Real, Integer or Boolean. A Real connection may transform the
+    value (SSP 1.0's order: the unit conversion first, then the linear transformation):
+    ``conversion`` (f_s, o_s, f_d, o_d) is the conversion between the ends' units, each unit
+    defined by value_SI = f * value + o, so the value becomes ((f_s * x + o_s) - o_d) / f_d;
+    then ``factor`` * x + ``offset``, applied only when it is not the identity (so that an
+    untransformed value, -0.0 included, arrives unchanged). ``value`` is the rule on one number.
+    """
 
     src: str
     src_var: str
     dst: str
     dst_var: str
+    factor: float = 1.0
+    offset: float = 0.0
+    conversion: tuple | None = None
 
     def __str__(self) -> str:
         return f"{self.src}.{self.src_var} -> {self.dst}.{self.dst_var}"
+
+    @property
+    def linear(self) -> bool:
+        """True when the connection has a linear transformation other than the identity."""
+        return self.factor != 1.0 or self.offset != 0.0
+
+    @property
+    def transformed(self) -> bool:
+        """True when the value is changed on its way (a unit conversion or ``linear``)."""
+        return self.conversion is not None or self.linear
+
+    def value(self, x: float) -> float:
+        """What the input receives when the output is ``x`` (the master applies the same
+        operations in the same order, on arrays)."""
+        if self.conversion is not None:
+            f_s, o_s, f_d, o_d = self.conversion
+            x = (x * f_s + o_s - o_d) / f_d
+        if self.linear:
+            x = x * self.factor + self.offset
+        return x
+
+    def to_dict(self) -> dict:
+        """The fields, those left at their defaults omitted (the form older files have)."""
+        d = dataclasses.asdict(self)
+        for name in ("factor", "offset", "conversion"):
+            if d[name] == _CONNECTION_DEFAULTS[name]:
+                del d[name]
+        if "conversion" in d:
+            d["conversion"] = list(d["conversion"])
+        return d
 
 
 @dataclass(frozen=True)
@@ -76,15 +117,49 @@ class System:
         """JSON-ready form (paths as strings)."""
         return {"instances": [{"name": i.name, "fmu": str(i.fmu),
                                "parameters": dict(i.parameters)} for i in self.instances],
-                "connections": [dataclasses.asdict(c) for c in self.connections],
+                "connections": [c.to_dict() for c in self.connections],
                 "step_order": list(self.step_order)}
 
     @classmethod
     def from_dict(cls, d: Mapping) -> "System":
         return cls(instances=tuple(Instance(i["name"], Path(i["fmu"]), dict(i["parameters"]))
                                    for i in d["instances"]),
-                   connections=tuple(Connection(**c) for c in d["connections"]),
+                   connections=tuple(_connection(c) for c in d["connections"]),
                    step_order=tuple(d["step_order"]))
+
+    @classmethod
+    def from_ssp(cls, path: str | Path, order: "list | tuple | None" = None,
+                 algorithm: str = "gauss-seidel") -> "System":
+        """The system of an SSP 1.0 archive (or of its unpacked folder) as cosim runs it
+        (cosim.engine.ssp_reader: what is read and what is refused; docs/ssp.md).
+
+        ``order`` fixes the Gauss-Seidel order where the FMUs' ModelStructure does not
+        (cosim.engine.step_order); when the order stays open, algorithm 'gauss-seidel' raises
+        the error naming the loop, 'jacobi' (which needs no order) keeps the file's order.
+        Raises ConfigurationError, one line naming the element and its line in the file.
+        """
+        return cls.from_dict(read_ssp_file(path, order, algorithm).system)
+
+
+_CONNECTION_DEFAULTS = {"factor": 1.0, "offset": 0.0, "conversion": None}
+
+
+def read_ssp_file(path: str | Path, order: "list | tuple | None" = None,
+                  algorithm: str = "gauss-seidel"):
+    """cosim.engine.ssp_reader.read_ssp with this module's FMU reader and value check; raises
+    the open Gauss-Seidel order's error unless ``algorithm`` is 'jacobi'."""
+    from .ssp_reader import read_ssp
+    read = read_ssp(path, order, describe=model_info, coerce=coerce_value)
+    if read.order is None and algorithm != "jacobi":
+        raise ConfigurationError(read.order_problem)
+    return read
+
+
+def _connection(d: Mapping) -> Connection:
+    d = dict(d)
+    if d.get("conversion") is not None:
+        d["conversion"] = tuple(float(x) for x in d["conversion"])
+    return Connection(**d)
 
 
 @dataclass(frozen=True)
@@ -310,8 +385,8 @@ def check_system(system: System) -> dict:
             continue
         src = check(variable, c.src, infos[c.src], c.src_var, "output")
         dst = check(variable, c.dst, infos[c.dst], c.dst_var, "input")
-        if src is not None and dst is not None and (src.type != "Real" or dst.type != "Real"):
-            problem(f"connection {c}: only Real variables can be connected")
+        if src is not None and dst is not None:
+            check(_check_types, c, src, dst)
         key = (c.dst, c.dst_var)
         if key in fed:
             problem(f"{c.dst}.{c.dst_var} is connected twice ({fed[key]} and {c})")
@@ -322,6 +397,37 @@ def check_system(system: System) -> dict:
     if errors:
         raise combined(errors)
     return infos
+
+
+#: The types a connection may join (both ends the same).
+CONNECTABLE = ("Real", "Integer", "Boolean")
+
+
+def _check_types(c: Connection, src: Any, dst: Any) -> None:
+    """ConfigurationError unless both ends of ``c`` have one connectable type, a transformed
+    connection is Real, and (FMI 3.0) a non-Real input is a scalar."""
+    kinds = (src.type, dst.type)
+    if src.type != dst.type or src.type not in CONNECTABLE:
+        raise ConfigurationError(f"connection {c}: a {kinds[0]} output cannot feed a "
+                                 f"{kinds[1]} input (a connection joins two Real, two "
+                                 f"Integer or two Boolean variables)")
+    if c.transformed and src.type != "Real":
+        raise ConfigurationError(f"connection {c}: a {src.type} connection cannot be "
+                                 f"transformed (only Real values are converted)")
+    if dst.type != "Real" and getattr(dst, "index", None) is not None:
+        raise ConfigurationError(f"connection {c}: {c.dst_var} is an element of an FMI 3.0 "
+                                 f"{dst.fmi3_type} array; cosim connects such inputs only "
+                                 f"as scalars")
+    if dst.type == "Real" and getattr(dst, "fmi3_type", "Float64") != "Float64":
+        raise ConfigurationError(f"connection {c}: {c.dst_var} is a {dst.fmi3_type}; cosim "
+                                 f"connects FMI 3.0 Float64 inputs only")
+    for value in (c.factor, c.offset, *(c.conversion or ())):
+        if not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ConfigurationError(f"connection {c}: its transformation has the "
+                                     f"non-finite or non-numeric value {value!r}")
+    if c.conversion is not None and (len(c.conversion) != 4 or c.conversion[2] == 0):
+        raise ConfigurationError(f"connection {c}: conversion {c.conversion!r} is not "
+                                 f"(f_s, o_s, f_d, o_d) with f_d != 0")
 
 
 @dataclass(frozen=True)

@@ -8,6 +8,7 @@ files. ``run`` and ``compare`` build the robot's default system (cosim.robot.sys
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import sys
 import time as _time
@@ -22,7 +23,8 @@ from ..engine.outputs import OutputFolder
 from ..engine.progress import RunProgress
 from ..engine.results import Result, check_table_fits, run_metrics
 from ..engine.supervisor import StopRequest
-from ..engine.system import CheckedSystem, System, checked
+from ..engine.system import (CheckedSystem, System, checked, expand_wildcards,
+                             read_ssp_file, split_overrides)
 from . import system as robot
 from .html_report import write_compare_report, write_run_report
 
@@ -227,6 +229,58 @@ def run(case: int = 2, controller: str | Path = "fnn-bsmc", stop_time: float = 8
     _warn(metadata["warnings"], quiet)
     reporting = Reporting(quiet, f"case {case} {robot.controller_name(controller)}", plots,
                           command, None, metadata)
+    return _run_and_write(system, options, reporting, out)
+
+
+def run_ssp(path: str | Path, stop_time: float | None = None, step_size: float | None = None,
+            algorithm: str | None = None, order: list | tuple | None = None,
+            overrides: Mapping[str, Any] | None = None, out: str | Path | None = None,
+            quiet: bool = True, clock: str = "step-count", isolation: str = "process",
+            plots: bool = True, command: str | None = None) -> Result:
+    """Run the system of an SSP 1.0 archive (or unpacked folder) on this package's master.
+
+    ``stop_time`` and ``step_size`` [s] default to the archive's DefaultExperiment stopTime
+    and OSP step; the run starts at its startTime (else 0). ``order`` decides the
+    Gauss-Seidel order where the FMUs' ModelStructure does not (the error that asks for it
+    names the loop); ``overrides`` {"component.variable": value} go on top of the archive's
+    bindings. The rest as ``run``. The files are ``run``'s; the plots and the tracking
+    metrics only when the system is the dual-arm system. metrics.json names the archive
+    (``ssp``) and the order used (``order``, None with Jacobi). docs/ssp.md.
+    """
+    read = read_ssp_file(path, order, "jacobi" if algorithm == "jacobi" else "gauss-seidel")
+    system = System.from_dict(read.system)
+    if overrides:
+        infos = checked(system).infos
+        bound = split_overrides(expand_wildcards(overrides, infos))
+        unknown = [n for n in bound if n not in infos]
+        if unknown:
+            raise ConfigurationError(f"--set {unknown[0]}.{next(iter(bound[unknown[0]]))}: no "
+                                     f"component named {unknown[0]!r} (components: "
+                                     f"{', '.join(infos)})")
+        system = dataclasses.replace(system, instances=tuple(
+            dataclasses.replace(i, parameters={**i.parameters, **bound.get(i.name, {})})
+            for i in system.instances))
+    times = {"stop_time": (stop_time, read.stop_time, "stopTime"),
+             "step_size": (step_size, read.step_size, "the OSP step (baseStepSize)")}
+    for label, (given, found, where) in times.items():
+        if given is None and found is None:
+            raise ConfigurationError(f"{Path(path).name} gives no {label} (no DefaultExperiment"
+                                     f" {where}): give --{label.replace('_', '-')}")
+    options = RunOptions(stop_time if stop_time is not None else read.stop_time,
+                         step_size if step_size is not None else read.step_size,
+                         algorithm, clock, "fmpy", isolation, read.start_time or 0.0)
+    system = checked(system)
+    dual_arm = robot.is_dual_arm(system.columns)
+    metadata = {"ssp": str(path),
+                "order": list(system.system.step_order)
+                if options.algorithm == "gauss-seidel" else None,
+                "overrides": {str(k): v for k, v in (overrides or {}).items()},
+                "warnings": list(read.warnings)}
+    if dual_arm:
+        metadata["case"] = robot.scenario_case(system.system)
+    _warn(read.warnings, quiet)
+    reporting = Reporting(quiet, Path(path).name, plots and dual_arm, command,
+                          None, metadata)
     return _run_and_write(system, options, reporting, out)
 
 

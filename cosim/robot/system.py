@@ -374,3 +374,13 @@ def tracking_metrics(result: Result, t_grasp: float | None = None,
         return _tracking_metrics(result.time, result.vector(Q, JOINTS),
                                  result.vector(Q_REF, JOINTS), result.vector(TAU, JOINTS),
                                  slip, **kwargs)
+
+
+def is_dual_arm(columns) -> bool:
+    """True when the table's ``columns`` hold every output of the dual-arm system (what its
+    plots and tracking metrics read): a system of another origin (an SSP of a user's FMUs)
+    gets neither."""
+    wanted = {f"{d.instance}.{n}"
+              for d in (fmus.PLANT, fmus.TRAJECTORY, fmus.DISTURBANCE, fmus.BSMC)
+              for port in d.outputs for n in port.fmi_names}
+    return wanted <= set(columns)
