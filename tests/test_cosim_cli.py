@@ -135,7 +135,8 @@ def test_bad_option_exits_2_with_one_line(toy_dir, tmp_path, args, word):
 
 
 SUBCOMMANDS = {"run": "--stop-time", "compare": "CONTROLLER[,CONTROLLER...]",
-               "sweep": "--replot", "host-env": "export lines"}   # name: a word of its --help
+               "sweep": "--replot", "host-env": "export lines",
+               "ssp": "SSP 1.0 archives"}   # name: a word of its --help
 
 
 def test_help_lists_every_subcommand_and_each_has_its_own(tmp_path):
@@ -174,8 +175,13 @@ USAGE_ERRORS = [
     (["host-env", "--bogus"], "python -m cosim host-env: error: unrecognized arguments: --bogus"),
     (["host-env", "extra"], "python -m cosim host-env: error: unrecognized arguments: extra"),
     (["fly"], "python -m cosim: error: argument command: invalid choice: 'fly' (choose from "
-              "'run', 'compare', 'sweep', 'host-env')"),
-    ([], "python -m cosim: error: choose a subcommand: run, compare, sweep, host-env "
+              "'run', 'compare', 'sweep', 'host-env', 'ssp')"),
+    (["ssp"], "python -m cosim ssp: error: choose an action: export"),
+    (["ssp", "export"], "python -m cosim ssp: error: the following arguments are required: "
+                        "OUT.ssp"),
+    (["run", "--ssp", "x.ssp", "--case", "1"],
+     "python -m cosim: error: --ssp runs the archive's system: --case does not apply to it"),
+    ([], "python -m cosim: error: choose a subcommand: run, compare, sweep, host-env, ssp "
          "(python -m cosim SUBCOMMAND --help)"),
 ]
 

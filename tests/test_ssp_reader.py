@@ -386,3 +386,23 @@ def test_missing_times_ask_for_the_option(fmus, tmp_path):
         cosim.run_ssp(archive, algorithm="jacobi")
     result = cosim.run_ssp(archive, algorithm="jacobi", stop_time=0.1, step_size=0.05)
     assert list(result.time) == [0.0, 0.05, 0.1]
+
+
+def test_export_with_a_users_controller_runs_in_libcosim(fmu_dir, tmp_path):
+    pytest.importorskip("libcosimpy")
+    mine = tmp_path / "MyController.fmu"            # a user's controller FMU, by its path
+    mine.write_bytes((fmu_dir / "BsmcController.fmu").read_bytes())
+    archive = tmp_path / "mine.ssp"
+    done = subprocess.run([sys.executable, "-m", "cosim", "ssp", "export", str(archive),
+                           "--case", "1", "--controller", str(mine), "--fmu-dir", str(fmu_dir),
+                           "--set", "plant.m[1]=1.2", "--stop-time", "0.5"],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    master = cosim.run(1, mine, stop_time=0.5, algorithm="jacobi", clock="libcosim",
+                       fmu_dir=fmu_dir, overrides={"plant.m[1]": 1.2})
+    columns = [c for c in master.columns[1:] if c.startswith(("plant.q", "controller.tau"))]
+    theirs = foreign.libcosim_run(archive, columns, 500, 1e-3)
+    for column in columns:
+        assert list(master[column]) == theirs[column], column
+    ours = cosim.run_ssp(archive, algorithm="jacobi", clock="libcosim")   # 0.5 s: its stopTime
+    assert np.array_equal(ours.data, master.data)

@@ -19,7 +19,7 @@ import logging
 import sys
 
 from ..engine.errors import ConfigurationError, CosimError, Interrupted, OutputError, exit_status
-from . import host_env, run, sweep
+from . import host_env, run, ssp, sweep
 from .common import PROG, Parser, UsageError, fail
 
 
@@ -36,6 +36,7 @@ def build_parser() -> Parser:
     run.add_parsers(sub, verbosity)
     sweep.add_parser(sub, verbosity)
     host_env.add_parser(sub)
+    ssp.add_parser(sub, verbosity)
     parser.set_defaults(commands=sub.choices)
     return parser
 
