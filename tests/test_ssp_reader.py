@@ -406,3 +406,13 @@ def test_export_with_a_users_controller_runs_in_libcosim(fmu_dir, tmp_path):
         assert list(master[column]) == theirs[column], column
     ours = cosim.run_ssp(archive, algorithm="jacobi", clock="libcosim")   # 0.5 s: its stopTime
     assert np.array_equal(ours.data, master.data)
+
+
+def test_the_foreign_plant_example_passes_as_a_user_runs_it(fmu_dir, tmp_path):
+    example = REPO / "examples" / "foreign_plant" / "test_foreign_plant.py"
+    done = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                           str(example), "--cosim-fmu-dir", str(fmu_dir), "--basetemp",
+                           str(tmp_path / "basetemp")], capture_output=True, text=True,
+                          cwd=tmp_path, timeout=600)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-2000:]
+    assert "1 passed" in done.stdout
