@@ -58,6 +58,14 @@ def fmus(tmp_path_factory) -> dict:
             for name in ("tank", "pump")}
 
 
+@pytest.fixture(scope="module")
+def pump3(tmp_path_factory) -> Path:
+    """The pump as an FMI 3.0 FMU (pythonfmu3)."""
+    from pythonfmu3 import FmuBuilder
+    dest = tmp_path_factory.mktemp("foreign3")
+    return Path(FmuBuilder.build_FMU(foreign.FOREIGN / "ssptest_pump3.py", dest=dest))
+
+
 def test_reader_and_writer_use_the_same_namespaces():
     assert (ssp_reader.NS["ssd"], ssp_reader.NS["ssc"], ssp_reader.NS["ssv"],
             ssp_reader.NS["osp"]) == (writer.NS_SSD, writer.NS_SSC, writer.NS_SSV, writer.NS_OSP)
@@ -161,6 +169,39 @@ def test_foreign_system_equals_libcosim_bit_for_bit(fmus, tmp_path):
     metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert metrics["order"] is None and "max_abs_error" not in metrics
     assert not list((tmp_path / "out").glob("*.png"))      # no robot plots
+
+
+def test_a_mixed_fmi2_fmi3_system_equals_the_fmi2_one(fmus, pump3, tmp_path):
+    text = foreign.ssd(prefixed=False)
+    fmi2 = foreign.write_archive(tmp_path / "fmi2.ssp", fmus, text)
+    mixed = foreign.write_archive(tmp_path / "mixed.ssp", dict(fmus, pump=pump3),
+                                  text.replace("SsptestPump.fmu", "SsptestPump3.fmu"))
+    a, b = (cosim.run_ssp(x, algorithm="jacobi") for x in (fmi2, mixed))
+    assert a.columns == b.columns and np.array_equal(a.data, b.data)
+    assert b["tank.overflows"][-1] > 5 and b["pump.pump_mode"][-1] == 1
+
+
+def test_system_parameter_connector_feeds_a_component_parameter(fmus, tmp_path):
+    system_parameter = """
+    <ssd:Connectors>
+      <ssd:Connector name="tank_area" kind="parameter"><ssc:Real/></ssd:Connector>
+    </ssd:Connectors>
+    <ssd:ParameterBindings>
+      <ssd:ParameterBinding><ssd:ParameterValues><ssv:ParameterSet version="1.0" name="s">
+        <ssv:Parameters>
+          <ssv:Parameter name="tank_area"><ssv:Real value="3.0"/></ssv:Parameter>
+        </ssv:Parameters>
+      </ssv:ParameterSet></ssd:ParameterValues></ssd:ParameterBinding>
+    </ssd:ParameterBindings>"""
+    link = """
+      <ssd:Connection startConnector="tank_area" endElement="tank" endConnector="area">
+        <ssc:LinearTransformation factor="0.5" offset="0.25"/>
+      </ssd:Connection>"""
+    text = foreign.ssd(prefixed=False, extra_system=system_parameter,
+                       connections=foreign.LINEAR + foreign.OTHERS + link)
+    archive = foreign.write_archive(tmp_path / "a.ssp", fmus, text)
+    tank = System.from_ssp(archive, algorithm="jacobi").instance("tank")
+    assert tank.parameters["area"] == 3.0 * 0.5 + 0.25     # over the inline 1.5
 
 
 def test_prefixed_system_binding_equals_the_same_values_inline(fmus, tmp_path):
