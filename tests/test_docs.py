@@ -241,7 +241,8 @@ def _documented_call(text: str, name: str) -> dict:
     return params
 
 
-@pytest.mark.parametrize("call", ["cosim.run", "cosim.compare", "cosim.sweep", "run_system"])
+@pytest.mark.parametrize("call", ["cosim.run", "cosim.compare", "cosim.sweep", "run_system",
+                                  "cosim.run_ssp"])
 def test_every_public_keyword_is_documented(call):
     import inspect
 
