@@ -31,28 +31,22 @@ PUMP_CONNECTORS = """
           <ssd:Connector name="open_drain" kind="output"><ssc:Boolean/></ssd:Connector>
           <ssd:Connector name="pump_mode" kind="output"><ssc:Integer/></ssd:Connector>"""
 
-#: The pump's parameter file (bare names, bound on the component).
-PUMP_SSV = """<?xml version="1.0" encoding="UTF-8"?>
-<ssv:ParameterSet xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues"
-                  version="1.0" name="pump">
-  <ssv:Parameters>
-    <ssv:Parameter name="gain"><ssv:Real value="0.01"/></ssv:Parameter>
-    <ssv:Parameter name="target"><ssv:Real value="950.0"/></ssv:Parameter>
-    <ssv:Parameter name="max_alarms"><ssv:Integer value="5"/></ssv:Parameter>
-    <ssv:Parameter name="reverse"><ssv:Boolean value="false"/></ssv:Parameter>
-  </ssv:Parameters>
-</ssv:ParameterSet>
-"""
-#: The tank's parameter file: bare names, bound at the system level with prefix="tank.".
-TANK_SSV = """<?xml version="1.0" encoding="UTF-8"?>
-<ssv:ParameterSet xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues"
-                  version="1.0" name="tank">
-  <ssv:Parameters>
-    <ssv:Parameter name="capacity"><ssv:Real value="0.9"/></ssv:Parameter>
-    <ssv:Parameter name="leak"><ssv:Real value="0.3"/></ssv:Parameter>
-  </ssv:Parameters>
-</ssv:ParameterSet>
-"""
+def parameter_set(name: str, parameters: list) -> str:
+    """An .ssv file of (name, ssv type, value text) parameters, bare names."""
+    lines = "".join(f'    <ssv:Parameter name="{n}"><ssv:{t} value="{v}"/></ssv:Parameter>\n'
+                    for n, t, v in parameters)
+    return ('<?xml version="1.0" encoding="UTF-8"?>\n'
+            '<ssv:ParameterSet xmlns:ssv="http://ssp-standard.org/SSP1/'
+            f'SystemStructureParameterValues"\n                  version="1.0" name="{name}">\n'
+            f"  <ssv:Parameters>\n{lines}  </ssv:Parameters>\n</ssv:ParameterSet>\n")
+
+
+#: The pump's parameter file (bound on the component).
+PUMP_SSV = parameter_set("pump", [("gain", "Real", "0.01"), ("target", "Real", "950.0"),
+                                  ("max_alarms", "Integer", "5"),
+                                  ("reverse", "Boolean", "false")])
+#: The tank's parameter file: bound at the system level with prefix="tank.".
+TANK_SSV = parameter_set("tank", [("capacity", "Real", "0.9"), ("leak", "Real", "0.3")])
 #: The connections, level -> height (m -> mm) written as a linear transformation.
 LINEAR = """
       <ssd:Connection startElement="tank" startConnector="level" endElement="pump"

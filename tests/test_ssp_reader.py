@@ -321,6 +321,13 @@ def test_connection_stays_backward_compatible():
 
 
 # --- refusals: one line naming the element and its line ---------------------------------------
+def _link(src: str, out: str, dst: str, inp: str, inside: str = "") -> str:
+    """One ssd:Connection (with ``inside`` as its content)."""
+    head = (f'\n      <ssd:Connection startElement="{src}" startConnector="{out}" '
+            f'endElement="{dst}" endConnector="{inp}"')
+    return head + (f">{inside}</ssd:Connection>" if inside else "/>")
+
+
 REFUSALS = [
     (dict(extra_system='\n    <ssd:SignalDictionaries/>'), "line 4, <ssd:SignalDictionaries>",
      "signal dictionaries"),
@@ -330,27 +337,19 @@ REFUSALS = [
         '<ssc:IntegerMappingTransformation><ssc:MapEntry source="1" target="2"/>'
         '</ssc:IntegerMappingTransformation>')),
      "<ssc:IntegerMappingTransformation>", "only ssc:LinearTransformation"),
-    (dict(connections='\n      <ssd:Connection startElement="tank" startConnector="level" '
-                      'endElement="pump" endConnector="alarm_count"/>'),
-     "<ssd:Connection>", "joins Real to Integer"),
-    (dict(connections='\n      <ssd:Connection startElement="pump" startConnector="height_mm" '
-                      'endElement="tank" endConnector="inflow"/>'),
-     "<ssd:Connection>", "from an output to an input"),
-    (dict(connections='\n      <ssd:Connection startElement="tank" startConnector="overflows" '
-                      'endElement="pump" endConnector="alarm_count"><ssc:LinearTransformation '
-                      'factor="2"/></ssd:Connection>'),
+    (dict(connections=_link("tank", "level", "pump", "alarm_count")), "<ssd:Connection>",
+     "joins Real to Integer"),
+    (dict(connections=_link("pump", "height_mm", "tank", "inflow")), "<ssd:Connection>",
+     "from an output to an input"),
+    (dict(connections=_link("tank", "overflows", "pump", "alarm_count",
+                            '<ssc:LinearTransformation factor="2"/>')),
      "<ssd:Connection>", "LinearTransformation on an Integer"),
-    (dict(connections='\n      <ssd:Connection startElement="ghost" startConnector="y" '
-                      'endElement="pump" endConnector="alarm_count"/>'),
-     "<ssd:Connection>", "no component named 'ghost'"),
+    (dict(connections=_link("ghost", "y", "pump", "alarm_count")), "<ssd:Connection>",
+     "no component named 'ghost'"),
     (dict(extra_system='\n    <ssd:Connectors><ssd:Connector name="u" kind="input">'
                        '<ssc:Real/></ssd:Connector></ssd:Connectors>'),
      '<ssd:Connector name="u">', "kind 'input' is not supported"),
 ]
-
-
-def _ssd_lines(text: str, fragment: str) -> int:
-    return next(i for i, line in enumerate(text.splitlines(), 1) if fragment in line)
 
 
 @pytest.mark.parametrize("edit, where, says", REFUSALS)

@@ -264,6 +264,17 @@ class _Reader:
             if kind != OSP_ANNOTATION:
                 self.warnings.append(f"{xml.where(a)}: annotation of type {kind!r} skipped")
 
+    def other_child(self, xml: _Xml, child: ET.Element, parent: str) -> None:
+        """A child that is none of the ones its parent reads: geometry is skipped, annotations
+        are skipped with a warning, anything else is refused."""
+        local = _local(child, "ssd") or _local(child, "ssv")
+        if local in GEOMETRY:
+            return
+        if local == "Annotations":
+            self.skip_annotations(xml, child)
+            return
+        raise self.refuse_unknown(xml, child, parent)
+
     def refuse_unknown(self, xml: _Xml, el: ET.Element, what: str) -> ConfigurationError:
         if _local(el) is None:
             return xml.fail(el, f"is not an SSP 1.0 element (in {what})")
@@ -339,16 +350,12 @@ class _Reader:
         children = {}
         for el in system:
             local = _local(el, "ssd")
-            if local in GEOMETRY:
-                continue
-            if local == "Annotations":
-                self.skip_annotations(xml, el)
-            elif local in ("Connectors", "ParameterBindings", "Elements", "Connections"):
+            if local in ("Connectors", "ParameterBindings", "Elements", "Connections"):
                 children[local] = el
             elif local == "SignalDictionaries":
                 raise xml.fail(el, "signal dictionaries are not supported by cosim")
             else:
-                raise self.refuse_unknown(xml, el, "ssd:System")
+                self.other_child(xml, el, "ssd:System")
         for c in children.get("Connectors", []):
             self.read_system_connector(c)
         for el in children.get("Elements", []):
@@ -396,12 +403,8 @@ class _Reader:
                 ctype, unit = local, child.get("unit")
             elif local in ("Enumeration", "Binary"):
                 raise xml.fail(el, f"connectors of type ssc:{local} are not supported by cosim")
-            elif _local(child, "ssd") in GEOMETRY:
-                continue
-            elif _local(child, "ssd") == "Annotations":
-                self.skip_annotations(xml, child)
             else:
-                raise self.refuse_unknown(xml, child, "ssd:Connector")
+                self.other_child(xml, child, "ssd:Connector")
         return ctype, unit
 
     # --- components
@@ -434,17 +437,13 @@ class _Reader:
         self.components[name] = comp
         for child in el:
             local = _local(child, "ssd")
-            if local in GEOMETRY:
-                continue
             if local == "Connectors":
                 for c in child:
                     self.read_connector(comp, c)
             elif local == "ParameterBindings":
                 bindings.extend((name, b) for b in child)
-            elif local == "Annotations":
-                self.skip_annotations(xml, child)
             else:
-                raise self.refuse_unknown(xml, child, "ssd:Component")
+                self.other_child(xml, child, "ssd:Component")
 
     def read_connector(self, comp: _Component, el: ET.Element) -> None:
         xml = self.xml
@@ -529,10 +528,8 @@ class _Reader:
                 inline = sets[0]
             elif local == "ParameterMapping":
                 raise xml.fail(child, "parameter mappings (ssm) are not supported by cosim")
-            elif local == "Annotations":
-                self.skip_annotations(xml, child)
             else:
-                raise self.refuse_unknown(xml, child, "ssd:ParameterBinding")
+                self.other_child(xml, child, "ssd:ParameterBinding")
         if (source is None) == (inline is None):
             raise xml.fail(el, "needs either source= or ssd:ParameterValues (one of them)")
         if source is not None:
@@ -564,10 +561,8 @@ class _Reader:
                 parameters = list(child)
             elif local == "Enumerations":
                 raise xml.fail(child, "enumerations are not supported by cosim")
-            elif _local(child, "ssv") == "Annotations" or _local(child, "ssd") == "Annotations":
-                self.skip_annotations(xml, child)
             else:
-                raise self.refuse_unknown(xml, child, "ssv:ParameterSet")
+                self.other_child(xml, child, "ssv:ParameterSet")
         for p in parameters:
             self.read_parameter(xml, p, scope, prefix, local_units)
 
@@ -671,12 +666,8 @@ class _Reader:
                            "EnumerationMappingTransformation"):
                 raise xml.fail(child, f"ssc:{local} is not supported by cosim (only "
                                       f"ssc:LinearTransformation)")
-            elif _local(child, "ssd") in GEOMETRY:
-                continue
-            elif _local(child, "ssd") == "Annotations":
-                self.skip_annotations(xml, child)
             else:
-                raise self.refuse_unknown(xml, child, "ssd:Connection")
+                self.other_child(xml, child, "ssd:Connection")
         src = self.connection_end(el, start_el, start_c)
         dst = self.connection_end(el, end_el, end_c)
         (src_comp, src_conn), (dst_comp, dst_conn) = src, dst
