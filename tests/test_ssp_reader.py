@@ -320,6 +320,16 @@ def test_connection_stays_backward_compatible():
     assert Connection("a", "y", "b", "u", conversion=(0.01, 0.0, 1.0, 0.0)).value(5.0) == 0.05
 
 
+@pytest.mark.parametrize("x", [0.3, -0.0, 1e-300, 123.456, -7.25])
+def test_the_reader_transforms_a_value_as_a_connection_does(x):
+    for conversion, factor, offset in (((1.0, 0.0, 0.001, 0.0), 1.0, 0.0),
+                                       ((1.0, 273.15, 1.0, 0.0), 1.8, 32.0),
+                                       (None, 0.017453292519943295, 0.0), (None, 1.0, 0.0)):
+        c = Connection("a", "y", "b", "u", factor, offset, conversion)
+        a, b = ssp_reader.transformed(x, conversion, factor, offset), c.value(x)
+        assert a == b and np.signbit(a) == np.signbit(b)
+
+
 # --- refusals: one line naming the element and its line ---------------------------------------
 def _link(src: str, out: str, dst: str, inp: str, inside: str = "") -> str:
     """One ssd:Connection (with ``inside`` as its content)."""

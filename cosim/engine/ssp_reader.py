@@ -233,6 +233,19 @@ def _var_unit(var: Any) -> str | None:
                                                  None)
 
 
+def transformed(x: float, conversion: tuple | None, factor: float = 1.0,
+                offset: float = 0.0) -> float:
+    """SSP 1.0's rule on one value, the unit conversion (f_s, o_s, f_d, o_d) first, then the
+    linear transformation: the same operations in the same order as
+    cosim.engine.system.Connection.value (a test holds the two together)."""
+    if conversion is not None:
+        f_s, o_s, f_d, o_d = conversion
+        x = (x * f_s + o_s - o_d) / f_d
+    if factor != 1.0 or offset != 0.0:
+        x = x * factor + offset
+    return x
+
+
 def _boolean(xml: _Xml, el: ET.Element, text: str, what: str) -> bool:
     table = {"true": True, "1": True, "false": False, "0": False}
     if text.strip() not in table:
@@ -590,9 +603,7 @@ class _Reader:
         if vtype == "Real":
             conv = self.conversion(value_el.get("unit"), comp, tunit, comp, value_el,
                                    local_units)
-            if conv is not None:
-                f_s, o_s, f_d, o_d = conv
-                value = (value * f_s + o_s - o_d) / f_d
+            value = transformed(value, conv)
         self.assign(target, value)
 
     def value(self, xml: _Xml, el: ET.Element, vtype: str, text: str) -> Any:
@@ -721,12 +732,7 @@ class _Reader:
         value = self.system_values[name]
         var = comp.info.variables[var_name]
         if var.type == "Real":
-            value = float(value)
-            if conv is not None:
-                f_s, o_s, f_d, o_d = conv
-                value = (value * f_s + o_s - o_d) / f_d
-            if factor != 1.0 or offset != 0.0:
-                value = value * factor + offset
+            value = transformed(float(value), conv, factor, offset)
         self.assign((("component", comp.name, var_name, var),), value)
 
 
