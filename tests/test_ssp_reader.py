@@ -466,3 +466,13 @@ def test_the_foreign_plant_example_passes_as_a_user_runs_it(fmu_dir, tmp_path):
                           cwd=tmp_path, timeout=600)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-2000:]
     assert "1 passed" in done.stdout
+
+
+def test_the_libcosim_engine_refuses_transformations_it_cannot_write(fmus, tmp_path):
+    pytest.importorskip("libcosimpy")
+    archive = foreign.write_archive(tmp_path / "a.ssp", fmus, foreign.ssd(prefixed=False))
+    system = System.from_ssp(archive, algorithm="jacobi")
+    with pytest.raises(ConfigurationError, match=r"^the libcosim engine runs connections "
+                       r"without unit conversion or linear transformation only: tank.level -> "
+                       r"pump.height_mm and 1 more \(the SSP writer"):
+        cosim.run_system(system, stop_time=0.1, step_size=0.01, engine="libcosim")

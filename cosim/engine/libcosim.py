@@ -103,6 +103,13 @@ def run(system: System | CheckedSystem, options: RunOptions,
         raise ConfigurationError(f"the libcosim engine runs FMI 2.0 FMUs only: "
                                  f"{', '.join(fmi3)} {'is' if len(fmi3) == 1 else 'are'} "
                                  f"FMI 3.0 (use the fmpy master)")
+    transformed = [str(c) for c in system.connections if c.transformed]
+    if transformed:     # cosim.engine.ssp writes no ssc:LinearTransformation or units yet
+        more = f" and {len(transformed) - 1} more" if len(transformed) > 1 else ""
+        raise ConfigurationError(f"the libcosim engine runs connections without unit "
+                                 f"conversion or linear transformation only: {transformed[0]}"
+                                 f"{more} (the SSP writer does not write them; use the fmpy "
+                                 f"master)")
     columns, series = ["time"], []
     for inst in system.instances:
         info = infos[inst.name]
