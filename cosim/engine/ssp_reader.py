@@ -604,7 +604,7 @@ class _Reader:
             conv = self.conversion(value_el.get("unit"), comp, tunit, comp, value_el,
                                    local_units)
             value = transformed(value, conv)
-        self.assign(target, value)
+        self.assign(target, value, xml, value_el)
 
     def value(self, xml: _Xml, el: ET.Element, vtype: str, text: str) -> Any:
         if vtype == "Real":
@@ -645,7 +645,9 @@ class _Reader:
             _var_unit(var)
         return (("component", comp_name, var_name, var), var.type, unit, comp)
 
-    def assign(self, target: tuple, value: Any) -> None:
+    def assign(self, target: tuple, value: Any, xml: _Xml, el: ET.Element) -> None:
+        """Bind ``value`` where ``target`` (parameter_target) says; a value the FMU's type
+        refuses is an error at ``el``."""
         where = target[0]
         if where[0] == "system":
             self.system_values[where[1]] = value
@@ -654,7 +656,7 @@ class _Reader:
         try:
             value = self.coerce(var, value, f"{comp_name}.{var_name}")
         except ConfigurationError as exc:
-            raise ConfigurationError(f"{self.xml.name}: {exc}") from None
+            raise xml.fail(el, str(exc)) from None
         self.components[comp_name].parameters[var_name] = value
 
     # --- connections
@@ -733,7 +735,7 @@ class _Reader:
         var = comp.info.variables[var_name]
         if var.type == "Real":
             value = transformed(float(value), conv, factor, offset)
-        self.assign((("component", comp.name, var_name, var),), value)
+        self.assign((("component", comp.name, var_name, var),), value, self.xml, el)
 
 
 def read_ssp(path: str | Path, order: list | tuple | None = None, *, describe: Callable,

@@ -2,7 +2,8 @@
 with an Integer alarm count and a Boolean 'full' in, a flow, a Boolean drain command and an
 Integer mode out; parameters of all three types (set from an .ssv file in the tests)."""
 
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu import (Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability,
+                       Integer, Real)
 
 
 class SsptestPump(Fmi2Slave):
@@ -16,12 +17,15 @@ class SsptestPump(Fmi2Slave):
         self.gain, self.target, self.max_alarms, self.reverse = 1.0, 500.0, 3, False
         inp, out, par = Fmi2Causality.input, Fmi2Causality.output, Fmi2Causality.parameter
         tunable, discrete = Fmi2Variability.tunable, Fmi2Variability.discrete
+        exact = Fmi2Initial.exact
         self.register_variable(Real("height_mm", causality=inp))
         self.register_variable(Integer("alarm_count", causality=inp, variability=discrete))
         self.register_variable(Boolean("is_full", causality=inp, variability=discrete))
-        self.register_variable(Real("pump_flow", causality=out, initial=Fmi2Initial.exact))
-        self.register_variable(Boolean("open_drain", causality=out, initial=Fmi2Initial.exact, variability=discrete))
-        self.register_variable(Integer("pump_mode", causality=out, initial=Fmi2Initial.exact, variability=discrete))
+        self.register_variable(Real("pump_flow", causality=out, initial=exact))
+        self.register_variable(Boolean("open_drain", causality=out, initial=exact,
+                                       variability=discrete))
+        self.register_variable(Integer("pump_mode", causality=out, initial=exact,
+                                       variability=discrete))
         self.register_variable(Real("gain", causality=par, variability=tunable))
         self.register_variable(Real("target", causality=par, variability=tunable))
         self.register_variable(Integer("max_alarms", causality=par, variability=tunable))

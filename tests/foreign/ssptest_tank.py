@@ -3,7 +3,8 @@ parameters unlike the dual-arm FMUs'. Level [m] by forward Euler; an Integer mod
 inflow, a Boolean opens the drain; it counts overflows (Integer) and says when it is full
 (Boolean)."""
 
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu import (Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability,
+                       Integer, Real)
 
 
 class SsptestTank(Fmi2Slave):
@@ -17,13 +18,15 @@ class SsptestTank(Fmi2Slave):
         self.area, self.level0, self.capacity, self.leak = 2.0, 0.1, 1.0, 0.05
         inp, out, par = Fmi2Causality.input, Fmi2Causality.output, Fmi2Causality.parameter
         tunable, discrete = Fmi2Variability.tunable, Fmi2Variability.discrete
+        exact = Fmi2Initial.exact
         self.register_variable(Real("inflow", causality=inp, description="[m3/s]"))
         self.register_variable(Boolean("drain_open", causality=inp, variability=discrete))
         self.register_variable(Integer("mode", causality=inp, variability=discrete))
-        for name in ("level", ):
-            self.register_variable(Real(name, causality=out, initial=Fmi2Initial.exact))
-        self.register_variable(Integer("overflows", causality=out, initial=Fmi2Initial.exact, variability=discrete))
-        self.register_variable(Boolean("full", causality=out, initial=Fmi2Initial.exact, variability=discrete))
+        self.register_variable(Real("level", causality=out, initial=exact))
+        self.register_variable(Integer("overflows", causality=out, initial=exact,
+                                       variability=discrete))
+        self.register_variable(Boolean("full", causality=out, initial=exact,
+                                       variability=discrete))
         for name in ("area", "level0", "capacity", "leak"):
             self.register_variable(Real(name, causality=par, variability=tunable))
 
