@@ -395,6 +395,11 @@ def test_unsupported_element_is_one_line_naming_it(fmus, tmp_path, edit, where, 
      '<ssd:Connector name="mode">', "kind='inout'"),
     ('<ssd:Component name="pump"', '<ssd:System name="inner"/><ssd:Component name="pump"',
      '<ssd:System name="inner">', "nested systems"),
+    ('<ssv:Real value="1.5"/>', '<ssv:Real value="1.5"/><ssv:Extra/>', "<ssv:Extra>",
+     "is not supported by cosim (in ssv:Parameter"),
+    ('<ssd:Connector name="mode" kind="input"><ssc:Integer/>',
+     '<ssd:Connector name="mode" kind="input"><ssc:Integer/><other xmlns="urn:x"/>',
+     "<urn:x:other>", "is not an SSP 1.0 element (in ssd:Connector)"),
 ])
 def test_refusals_of_the_ssd(fmus, tmp_path, old, new, where, says):
     text = foreign.ssd(prefixed=False)

@@ -584,6 +584,9 @@ class _Reader:
         if _local(p, "ssv") != "Parameter" or not p.get("name"):
             raise xml.fail(p, "is not an ssv:Parameter with a name")
         values = [v for v in p if _local(v, "ssv") in TYPES + ("Enumeration", "Binary")]
+        for child in p:
+            if child not in values:
+                self.other_child(xml, child, "ssv:Parameter")
         if len(values) != 1:
             raise xml.fail(p, "needs one value element (ssv:Real, Integer, Boolean, String)")
         value_el = values[0]
