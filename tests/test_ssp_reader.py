@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import re
+import signal
 import subprocess
 import sys
 import zipfile
@@ -33,6 +34,7 @@ from cosim.robot.system import default_system
 
 sys.path.insert(0, str(Path(__file__).parent))
 import ssp_foreign as foreign  # noqa: E402
+from test_ecos import CSV_TOL, ecos  # noqa: E402,F401 (the Ecos fixture: skips without it)
 
 REPO = Path(__file__).resolve().parents[1]
 ARCHIVES = {"case1": (1, "fnn-bsmc"), "case2": (2, "fnn-bsmc"), "case1-bsmc": (1, "bsmc"),
@@ -499,3 +501,36 @@ def test_the_libcosim_engine_refuses_transformations_it_cannot_write(fmus, tmp_p
                        r"without unit conversion or linear transformation only: tank.level -> "
                        r"pump.height_mm and 1 more \(the SSP writer"):
         cosim.run_system(system, stop_time=0.1, step_size=0.01, engine="libcosim")
+
+
+def test_foreign_system_agrees_with_ecos(ecos, fmus, tmp_path):
+    """A third reading of the same archive: Ecos (docs/other_tools.md), on its own clock
+    (t_(k+1) = t_k + h, as --clock accumulate), to its CSV's 6 decimals. Ecos applies inline
+    and .ssv bindings only of the set named by --parameterSet, so every set is "parameters"."""
+    text = foreign.ssd(prefixed=False).replace('name="inline"', 'name="parameters"')
+    files = {"tank.ssv": foreign.TANK_SSV.replace('name="tank"', 'name="parameters"'),
+             "pump.ssv": foreign.PUMP_SSV.replace('name="pump"', 'name="parameters"')}
+    archive = foreign.write_archive(tmp_path / "tanks.ssp", fmus, text, files)
+    done = subprocess.run([str(ecos["exe"]), "simulate", "--path", str(archive), "--stopTime",
+                           repr(foreign.STOP_TIME), "--stepSize", repr(foreign.STEP_SIZE),
+                           "--parameterSet", "parameters", "--logLevel", "warn"],
+                          cwd=tmp_path, env=ecos["env"], capture_output=True, text=True,
+                          timeout=300)
+    csv_file = tmp_path / "tanks.csv"
+    # Ecos 0.7.2 may abort at exit after a complete CSV (tests/test_ecos.py, run_ecos): the
+    # row count below shows the CSV whole.
+    assert done.returncode in (0, -signal.SIGABRT) and csv_file.is_file(), done.stderr[-2000:]
+    lines = [ln.split(",") for ln in csv_file.read_text().splitlines() if ln.strip()]
+    header = [h.strip().rsplit("[", 1)[0].replace("::", ".") for h in lines[0]]
+    rows = np.array([[float(x) for x in ln] for ln in lines[1:]])
+    # Ecos stops when t + h passes the stop time: steps 0..1999 of the 2000.
+    assert len(rows) == round(foreign.STOP_TIME / foreign.STEP_SIZE)
+    ours = cosim.run_ssp(archive, algorithm="jacobi", clock="accumulate")
+    for column in COLUMNS:
+        theirs, mine = rows[:, header.index(column)], ours[column][:len(rows)]
+        if column in ("tank.level", "pump.pump_flow"):
+            assert np.abs(mine - theirs).max() <= CSV_TOL, column
+        else:                                   # Integer and Boolean: exactly
+            assert np.array_equal(mine, theirs), column
+    assert rows[:, header.index("tank.overflows")].max() > 5
+
