@@ -414,31 +414,18 @@ def test_refusals_of_the_ssd(fmus, tmp_path, old, new, where, says):
     assert re.search(r"SystemStructure\.ssd line \d+, ", message)
 
 
-def test_a_value_the_fmu_type_refuses_names_its_element(fmus, tmp_path):
-    ssv = foreign.PUMP_SSV.replace('<ssv:Integer value="5"/>', '<ssv:Integer value="5e10"/>')
+@pytest.mark.parametrize("value, says", [
+    ('<ssv:Integer value="5e10"/>', r"<ssv:Integer>: value='5e10' is not an integer"),
+    ('<ssv:Integer value="5000000000"/>', r"<ssv:Integer>: pump.max_alarms=5000000000 is not "
+                                          r"a valid Integer value \(outside the 32-bit range"),
+    ('<ssv:Enumeration value="x"/>', r"<ssv:Enumeration>: parameters of type ssv:Enumeration "
+                                     r"are not supported"),
+])
+def test_a_bad_value_in_an_ssv_names_that_file_and_line(fmus, tmp_path, value, says):
+    ssv = foreign.PUMP_SSV.replace('<ssv:Integer value="5"/>', value)
     folder = foreign.write_folder(tmp_path / "sys", fmus, foreign.ssd(prefixed=False),
                                   {"tank.ssv": foreign.TANK_SSV, "pump.ssv": ssv})
-    with pytest.raises(ConfigurationError, match=r"^resources/pump\.ssv line 7, "
-                                                 r"<ssv:Integer>: value='5e10' is not an "
-                                                 r"integer"):
-        System.from_ssp(folder, algorithm="jacobi")
-    ssv = foreign.PUMP_SSV.replace('<ssv:Integer value="5"/>', '<ssv:Integer value="5000000000"/>')
-    foreign.write_folder(tmp_path / "sys", fmus, foreign.ssd(prefixed=False),
-                         {"tank.ssv": foreign.TANK_SSV, "pump.ssv": ssv})
-    with pytest.raises(ConfigurationError, match=r"^resources/pump\.ssv line 7, "
-                                                 r"<ssv:Integer>: pump.max_alarms=5000000000 is "
-                                                 r"not a valid Integer value \(outside the "
-                                                 r"32-bit range"):
-        System.from_ssp(folder, algorithm="jacobi")
-
-
-def test_refusal_in_an_ssv_names_that_file(fmus, tmp_path):
-    ssv = foreign.PUMP_SSV.replace('<ssv:Integer value="5"/>', '<ssv:Enumeration value="x"/>')
-    folder = foreign.write_folder(tmp_path / "sys", fmus, foreign.ssd(prefixed=False),
-                                  {"tank.ssv": foreign.TANK_SSV, "pump.ssv": ssv})
-    with pytest.raises(ConfigurationError, match=r"^resources/pump\.ssv line 7, "
-                                                 r"<ssv:Enumeration>: parameters of type "
-                                                 r"ssv:Enumeration are not supported"):
+    with pytest.raises(ConfigurationError, match=r"^resources/pump\.ssv line 7, " + says):
         System.from_ssp(folder, algorithm="jacobi")
 
 
