@@ -181,15 +181,14 @@ class FmuInstance:
         doubles, and every 32-bit integer is one)."""
         for var, src in self._typed_in:
             value = current[src]
-            if var.type == "Boolean":
-                self.call("setBoolean", t, self._setter("Boolean", var), [var.valueReference],
-                          [bool(value)], phase=phase)
-            else:
-                self.call("setInteger", t, self._setter("Integer", var), [var.valueReference],
-                          [int(value)], phase=phase)
+            boolean = var.type == "Boolean"
+            self.call("setBoolean" if boolean else "setInteger", t, self._setter(var),
+                      [var.valueReference], [bool(value) if boolean else int(value)],
+                      phase=phase)
 
-    def _setter(self, kind: str, var):
-        return self.fmu.setBoolean if kind == "Boolean" else self.fmu.setInteger
+    def _setter(self, var):
+        """fmpy's setter of an Integer or Boolean variable."""
+        return self.fmu.setBoolean if var.type == "Boolean" else self.fmu.setInteger
 
     def set_inputs_from(self, names: list, src_index: list,
                         connections: list | None = None) -> None:

@@ -84,7 +84,8 @@ class FmuInstance3(FmuInstance):
                        ctypes.byref(self._early), ctypes.byref(self._last))
 
     # --- wiring
-    def _setter(self, kind: str, var):
+    def _setter(self, var):
+        """fmpy's setter of the variable's FMI 3.0 type (Int32, Boolean, ...)."""
         return getattr(self.fmu, _SETTERS[var.fmi3_type])
 
     def set_inputs_from(self, names: list, src_index: list,

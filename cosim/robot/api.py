@@ -18,7 +18,7 @@ from typing import Any, Mapping
 
 from ..engine import master
 from ..engine.errors import ConfigurationError, CosimError, Interrupted, exit_status
-from ..engine.options import RunOptions
+from ..engine.options import RunOptions, resolve_algorithm
 from ..engine.outputs import OutputFolder
 from ..engine.progress import RunProgress
 from ..engine.results import Result, check_table_fits, run_metrics
@@ -247,7 +247,8 @@ def run_ssp(path: str | Path, stop_time: float | None = None, step_size: float |
     metrics only when the system is the dual-arm system. metrics.json names the archive
     (``ssp``) and the order used (``order``, None with Jacobi). docs/ssp.md.
     """
-    read = read_ssp_file(path, order, "jacobi" if algorithm == "jacobi" else "gauss-seidel")
+    algorithm = resolve_algorithm("fmpy", algorithm)        # a bad name before the file
+    read = read_ssp_file(path, order, algorithm)
     system = System.from_dict(read.system)
     if overrides:
         infos = checked(system).infos
