@@ -95,7 +95,7 @@ def test_round_trip_equals_the_case_run_byte_for_byte(archives, fmu_dir, tmp_pat
                                                       algorithm):
     case, controller = ARCHIVES[stem]
     order = DUAL_ARM_ORDER if algorithm == "gauss-seidel" else None
-    clock = "libcosim" if stem == "case2" else "step-count"      # a second clock once
+    clock = {"case2": "libcosim", "case1": "accumulate"}.get(stem, "step-count")  # each once
     cosim.run_ssp(archives[stem], stop_time=STOP, algorithm=algorithm, order=order,
                   clock=clock, out=tmp_path / "ssp", plots=False)
     cosim.run(case, controller, stop_time=STOP, algorithm=algorithm, clock=clock,
