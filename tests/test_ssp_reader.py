@@ -521,3 +521,20 @@ def test_foreign_system_agrees_with_ecos(ecos, fmus, tmp_path):
             assert np.array_equal(mine, theirs), column
     assert rows[:, header.index("tank.overflows")].max() > 5
 
+
+
+def test_a_model_exchange_fmu_is_refused_at_its_component(fmus, tmp_path):
+    me = tmp_path / "SsptestTank.fmu"       # the tank's FMU, declared Model Exchange only
+    with zipfile.ZipFile(fmus["tank"]) as src, zipfile.ZipFile(me, "w") as out:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "modelDescription.xml":
+                data = re.sub(rb"<CoSimulation [^>]*/>",
+                              rb'<ModelExchange modelIdentifier="SsptestTank"/>', data)
+            out.writestr(item, data)
+    folder = foreign.write_folder(tmp_path / "sys", dict(fmus, tank=me),
+                                  foreign.ssd(prefixed=False))
+    with pytest.raises(ConfigurationError, match=r'^SystemStructure\.ssd line \d+, '
+                       r'<ssd:Component name="tank">: SsptestTank\.fmu is not an FMI 2\.0 or '
+                       r'3\.0 co-simulation FMU'):
+        System.from_ssp(folder, algorithm="jacobi")

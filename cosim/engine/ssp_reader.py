@@ -97,7 +97,9 @@ class _Xml:
         return f"{self.name} line {self.lines.get(el, '?')}, {label}"
 
     def fail(self, el: ET.Element, message: str) -> ConfigurationError:
-        return ConfigurationError(f"{self.where(el)}: {message}")
+        """The one-line error at ``el`` (a wrapped message, e.g. fmpy's list of a model
+        description's problems, folded onto the line)."""
+        return ConfigurationError(f"{self.where(el)}: " + " ".join(message.split()))
 
 
 def _parse(data: bytes, name: str) -> _Xml:
