@@ -80,10 +80,17 @@ def spec(runs: int, stop_time: float) -> dict:
 
 
 def machine() -> dict:
-    """bench_cosim's description of the machine, with dask's version."""
+    """bench_cosim's description of the machine (the cores and Python alone while bench_cosim
+    does not import), with dask's version."""
+    import platform
+
     import dask
-    from bench_cosim import machine as cosim_machine
-    return {**cosim_machine(), "dask": dask.__version__}
+    try:
+        from bench_cosim import machine as cosim_machine
+        described = cosim_machine()
+    except ImportError:
+        described = {"cores": os.cpu_count(), "python": platform.python_version()}
+    return {**described, "dask": dask.__version__}
 
 
 # --- the separately started Dask cluster ------------------------------------------------------
