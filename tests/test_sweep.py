@@ -9,6 +9,8 @@ at its ``crash_time``.
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 import os
 import shutil
@@ -291,6 +293,24 @@ def test_same_runs_with_every_executor_and_number_of_workers(toy_dir, tmp_path):
     assert cosim.sweep is sweep
 
 
+def test_runs_csv_cells_read_back_bit_for_bit(tmp_path):
+    # Doubles over the whole range (numpy's float64 and Python's float), written and read as
+    # runs.csv is, come back with the same bits; booleans are TOML's true and false.
+    from cosim.sweeps.sweep import _cell
+    rng = np.random.default_rng(5)
+    x = rng.standard_normal(500) * 10.0 ** rng.integers(-300, 300, 500)
+    x = np.r_[x, 5e-324, 1.7976931348623157e308, -0.0, 0.1, 1 / 3]
+    assert [_cell(v) for v in x] == [_cell(float(v)) for v in x]
+    assert [_cell(v) for v in (True, np.bool_(False), None, 3)] == ["true", "false", "", "3"]
+    with open(tmp_path / "runs.csv", "w", newline="") as f:
+        writer = csv.writer(f, lineterminator="\n")
+        writer.writerow(["run", "controller", "x", "message"])
+        writer.writerows([i, "c", _cell(v), 'a "quoted", comma'] for i, v in enumerate(x))
+    table = SweepTable.read_csv(tmp_path / "runs.csv")
+    assert np.array_equal(table["x"].view(np.int64), x.view(np.int64))
+    assert set(table["message"]) == {'a "quoted", comma'}
+
+
 def test_failed_and_crashed_runs_are_rows_and_the_rest_complete(toy_dir, crash_fmu, tmp_path):
     # isolation "process": the FMU's os._exit ends the forked child; "none": the worker.
     for executor, isolation in (("serial", "process"), ("processes", "process"),
@@ -421,9 +441,10 @@ def _command(spec, out, fmus, *extra):
 
 
 def _rows(out: Path) -> list:
+    """The rows of runs.csv as tuples of cells (the header left out)."""
     path = out / "runs.csv"
-    lines = path.read_text().splitlines() if path.exists() else []
-    return lines[1:]
+    with open(path, newline="") if path.exists() else io.StringIO() as f:
+        return [tuple(r) for r in csv.reader(f)][1:]
 
 
 def _wait_rows(out: Path, n: int, proc, timeout: float = 30.0) -> None:
@@ -471,7 +492,7 @@ def test_stop_kill_and_resume(toy_dir, tmp_path):
     done = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=60)
     assert done.returncode == 0, done.stderr
     assert "resuming" in done.stderr and "12 runs: 12 ok" in done.stdout
-    runs = sorted(int(line.split(",")[0]) for line in _rows(out))
+    runs = sorted(int(row[0]) for row in _rows(out))
     assert runs == list(range(12))
     assert set(killed) <= set(_rows(out))
 

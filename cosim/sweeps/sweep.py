@@ -67,12 +67,14 @@ def columns(p: Plan) -> tuple:
 
 
 def _cell(value: Any) -> str:
+    """A runs.csv cell: empty for None, true/false, a float (numpy's too) by Python's repr (the
+    shortest text that reads back to the same double), anything else by str."""
     if value is None:
         return ""
-    if isinstance(value, bool):
+    if isinstance(value, (bool, np.bool_)):
         return "true" if value else "false"
-    if isinstance(value, float):
-        return repr(value)
+    if isinstance(value, (float, np.floating)):
+        return repr(float(value))
     return str(value)
 
 
