@@ -13,6 +13,7 @@ import csv
 import io
 import json
 import os
+import re
 import shutil
 import signal
 import socket
@@ -134,6 +135,26 @@ def test_each_distribution_parses_and_draws_in_its_range():
     normal = Axis.parse("x.y", "normal(1.0, 0.1)")
     draws = np.array([normal.draw(rng) for _ in range(2000)])
     assert abs(draws.mean() - 1.0) < 0.01 and abs(draws.std() - 0.1) < 0.01
+
+
+def test_distribution_arguments_are_read_as_literals_with_toml_booleans():
+    grid = Axis.parse("x.y", "grid([true, False, 'a', -2, +0.5, 1e3])")
+    assert grid.args == ((True, False, "a", -2, 0.5, 1000.0),)
+    assert [type(v) for v in grid.args[0]] == [bool, bool, str, int, float, float]
+    # TOML's spelling and Python's are one spec (the text, and so the hash, is the same).
+    assert Axis.parse("x.y", "choice([true, false])").text == \
+        Axis.parse("x.y", "choice([True, False])").text == "choice([True, False])"
+    assert Axis.parse("x.y", " uniform(-1,\n 2e0) ").args == (-1, 2.0)
+    assert Axis.parse("x.y", "choice((1, 2))").args == ((1, 2),)
+    for text, message in (("uniform(lo=1, hi=2)", "takes its arguments in order"),
+                          ("uniform(1, 2", "is not of the form NAME(ARGUMENTS)"),
+                          ("__import__('os').getcwd()", "is not of the form NAME(ARGUMENTS)"),
+                          ("uniform(1, true)", "True is not a finite number"),
+                          ("uniform(1, 2 + 3)", "cannot read the arguments (2 + 3 is not"),
+                          ("choice([1, [2]])", "[2] is not a number, a string or a boolean"),
+                          ("grid([yes])", "cannot read the arguments (yes is not")):
+        with pytest.raises(SpecError, match=re.escape(message)):
+            Axis.parse("x.y", text)
 
 
 def test_spec_file_shape_and_defaults(tmp_path):
@@ -398,6 +419,17 @@ def test_real_fmus_paired_and_rejected_values(fmu_dir, tmp_path):
     assert np.array_equal(m[0::2], m[1::2])          # the same plant for both controllers
 
 
+def test_a_boolean_variable_takes_toml_booleans(fmu_dir, tmp_path):
+    # fnn-bsmc's Boolean parameter fuzzy, switched off and on; runs.csv writes TOML's spelling.
+    spec = {"base": {"stop_time": 0.01}, "vary": {"controller.fuzzy": "grid([true, false])"}}
+    table = sweep(spec, out=tmp_path / "out", executor="serial", fmu_dir=fmu_dir,
+                  report=False)
+    assert list(table["status"]) == ["ok", "ok"]
+    assert [r[2] for r in _rows(tmp_path / "out")] == ["true", "false"]
+    assert [j.overrides["controller.fuzzy"] for j in plan(load_spec(spec), fmu_dir).jobs] == \
+        [True, False]
+
+
 def test_a_refused_folder_is_not_left_locked(toy_dir, tmp_path):
     # Another seed is another sweep: refused, and the folder is free again for the right one.
     spec = {"samples": 1, "seed": 1, "base": {"stop_time": 0.5},
@@ -630,6 +662,8 @@ BAD = [
     ('samples = 2\n[vary]\n"plant.m[1]" = "relative(-0.1)"', "r >= 0"),
     ('samples = 2\n[vary]\n"plant.m[1]" = "normal(1, -1)"', "sigma >= 0"),
     ('samples = 2\n[vary]\n"plant.m[1]" = "uniform(1, x)"', "cannot read the arguments"),
+    ('samples = 2\n[vary]\n"plant.m[1]" = "uniform(lo=1, hi=2)"', "takes its arguments in order"),
+    ('[vary]\n"plant.m[1]" = "grid([1, 2)"', "is not of the form NAME(ARGUMENTS)"),
     ('[base]\ncontroller = ["bsmc", "missing.fmu"]', "controller FMU not found"),
     ('[base]\ncontroller = ["bsmc", "x/bsmc.fmu"]', "two controllers have one name"),
     ("samples = [", "not valid TOML"),

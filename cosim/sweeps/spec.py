@@ -29,7 +29,6 @@ import hashlib
 import itertools
 import json
 import math
-import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,11 +52,28 @@ DISTRIBUTIONS = {"relative": 1, "uniform": 2, "normal": 2, "choice": 1, "grid": 
 BASE_DEFAULTS = {"case": 2, "controller": "fnn-bsmc", "stop_time": 8.0, "step_size": 1e-3,
                  "algorithm": None, "clock": "step-count", "engine": "fmpy",
                  "isolation": "process", "set": {}}
-_CALL = re.compile(r"^\s*([A-Za-z_]\w*)\s*\((.*)\)\s*$", re.S)
+#: The booleans a choice or grid may list, in TOML's spelling and in Python's.
+_BOOLEANS = {"true": True, "false": False}
 
 
 class SpecError(ConfigurationError):
     """A bad sweep spec or option (exit status 2); the message names the problem."""
+
+
+def _literal(node: ast.expr) -> Any:
+    """The value of one argument of a distribution's call: a number (with its sign), a
+    string, true or false (TOML's spelling or Python's), or a list or tuple of those (choice
+    and grid); ValueError naming the node otherwise. Nothing is evaluated."""
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)) \
+            and isinstance(node.operand, ast.Constant) and type(node.operand.value) in (int, float):
+        return -node.operand.value if isinstance(node.op, ast.USub) else node.operand.value
+    if isinstance(node, ast.Constant) and type(node.value) in (int, float, str, bool):
+        return node.value
+    if isinstance(node, ast.Name) and node.id in _BOOLEANS:
+        return _BOOLEANS[node.id]
+    if isinstance(node, (ast.List, ast.Tuple)):
+        return [_literal(e) for e in node.elts]
+    raise ValueError(f"{ast.unparse(node)} is not a number, a string, true or false")
 
 
 def _number(value: Any, what: str) -> float:
@@ -91,17 +107,23 @@ class Axis:
         if not isinstance(text, str):
             raise SpecError(f"{where} = {text!r}: expected a distribution as a string, e.g. "
                             f"\"uniform(0.5, 1.5)\" or \"grid([1, 2])\"")
-        match = _CALL.match(text)
-        if not match:
+        try:
+            call = ast.parse(text.strip(), mode="eval").body
+        except (SyntaxError, ValueError, RecursionError, MemoryError):
+            call = None
+        if not isinstance(call, ast.Call) or not isinstance(call.func, ast.Name):
             raise SpecError(f"{where} = {text!r} is not of the form NAME(ARGUMENTS)")
-        kind = match.group(1)
+        kind = call.func.id
         if kind not in DISTRIBUTIONS:
             raise SpecError(f"{where}: unknown distribution {kind!r} (expected one of "
                             f"{', '.join(DISTRIBUTIONS)})")
+        if call.keywords:
+            raise SpecError(f"{where} = {text!r}: {kind} takes its arguments in order, "
+                            f"without names (got {ast.unparse(call.keywords[0])})")
         try:
-            args = ast.literal_eval(f"[{match.group(2)}]")
-        except (ValueError, SyntaxError):
-            raise SpecError(f"{where} = {text!r}: cannot read the arguments") from None
+            args = [_literal(a) for a in call.args]
+        except ValueError as exc:
+            raise SpecError(f"{where} = {text!r}: cannot read the arguments ({exc})") from None
         if len(args) != DISTRIBUTIONS[kind]:
             raise SpecError(f"{where}: {kind} takes {DISTRIBUTIONS[kind]} argument"
                             f"{'s' if DISTRIBUTIONS[kind] > 1 else ''}, got {len(args)}")
