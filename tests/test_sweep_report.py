@@ -14,6 +14,7 @@ import csv
 import json
 import math
 import random
+import re
 
 import pytest
 
@@ -101,9 +102,26 @@ def _worst(row: dict, name: str) -> float:
     return max(values)
 
 
+def _cells(line: str) -> list:
+    """The cells of a Markdown table line: split at the pipes that are not escaped."""
+    return [c.strip() for c in re.split(r"(?<!\\)\|", line.strip())[1:-1]]
+
+
+def _tables(text: str) -> list:
+    """Every Markdown table of ``text``: its lines' cells, the separator line left out."""
+    tables, current = [], None
+    for line in text.splitlines() + [""]:
+        if line.startswith("|"):
+            current = [] if current is None else current
+            current.append(_cells(line))
+        elif current is not None:
+            tables.append(current[:1] + current[2:])
+            current = None
+    return tables
+
+
 def _table_row(text: str, first_cell: str) -> list:
-    for line in (line for line in text.splitlines() if line.startswith("|")):
-        cells = [c.strip() for c in line.strip().strip("|").split(" | ")]
+    for cells in (row for table in _tables(text) for row in table):
         if cells[0] == first_cell:
             return cells[1:]
     raise AssertionError(f"no row {first_cell!r} in summary.md")
@@ -127,11 +145,27 @@ def test_files_written(report):
         assert path.stat().st_size > 10_000, path
 
 
+def test_every_table_is_a_well_formed_markdown_table(report):
+    # GitHub's table rule: a header line, a separator line of dashes per column, rows with as
+    # many cells as the header; a blank line ends the table.
+    _, _, text = report
+    lines, n_tables = text.splitlines() + [""], 0
+    for k, line in enumerate(lines):
+        if line.startswith("|") and not lines[k - 1].startswith("|"):
+            n_tables += 1
+            width = len(_cells(line))
+            assert re.fullmatch(r"\|(\s*:?-{3,}:?\s*\|){%d}" % width, lines[k + 1]), lines[k + 1]
+            end = next(j for j in range(k, len(lines)) if not lines[j].startswith("|"))
+            assert all(len(_cells(row)) == width for row in lines[k:end]), lines[k:end]
+            assert lines[end] == "", lines[end]
+    assert n_tables == 6        # runs, key metrics, paired, two worst-runs tables, unfinished
+
+
 def test_run_counts(report):
     rows, _, text = report
     assert "48 runs; 2 controller(s); base case 2; samples 4; seed 0" in text
     assert "grid axes disturbance.scenario, controller.gamma" in text
-    assert "| controller | runs | ok | failed | rejected | crashed | success rate |" in text
+    assert _table_row(text, "controller") == ["runs", *STATUSES, "success rate"]
     for c in ("fnn-bsmc", "bsmc"):
         mine = [r for r in rows if r["controller"] == c]
         counts = [str(sum(r["status"] == s for r in mine)) for s in STATUSES]
@@ -195,7 +229,7 @@ def test_unfinished_runs_listed(report):
     _, _, text = report
     section = text.split("## Runs that did not finish")[1]
     for (run, c), (status, message) in BAD.items():
-        assert f"| {run} | {c} | {status} | {message.replace('|', chr(92) + '|')} |" in section
+        assert [str(run), c, status, message.replace("|", "\\|")] in _tables(section)[0]
 
 
 def test_many_variables_split_the_sensitivity_figures(tmp_path):
@@ -222,14 +256,14 @@ def test_no_ok_run_gives_the_summary_only(tmp_path):
     paths = write_sweep_report(_write(tmp_path / "s", rows), tmp_path / "out")
     assert [p.name for p in paths] == ["summary.md"]
     text = paths[0].read_text()
-    assert "No ok run." in text and "| fnn-bsmc | 2 | 0 | 2 | 0 | 0 | 0.0 % |" in text
+    assert "No ok run." in text
+    assert _table_row(text, "fnn-bsmc") == ["2", "0", "2", "0", "0", "0.0 %"]
 
 
 def _order(text: str) -> list:
     """The controllers of summary.md's runs table, in its order."""
-    part = text.split("## Runs\n")[1].split("##")[0]
-    return [line.split(" | ")[0].strip("| ") for line in part.splitlines()
-            if line.startswith("| ") and not line.startswith("| controller")]
+    [table] = _tables(text.split("## Runs\n")[1].split("##")[0])
+    return [cells[0] for cells in table[1:]]
 
 
 def test_controllers_follow_the_spec_not_the_order_the_rows_finished(tmp_path):

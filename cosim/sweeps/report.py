@@ -25,6 +25,7 @@ from matplotlib.colors import LogNorm, Normalize
 from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 from scipy.stats import spearmanr
+from tabulate import tabulate
 
 from ..robot.report import fmt
 
@@ -110,10 +111,12 @@ def _show(value, digits: int = 3) -> str:
 
 
 def _table(head: list, rows: list) -> list:
-    """Markdown table lines; every cell on one line with its pipes escaped."""
-    cell = [[" ".join(str(c).split()).replace("|", "\\|") for c in row] for row in rows]
-    return ["| " + " | ".join(map(str, head)) + " |", "|" + "---|" * len(head)] \
-        + ["| " + " | ".join(row) + " |" for row in cell] + [""]
+    """A Markdown table's lines (tabulate's "github" format) and a blank line; every cell on one
+    line with its pipes escaped and its text as given (no number parsing)."""
+    def cells(row):
+        return [" ".join(str(c).split()).replace("|", "\\|") for c in row]
+    return tabulate([cells(r) for r in rows], headers=cells(head), tablefmt="github",
+                    disable_numparse=True).splitlines() + [""]
 
 
 # --- summary.md ------------------------------------------------------------------------------
