@@ -359,41 +359,55 @@ def test_failed_and_crashed_runs_are_rows_and_the_rest_complete(toy_dir, crash_f
         assert json.loads((kept / "metrics.json").read_text())["status"] != "ok"
 
 
-def test_a_row_settled_after_the_pool_broke_is_written_once(monkeypatch):
-    # The pool breaks with two runs in flight: one finished, one killed its worker. Writing
-    # the finished row fails (a full disk): the stop must not write that row again.
-    import concurrent.futures
+def test_a_row_settled_after_a_worker_died_is_written_once(monkeypatch):
+    # Two runs in flight: one finished, one killed its worker. Writing the finished row fails
+    # (a full disk): the stop must not write that row again, nor retry the other.
     from concurrent.futures import Future
-    from concurrent.futures.process import BrokenProcessPool
+
+    from pebble import ProcessExpired
 
     from cosim.engine.errors import OutputError
-    from cosim.sweeps.executors import row_for, run_parallel
+    from cosim.sweeps import executors
     from cosim.sweeps.spec import Job
 
-    class Pool:                        # every run is done or broken as soon as submitted
-        def __init__(self, **kw):
-            pass
+    class Pool:                        # run 1 dies, the others are done, as soon as scheduled
+        active = True
+        scheduled = []
 
-        def submit(self, fn, job, ctx):
+        def schedule(self, fn, args):
+            job = args[0]
+            self.scheduled.append(job.run)
             future = Future()
-            if job.run == 0:
-                future.set_result(row_for(job, "ok", ""))
+            if job.run == 1:
+                future.set_exception(ProcessExpired("Abnormal termination", code=-9))
             else:
-                future.set_exception(BrokenProcessPool("a worker died"))
+                future.set_result(executors.row_for(job, "ok", ""))
             return future
 
-        def shutdown(self, wait=True, cancel_futures=False):
+        def stop(self):
             pass
-    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", Pool)
+
+        close = join = stop
+    monkeypatch.setattr(executors, "_pool", lambda workers: Pool())
     written = []
 
     def on_row(row):
         written.append((row["run"], row["status"]))
-        if len(written) == 1:
+        if row["run"] == 0:
             raise OutputError("disk full")
     with pytest.raises(OutputError):
-        run_parallel([Job(run, "bsmc", "bsmc", {}, {}) for run in (0, 1)], None, 2, on_row)
-    assert written == [(0, "ok")]
+        executors.run_parallel([Job(run, "bsmc", "bsmc", {}, {}) for run in (0, 1)], None, 2,
+                               on_row)
+    assert written == [(0, "ok")] and Pool.scheduled == [0, 1]
+    # Without the full disk, the dead run is retried once, alone, then a crashed row.
+    Pool.scheduled.clear()
+    written.clear()
+    executors.run_parallel([Job(run, "bsmc", "bsmc", {}, {}) for run in (1, 0, 2)], None, 2,
+                           lambda row: written.append((row["run"], row["status"],
+                                                       row["message"])))
+    assert Pool.scheduled == [1, 0, 1, 2]
+    assert written == [(0, "ok", ""), (1, "crashed", "the worker process died running it, "
+                                                     "twice (SIGKILL)"), (2, "ok", "")]
 
 
 def test_real_fmus_paired_and_rejected_values(fmu_dir, tmp_path):
@@ -527,6 +541,43 @@ def test_stop_kill_and_resume(toy_dir, tmp_path):
     runs = sorted(int(row[0]) for row in _rows(out))
     assert runs == list(range(12))
     assert set(killed) <= set(_rows(out))
+
+
+def test_ctrl_c_stops_the_runs_in_flight_at_their_next_step(toy_dir, tmp_path):
+    # Runs of 2000 s (200 000 steps, much longer than the test may wait) in both workers:
+    # Ctrl-C ends the sweep within seconds with no row (a run that had been let finish would
+    # be one), and no process of it is left.
+    import psutil
+    spec = _spec(tmp_path, """
+        samples = 4
+        [base]
+        stop_time = 2000.0
+        step_size = 1e-2
+        [vary]
+        "plant.m[1]" = "uniform(0.9, 1.1)"
+    """)
+    out = tmp_path / "out"
+    proc = subprocess.Popen(_command(spec, out, toy_dir), stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONPATH": str(REPO)},
+                            start_new_session=True)
+    try:
+        sweeper, end = psutil.Process(proc.pid), time.monotonic() + 60
+        while sum(bool(w.children()) for w in sweeper.children()) < 2:   # both runs forked
+            assert proc.poll() is None and time.monotonic() < end, "no runs in flight"
+            time.sleep(0.1)
+        tree = sweeper.children(recursive=True)
+        t0 = time.monotonic()
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+        stopped = time.monotonic() - t0
+    finally:
+        _reap(proc)
+    assert proc.returncode == 130 and "0 of 4 runs done" in err, err
+    assert stopped < 10 and _rows(out) == [], stopped
+    end = time.monotonic() + 10
+    while alive := [p for p in tree if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]:
+        assert time.monotonic() < end, f"left running: {alive}"
+        time.sleep(0.1)
 
 
 def _reap(proc) -> None:

@@ -11,14 +11,16 @@ the FMUs in a forked child), and its outcome is a plain row (a dict; ``row_for``
   ``rmse[4]`` (``METRIC_COLUMNS``: derived from dualarm.metrics, plus ``stopped_at_s``; the
   wall-time figures are left out but for ``wall_time_s``, the row's whole wall time [s]).
 
-Executors (cosim.sweeps.sweep.run_jobs picks one; ``on_row`` is called in the caller's thread for each finished row, in completion order):
+Executors (cosim.sweeps.sweep.run_jobs picks one; ``on_row`` is called in the caller's thread
+for each finished row, in completion order):
 
 - ``serial``: in this process, one run after the other.
-- ``processes``: ``ProcessPoolExecutor`` (spawn: the caller may run threads) with one run in
-  flight per worker (cosim.sweeps.sweep's default: one per core of ``available_cores``). A worker
-  that dies breaks the pool: every run that was in flight is retried once, alone, in a new
-  pool, so a run that kills its worker again is ``crashed`` and the others complete. Workers
-  ignore SIGINT between runs (a run's own handler stops it).
+- ``processes``: a pebble ``ProcessPool`` (spawn: the caller may run threads) with one run in
+  flight per worker (cosim.sweeps.sweep's default: one per core of ``available_cores``). A
+  worker that dies fails only its own run (pebble's ProcessExpired) and pebble starts another
+  worker; that run is retried once, alone, so a run that kills its worker again is ``crashed``
+  and the others complete. Workers ignore SIGINT; on a stop the pool sends them SIGTERM,
+  which a run in flight takes as its stop request (cosim.engine.interrupts).
 - ``dask``: cosim.sweeps.dask_executor (the FMUs travel to the workers as bytes).
 """
 
@@ -31,7 +33,7 @@ import time as _time
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Mapping
 
 import numpy as np
 from dualarm.metrics import tracking_metrics
@@ -40,8 +42,6 @@ from ..engine.errors import ConfigurationError, CosimError, Interrupted
 
 EXECUTORS = ("serial", "processes", "dask")
 STATUSES = ("ok", "failed", "rejected", "crashed")
-#: How long a stopped sweep waits for the runs in flight to come back [s].
-STOP_WAIT_S = 10.0
 
 
 def _metric_columns() -> tuple:
@@ -83,7 +83,7 @@ def _flat_metrics(metrics: Mapping) -> dict:
 
 
 def row_for(job, status: str, message: str, result=None, wall: float = 0.0) -> dict:
-    """The row of ``job`` (a sweep_spec.Job): run, controller, values, status, message,
+    """The row of ``job`` (a cosim.sweeps.spec.Job): run, controller, values, status, message,
     warnings, the metrics of ``result`` (None: empty) and the wall time [s]."""
     metrics = getattr(result, "metrics", None) or {}
     return {"run": job.run, "controller": job.name, **job.values, "status": status,
@@ -164,90 +164,81 @@ def run_serial(jobs, ctx, on_row) -> None:
         on_row(row)
 
 
-def _worker_init() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+def _pool(workers: int):
+    """A pebble ProcessPool of ``workers`` spawned processes (the caller may run threads; a
+    pebble worker ignores SIGINT between runs, and SIGTERM ends it there)."""
+    import multiprocessing
+
+    from pebble import ProcessPool
+    return ProcessPool(max_workers=workers, context=multiprocessing.get_context("spawn"))
 
 
 def run_parallel(jobs, ctx, workers: int, on_row) -> None:
-    import multiprocessing
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    """The ``processes`` executor (module docstring) on a pebble pool: a worker that dies fails
+    only its own run's future (ProcessExpired) and pebble starts another in its place, so the
+    run that killed it is known; it runs once more alone (while nothing else is in flight),
+    and a second death makes it a ``crashed`` row."""
+    from concurrent.futures import FIRST_COMPLETED, wait
     from concurrent.futures.process import BrokenProcessPool
 
-    def new_pool():
-        return ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
-                                   mp_context=multiprocessing.get_context("spawn"))
+    from pebble import ProcessExpired
 
     queue, solo, deaths, inflight = deque(jobs), deque(), {}, {}
-    pool = new_pool()
+    pool = _pool(workers)
     try:
         while queue or solo or inflight:
-            broken, limit = False, 1 if solo else workers
-            while not broken and len(inflight) < limit and (solo or queue):
-                source = solo or queue
-                try:
-                    inflight[pool.submit(execute, source[0], ctx)] = source[0]
-                    source.popleft()
-                except BrokenProcessPool:     # it broke since the last wait
-                    broken = True
-            if not broken:
-                done, _ = wait(inflight, return_when=FIRST_COMPLETED)
-                broken = any(isinstance(f.exception(), BrokenProcessPool) for f in done)
-                if not broken:
-                    for future in done:
-                        inflight.pop(future)
-                        on_row(future.result())
-                    continue
-            suspects = []                     # the pool is gone: settle every run in flight
-            for future in list(inflight):
-                job = inflight.pop(future)      # before on_row: _stop_pool must not write it again
+            while True:                         # a retry waits for an empty pool, runs alone
+                retrying = any(j.key in deaths for j in inflight.values())
+                source = solo if solo and not inflight else queue if queue and not solo \
+                    and not retrying and len(inflight) < workers else None
+                if source is None:
+                    break
+                job = source.popleft()
+                inflight[pool.schedule(execute, (job, ctx))] = job
+            done, _ = wait(inflight, return_when=FIRST_COMPLETED)
+            for future in done:
+                job = inflight.pop(future)      # before on_row: _stop_pool must not write it
                 try:
                     row = future.result()
-                except BrokenProcessPool as exc:
-                    suspects.append((job, exc))
+                except (ProcessExpired, BrokenProcessPool) as exc:
+                    deaths[job.key] = deaths.get(job.key, 0) + 1
+                    if deaths[job.key] >= 2:
+                        on_row(died_row(job, _death(exc)))
+                    else:
+                        solo.append(job)
+                    if not pool.active:         # broken (all its workers died at once)
+                        pool.stop()
+                        pool.join()
+                        pool = _pool(workers)
                     continue
+                if "_interrupted" in row:       # SIGTERM reached the worker itself
+                    raise Interrupted(row["_interrupted"], None)
                 on_row(row)
-            # Python 3.11's pool joins its surviving workers after one died, while a survivor
-            # may be blocked sending its result to a reader that has stopped: kill them first
-            # (their runs are among the suspects above, retried alone).
-            _kill_workers(pool)
-            pool.shutdown(wait=True)
-            pool = new_pool()
-            for job, exc in suspects:
-                deaths[job.key] = deaths.get(job.key, 0) + 1
-                if deaths[job.key] >= 2:
-                    on_row(died_row(job, str(exc) or type(exc).__name__))
-                else:
-                    solo.append(job)
     except BaseException:
         _stop_pool(pool, inflight, on_row)
         raise
-    pool.shutdown(wait=True)
+    pool.close()
+    pool.join()
 
 
-def _kill_workers(pool) -> None:
-    """SIGKILL every worker process still alive in ``pool`` (a broken pool)."""
-    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+def _death(exc: BaseException) -> str:
+    """How a worker died: its signal or exit status (pebble's ProcessExpired.exitcode)."""
+    code = getattr(exc, "exitcode", None)
+    if isinstance(code, int) and code < 0:
         try:
-            proc.kill()
-        except (OSError, AttributeError, ValueError):
+            return f"{signal.Signals(-code).name}"
+        except ValueError:
             pass
+    return f"exit status {code}" if isinstance(code, int) else str(exc) or type(exc).__name__
 
 
 def _stop_pool(pool, inflight: dict, on_row) -> None:
-    """Interrupt the runs in flight (SIGINT: each stops at its next step) and keep the rows of
-    those that finished meanwhile; the others are absent (a resume runs them)."""
-    from concurrent.futures import wait
-    for proc in list(getattr(pool, "_processes", {}).values()):
-        try:
-            os.kill(proc.pid, signal.SIGINT)
-        except (OSError, AttributeError):
-            pass
-    done, _ = wait(inflight, timeout=STOP_WAIT_S)
-    for future in done:
-        try:
-            row = future.result()
-        except BaseException:  # noqa: BLE001 - a broken pool while stopping
-            continue
-        if "_interrupted" not in row:
-            on_row(row)
-    pool.shutdown(wait=False, cancel_futures=True)
+    """Stop the pool: pebble sends each worker SIGTERM, which a run in flight takes as its stop
+    request (it ends at its next step; its row is not written, a resume runs it again). The
+    rows of the runs that finished meanwhile are kept."""
+    pool.stop()
+    pool.join()
+    for future in inflight:
+        if future.done() and not future.cancelled() and future.exception() is None \
+                and "_interrupted" not in future.result():
+            on_row(future.result())
