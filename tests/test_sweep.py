@@ -4,7 +4,7 @@ a Dask cluster of separate processes with the FMUs sent as bytes, and every bad 
 
 Most sweeps run the toy doubles (``toy_dir``: runs of 1 s take ~0.1-0.2 s); one runs the real
 FMUs. ``crash_fmu`` is a PD controller that leaves its process with ``os._exit(3)`` in doStep
-at its ``crash_time``.
+at its ``crash_time``, killing the process's parent first when ``kill_parent`` is 1.
 """
 
 from __future__ import annotations
@@ -52,6 +52,7 @@ class CrashPd(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.crash_time = 1e9
+        self.kill_parent = 0.0
         self.v = {n: [0.0] * 4 for n in ("q", "qd", "q_ref", "qd_ref", "qdd_ref", "tau")}
         for name in ("q", "qd", "q_ref", "qd_ref", "qdd_ref"):
             for i in range(4):
@@ -65,9 +66,14 @@ class CrashPd(Fmi2Slave):
                                         getter=lambda i=i: self.v["tau"][i]))
         self.register_variable(Real("crash_time", causality=Fmi2Causality.parameter,
                                     variability=Fmi2Variability.tunable, description="[s]"))
+        self.register_variable(Real("kill_parent", causality=Fmi2Causality.parameter,
+                                    variability=Fmi2Variability.tunable,
+                                    description="1: SIGKILL the parent process first [1]"))
 
     def do_step(self, current_time, step_size):
         if current_time >= self.crash_time - 1e-12:
+            if self.kill_parent:
+                os.kill(os.getppid(), 9)
             os._exit(3)
         v = self.v
         v["tau"] = [v["qdd_ref"][i] + 100.0 * (v["q_ref"][i] - v["q"][i])
@@ -646,6 +652,21 @@ def test_dask_cluster_of_processes_gets_the_fmus_as_bytes(toy_dir, crash_fmu, tm
     finally:
         for proc in procs:
             _reap(proc)
+
+
+def test_dask_a_run_that_kills_its_worker_is_crashed_after_one_retry(toy_dir, crash_fmu):
+    # isolation "none": the FMU runs in the worker's helper process and SIGKILLs the helper's
+    # parent, the Dask worker. Its nanny restarts it, the scheduler tries the run on one
+    # other worker (allowed-failures = 1), then reports KilledWorker; the other run is ok.
+    spec = {"base": {"controller": [str(crash_fmu)], "stop_time": 1.0, "isolation": "none"},
+            "vary": {"controller.crash_time": "grid([0.3, 100])",
+                     "controller.kill_parent": "grid([1])"}}
+    table = sweep(spec, executor="dask", workers=2, fmu_dir=toy_dir, report=False)
+    rows = {r["controller.crash_time"]: r for r in table.rows}
+    assert rows[100.0]["status"] == "ok", rows[100.0]
+    assert rows[0.3]["status"] == "crashed", rows[0.3]
+    assert "KilledWorker" in rows[0.3]["message"] and "on 2 different workers" in \
+        rows[0.3]["message"], rows[0.3]["message"]
 
 
 @pytest.mark.skipif(not hasattr(os, "getuid"), reason="POSIX owners and modes")

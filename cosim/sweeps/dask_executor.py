@@ -1,10 +1,12 @@
 """The sweep's dask executor, ``run_dask`` (cosim.sweeps.executors runs serial and processes).
 
 - The cluster: ``distributed.LocalCluster`` (``workers`` single-threaded worker processes;
-  cosim.sweeps.sweep's default is one per core this process may use, sweep_exec's
-  ``available_cores``) without a scheduler address, else ``Client(scheduler)``. The local
-  cluster's scheduler gets ``allowed-failures = 0`` so that our retry is the only one; a
-  scheduler of your own keeps its setting (default 3 more attempts before ``KilledWorker``).
+  cosim.sweeps.sweep's default is one per core this process may use, executors'
+  ``available_cores``) without a scheduler address, else ``Client(scheduler)``. The retries
+  are Dask's: each run is one task with ``retries=1`` (a task that raised runs once more),
+  and the local cluster's scheduler has ``allowed-failures = 1`` (a task whose worker died is
+  rescheduled once, then it is ``KilledWorker``); a scheduler of your own keeps its setting
+  (default 3). A worker that dies is restarted by its nanny.
 - The FMUs travel as bytes: the client reads every FMU of the sweep (``fmu_bundle``: plant,
   trajectory, disturbance, each controller; an unzipped controller folder is zipped) and
   scatters them as one object, broadcast to the workers; a task writes them once per host to
@@ -17,14 +19,17 @@
 - A Dask worker runs threads, and forking a threaded process is unsafe (docs/design.md,
   "Isolation"), so a task does not run the FMUs in the worker: each worker thread has a helper
   process of its own (``python -c``, single-threaded; one run at a time), which runs
-  ``sweep_exec.execute`` as ``cosim run`` does (its FMUs in a forked, supervised child). A
-  helper that dies is restarted and the run retried once, then ``crashed``; a Dask worker
-  that dies is the scheduler's ``KilledWorker``, resubmitted once, then ``crashed``.
+  ``executors.execute`` as ``cosim run`` does (its FMUs in a forked, supervised child, and a
+  dead child run once more there). The helper is a plain subprocess, because a Dask worker
+  is daemonic and multiprocessing starts no child of a daemonic process. A helper that dies
+  fails the task (``HelperDied``; the next task starts a new helper), which Dask retries
+  once; a second death, or ``KilledWorker``, is a ``crashed`` row.
 """
 
 from __future__ import annotations
 
 import atexit
+import contextlib
 import hashlib
 import io
 import logging
@@ -56,7 +61,7 @@ _private: dict = {}         # {unsafe cache root: this process's own folder inst
 
 def fmu_bundle(fmu_files: Mapping[str, Path], controllers: Mapping[str, str]) -> dict:
     """{"hash", "files": {name: bytes}, "sha256": {name: hex digest}, "controllers": {ref:
-    name}}: every FMU of the sweep under its plan's unique name (sweep_spec's
+    name}}: every FMU of the sweep under its plan's unique name (spec's
     ``Plan.fmu_files``; an unzipped controller folder is zipped), and the file of each
     controller given as a path; hash = sha256 of the names and their contents."""
     files = {}
@@ -146,11 +151,15 @@ def fmu_cache(bundle: dict) -> Path:
 
 
 class HelperDied(RuntimeError):
-    pass
+    """The helper process died during a run (its signal or exit status); Dask retries the
+    task once (``retries=1``), and a second death is a ``crashed`` row."""
 
 
 class _Helper:
-    """A process of its own that runs jobs one at a time (pickles over two pipes)."""
+    """A process of its own that runs jobs one at a time (pickles over two pipes). A Dask
+    worker is threaded, so it must not fork the supervised child itself, and it is daemonic,
+    so multiprocessing (and every pool built on it) refuses to start a child there: hence a
+    plain subprocess."""
 
     def __init__(self):
         down_r, down_w = os.pipe()
@@ -169,16 +178,11 @@ class _Helper:
             return pickle.load(self.up)
         except (OSError, EOFError, pickle.UnpicklingError) as exc:
             code = self.proc.wait()
+            for f in (self.down, self.up):
+                with contextlib.suppress(OSError):
+                    f.close()
             raise HelperDied(f"exit status {code}" if code >= 0 else
                              f"{signal.Signals(-code).name}") from exc
-
-    def close(self) -> None:
-        for f in (self.down, self.up):
-            try:
-                f.close()
-            except OSError:
-                pass
-        self.proc.wait()
 
 
 def helper_main(down: int, up: int) -> None:
@@ -200,24 +204,25 @@ _local = threading.local()
 
 def dask_task(bundle: dict, job, ctx: RunContext) -> dict:
     """A dask worker's task: the FMUs from the bundle's cache, the run in this thread's
-    helper process (restarted, and the run retried once, if it dies)."""
+    helper process (started when there is none: the first task, or after one died)."""
     ctx = replace(ctx, fmu_dir=str(fmu_cache(bundle)), controller_files=bundle["controllers"])
-    why = ""
-    for _ in (1, 2):
-        helper = getattr(_local, "helper", None)
-        if helper is None:
-            helper = _local.helper = _Helper()
-        try:
-            return helper.call(job, ctx)
-        except HelperDied as exc:
-            why = str(exc)
-            _local.helper = None
-    return died_row(job, why)
+    helper = getattr(_local, "helper", None)
+    if helper is None:
+        helper = _local.helper = _Helper()
+    try:
+        return helper.call(job, ctx)
+    except HelperDied:
+        _local.helper = None
+        raise
 
 
 def run_dask(jobs, ctx, workers: int, scheduler: str | None, fmu_files, controllers,
              on_row) -> None:
-    """Run ``jobs`` on the cluster (module docstring); ``on_row`` gets each row."""
+    """Run ``jobs`` on the cluster (module docstring); ``on_row`` gets each row. Each job is
+    one Dask task with ``retries=1``; the local cluster's scheduler reschedules a task once
+    after its worker died (``allowed-failures = 1``), then reports KilledWorker, and sends a
+    worker one task at a time (``worker-saturation = 1``), so that a death blames only the
+    run that was running."""
     import dask
     from distributed import Client, LocalCluster, as_completed
     from distributed.scheduler import KilledWorker
@@ -228,7 +233,8 @@ def run_dask(jobs, ctx, workers: int, scheduler: str | None, fmu_files, controll
     if not logging.getLogger().isEnabledFor(logging.DEBUG):
         log.setLevel(logging.ERROR)         # its INFO lines would bury the progress bar
     try:
-        with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+        with dask.config.set({"distributed.scheduler.allowed-failures": 1,
+                              "distributed.scheduler.worker-saturation": 1.0}):
             try:
                 if scheduler is None:
                     cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
@@ -239,31 +245,22 @@ def run_dask(jobs, ctx, workers: int, scheduler: str | None, fmu_files, controll
                 raise SpecError(f"cannot reach the dask scheduler at {scheduler}: "
                                 f"{exc}") from None
         [data] = client.scatter([bundle], broadcast=True)
-        attempt = {}
-
-        def submit(job):
-            attempt[job.key] = attempt.get(job.key, 0) + 1
-            key = f"cosim-run-{job.run}-{job.name}-{attempt[job.key]}-{token}"
-            future = client.submit(dask_task, data, job, ctx, key=key, pure=False, retries=0)
-            futures[future] = job
-            return future
-
-        pending = as_completed([submit(job) for job in jobs])
-        for future in pending:
+        futures = {client.submit(dask_task, data, job, ctx, pure=False, retries=1,
+                                 key=f"cosim-run-{job.run}-{job.name}-{token}"): job
+                   for job in jobs}
+        for future in as_completed(futures):
             job = futures.pop(future)
             try:
                 row = future.result()
             except ImportError as exc:
                 raise ConfigurationError(f"a dask worker cannot import the project ({exc}): "
                                          f"install it on every worker") from None
-            except Exception as exc:  # noqa: BLE001 - a worker died, or its task failed
-                if attempt[job.key] < 2:
-                    pending.add(submit(job))
-                elif isinstance(exc, KilledWorker):
-                    on_row(died_row(job, f"KilledWorker: {exc}"))
-                else:
-                    on_row(row_for(job, "crashed", f"its dask task failed twice "
-                                                   f"({type(exc).__name__}: {exc})"))
+            except (KilledWorker, HelperDied) as exc:
+                on_row(died_row(job, f"{type(exc).__name__}: {exc}"))
+                continue
+            except Exception as exc:  # noqa: BLE001 - its task failed twice: a row
+                on_row(row_for(job, "crashed", f"its dask task failed twice "
+                                               f"({type(exc).__name__}: {exc})"))
                 continue
             if "_interrupted" in row:       # a local cluster's worker got our Ctrl-C
                 raise Interrupted(row["_interrupted"], None)
