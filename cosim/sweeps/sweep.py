@@ -382,7 +382,7 @@ def sweep(spec: str | os.PathLike | Mapping | SweepSpec, out: str | os.PathLike 
         try:
             from .report import write_sweep_report
         except ModuleNotFoundError as exc:
-            if exc.name != f"{__package__}.sweep_report":
+            if exc.name != f"{__package__}.report":
                 raise
         else:
             write_sweep_report(out / "runs.csv", out)
