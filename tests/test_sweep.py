@@ -158,7 +158,7 @@ def test_distribution_arguments_are_read_as_literals_with_toml_booleans():
                           ("uniform(1, true)", "True is not a finite number"),
                           ("uniform(1, 2 + 3)", "cannot read the arguments (2 + 3 is not"),
                           ("choice([1, [2]])", "[2] is not a number, a string or a boolean"),
-                          ("grid([yes])", "cannot read the arguments (yes is not")):
+                          ("grid([yes])", "cannot read the arguments ([yes] is not")):
         with pytest.raises(SpecError, match=re.escape(message)):
             Axis.parse("x.y", text)
 

@@ -52,7 +52,7 @@ DISTRIBUTIONS = {"relative": 1, "uniform": 2, "normal": 2, "choice": 1, "grid": 
 BASE_DEFAULTS = {"case": 2, "controller": "fnn-bsmc", "stop_time": 8.0, "step_size": 1e-3,
                  "algorithm": None, "clock": "step-count", "engine": "fmpy",
                  "isolation": "process", "set": {}}
-#: The booleans a choice or grid may list, in TOML's spelling and in Python's.
+#: The booleans a choice or grid may list in TOML's spelling (Python's are read too).
 _BOOLEANS = {"true": True, "false": False}
 
 
@@ -60,20 +60,21 @@ class SpecError(ConfigurationError):
     """A bad sweep spec or option (exit status 2); the message names the problem."""
 
 
+class _TomlBooleans(ast.NodeTransformer):
+    """TOML's true and false, which Python reads as names, as the constants True and False."""
+
+    def visit_Name(self, node: ast.Name) -> ast.expr:
+        return ast.Constant(_BOOLEANS[node.id]) if node.id in _BOOLEANS else node
+
+
 def _literal(node: ast.expr) -> Any:
-    """The value of one argument of a distribution's call: a number (with its sign), a
-    string, true or false (TOML's spelling or Python's), or a list or tuple of those (choice
-    and grid); ValueError naming the node otherwise. Nothing is evaluated."""
-    if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)) \
-            and isinstance(node.operand, ast.Constant) and type(node.operand.value) in (int, float):
-        return -node.operand.value if isinstance(node.op, ast.USub) else node.operand.value
-    if isinstance(node, ast.Constant) and type(node.value) in (int, float, str, bool):
-        return node.value
-    if isinstance(node, ast.Name) and node.id in _BOOLEANS:
-        return _BOOLEANS[node.id]
-    if isinstance(node, (ast.List, ast.Tuple)):
-        return [_literal(e) for e in node.elts]
-    raise ValueError(f"{ast.unparse(node)} is not a number, a string, true or false")
+    """The value of one argument of a distribution's call: ``ast.literal_eval`` of it, with
+    true and false read as TOML's booleans; ValueError naming the argument otherwise."""
+    shown = ast.unparse(node)                   # as written: the visit replaces true, false
+    try:
+        return ast.literal_eval(_TomlBooleans().visit(node))
+    except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError):
+        raise ValueError(f"{shown} is not a number, a string, true or false") from None
 
 
 def _number(value: Any, what: str) -> float:
