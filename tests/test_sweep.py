@@ -369,6 +369,7 @@ def test_a_row_settled_after_a_worker_died_is_written_once(monkeypatch):
     # Two runs in flight: one finished, one killed its worker. Writing the finished row fails
     # (a full disk): the stop must not write that row again, nor retry the other.
     from concurrent.futures import Future
+    from concurrent.futures.process import BrokenProcessPool
 
     from pebble import ProcessExpired
 
@@ -377,15 +378,21 @@ def test_a_row_settled_after_a_worker_died_is_written_once(monkeypatch):
     from cosim.sweeps.spec import Job
 
     class Pool:                        # run 1 dies, the others are done, as soon as scheduled
-        active = True
-        scheduled = []
+        scheduled, made, breaks = [], [], False
+
+        def __init__(self):
+            self.active = True
+            self.made.append(self)
 
         def schedule(self, fn, args):
             job = args[0]
-            self.scheduled.append(job.run)
+            assert self.active, "scheduled on a broken pool"
+            self.scheduled.append((job.run, len(self.made)))
             future = Future()
-            if job.run == 1:
-                future.set_exception(ProcessExpired("Abnormal termination", code=-9))
+            if job.run == 1:            # pebble: a lone death, or one that broke the pool
+                self.active = not self.breaks
+                future.set_exception(BrokenProcessPool("all workers expired") if self.breaks
+                                     else ProcessExpired("Abnormal termination", code=-9))
             else:
                 future.set_result(executors.row_for(job, "ok", ""))
             return future
@@ -404,16 +411,20 @@ def test_a_row_settled_after_a_worker_died_is_written_once(monkeypatch):
     with pytest.raises(OutputError):
         executors.run_parallel([Job(run, "bsmc", "bsmc", {}, {}) for run in (0, 1)], None, 2,
                                on_row)
-    assert written == [(0, "ok")] and Pool.scheduled == [0, 1]
-    # Without the full disk, the dead run is retried once, alone, then a crashed row.
-    Pool.scheduled.clear()
-    written.clear()
-    executors.run_parallel([Job(run, "bsmc", "bsmc", {}, {}) for run in (1, 0, 2)], None, 2,
-                           lambda row: written.append((row["run"], row["status"],
-                                                       row["message"])))
-    assert Pool.scheduled == [1, 0, 1, 2]
-    assert written == [(0, "ok", ""), (1, "crashed", "the worker process died running it, "
-                                                     "twice (SIGKILL)"), (2, "ok", "")]
+    assert written == [(0, "ok")] and [r for r, _ in Pool.scheduled] == [0, 1]
+    # Without the full disk, the dead run is retried once, alone, then a crashed row; a pool
+    # that broke is replaced before the next run is scheduled.
+    for breaks, pools in ((False, [1, 1, 1, 1]), (True, [1, 2, 2, 3])):
+        Pool.breaks = breaks
+        for seen in (Pool.scheduled, Pool.made, written):
+            seen.clear()
+        executors.run_parallel([Job(run, "bsmc", "bsmc", {}, {}) for run in (1, 0, 2)], None,
+                               2, lambda row: written.append((row["run"], row["status"],
+                                                              row["message"])))
+        assert Pool.scheduled == list(zip([1, 0, 1, 2], pools))
+        why = "all workers expired" if breaks else "SIGKILL"
+        assert written == [(0, "ok", ""), (1, "crashed", f"the worker process died running "
+                                                         f"it, twice ({why})"), (2, "ok", "")]
 
 
 def test_real_fmus_paired_and_rejected_values(fmu_dir, tmp_path):

@@ -193,6 +193,10 @@ def run_parallel(jobs, ctx, workers: int, on_row) -> None:
                     and not retrying and len(inflight) < workers else None
                 if source is None:
                     break
+                if not pool.active:             # broken: its workers died, runs in flight too
+                    pool.stop()
+                    pool.join()
+                    pool = _pool(workers)
                 job = source.popleft()
                 inflight[pool.schedule(execute, (job, ctx))] = job
             done, _ = wait(inflight, return_when=FIRST_COMPLETED)
@@ -206,10 +210,6 @@ def run_parallel(jobs, ctx, workers: int, on_row) -> None:
                         on_row(died_row(job, _death(exc)))
                     else:
                         solo.append(job)
-                    if not pool.active:         # broken (all its workers died at once)
-                        pool.stop()
-                        pool.join()
-                        pool = _pool(workers)
                     continue
                 if "_interrupted" in row:       # SIGTERM reached the worker itself
                     raise Interrupted(row["_interrupted"], None)
