@@ -220,9 +220,10 @@ def run_dask(jobs, ctx, workers: int, scheduler: str | None, fmu_files, controll
              on_row) -> None:
     """Run ``jobs`` on the cluster (module docstring); ``on_row`` gets each row. Each job is
     one Dask task with ``retries=1``; the local cluster's scheduler reschedules a task once
-    after its worker died (``allowed-failures = 1``), then reports KilledWorker, and sends a
-    worker one task at a time (``worker-saturation = 1``), so that a death blames only the
-    run that was running."""
+    after its worker died (``allowed-failures = 1``), then reports KilledWorker. (A worker
+    holds one queued task beside the running one, which its death counts too: that task has
+    its retry used, as with the resubmission before. ``worker-saturation = 1`` would spare
+    it, but 48 runs of 0.5 s on 2 workers took 17.7 s with it, 12.2 s without.)"""
     import dask
     from distributed import Client, LocalCluster, as_completed
     from distributed.scheduler import KilledWorker
@@ -233,8 +234,7 @@ def run_dask(jobs, ctx, workers: int, scheduler: str | None, fmu_files, controll
     if not logging.getLogger().isEnabledFor(logging.DEBUG):
         log.setLevel(logging.ERROR)         # its INFO lines would bury the progress bar
     try:
-        with dask.config.set({"distributed.scheduler.allowed-failures": 1,
-                              "distributed.scheduler.worker-saturation": 1.0}):
+        with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
             try:
                 if scheduler is None:
                     cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
