@@ -4,13 +4,16 @@ a Dask cluster of separate processes with the FMUs sent as bytes, and every bad 
 
 Most sweeps run the toy doubles (``toy_dir``: runs of 1 s take ~0.1-0.2 s); one runs the real
 FMUs. ``crash_fmu`` is a PD controller that leaves its process with ``os._exit(3)`` in doStep
-at its ``crash_time``.
+at its ``crash_time``, killing the process's parent first when ``kill_parent`` is 1.
 """
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 import os
+import re
 import shutil
 import signal
 import socket
@@ -55,6 +58,7 @@ class CrashPd(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.crash_time = 1e9
+        self.kill_parent = 0.0
         self.v = {n: [0.0] * 4 for n in ("q", "qd", "q_ref", "qd_ref", "qdd_ref", "tau")}
         for name in ("q", "qd", "q_ref", "qd_ref", "qdd_ref"):
             for i in range(4):
@@ -68,9 +72,14 @@ class CrashPd(Fmi2Slave):
                                         getter=lambda i=i: self.v["tau"][i]))
         self.register_variable(Real("crash_time", causality=Fmi2Causality.parameter,
                                     variability=Fmi2Variability.tunable, description="[s]"))
+        self.register_variable(Real("kill_parent", causality=Fmi2Causality.parameter,
+                                    variability=Fmi2Variability.tunable,
+                                    description="1: SIGKILL the parent process first [1]"))
 
     def do_step(self, current_time, step_size):
         if current_time >= self.crash_time - 1e-12:
+            if self.kill_parent:
+                os.kill(os.getppid(), 9)
             os._exit(3)
         v = self.v
         v["tau"] = [v["qdd_ref"][i] + 100.0 * (v["q_ref"][i] - v["q"][i])
@@ -138,6 +147,26 @@ def test_each_distribution_parses_and_draws_in_its_range():
     normal = Axis.parse("x.y", "normal(1.0, 0.1)")
     draws = np.array([normal.draw(rng) for _ in range(2000)])
     assert abs(draws.mean() - 1.0) < 0.01 and abs(draws.std() - 0.1) < 0.01
+
+
+def test_distribution_arguments_are_read_as_literals_with_toml_booleans():
+    grid = Axis.parse("x.y", "grid([true, False, 'a', -2, +0.5, 1e3])")
+    assert grid.args == ((True, False, "a", -2, 0.5, 1000.0),)
+    assert [type(v) for v in grid.args[0]] == [bool, bool, str, int, float, float]
+    # TOML's spelling and Python's are one spec (the text, and so the hash, is the same).
+    assert Axis.parse("x.y", "choice([true, false])").text == \
+        Axis.parse("x.y", "choice([True, False])").text == "choice([True, False])"
+    assert Axis.parse("x.y", " uniform(-1,\n 2e0) ").args == (-1, 2.0)
+    assert Axis.parse("x.y", "choice((1, 2))").args == ((1, 2),)
+    for text, message in (("uniform(lo=1, hi=2)", "takes its arguments in order"),
+                          ("uniform(1, 2", "is not of the form NAME(ARGUMENTS)"),
+                          ("__import__('os').getcwd()", "is not of the form NAME(ARGUMENTS)"),
+                          ("uniform(1, true)", "True is not a finite number"),
+                          ("uniform(1, 2 + 3)", "cannot read the arguments (2 + 3 is not"),
+                          ("choice([1, [2]])", "[2] is not a number, a string or a boolean"),
+                          ("grid([yes])", "cannot read the arguments ([yes] is not")):
+        with pytest.raises(SpecError, match=re.escape(message)):
+            Axis.parse("x.y", text)
 
 
 def test_spec_file_shape_and_defaults(tmp_path):
@@ -297,6 +326,24 @@ def test_same_runs_with_every_executor_and_number_of_workers(toy_dir, tmp_path):
     assert cosim.sweep is sweep
 
 
+def test_runs_csv_cells_read_back_bit_for_bit(tmp_path):
+    # Doubles over the whole range (numpy's float64 and Python's float), written and read as
+    # runs.csv is, come back with the same bits; booleans are TOML's true and false.
+    from cosim.sweeps.sweep import _cell
+    rng = np.random.default_rng(5)
+    x = rng.standard_normal(500) * 10.0 ** rng.integers(-300, 300, 500)
+    x = np.r_[x, 5e-324, 1.7976931348623157e308, -0.0, 0.1, 1 / 3]
+    assert [_cell(v) for v in x] == [_cell(float(v)) for v in x]
+    assert [_cell(v) for v in (True, np.bool_(False), None, 3)] == ["true", "false", "", "3"]
+    with open(tmp_path / "runs.csv", "w", newline="") as f:
+        writer = csv.writer(f, lineterminator="\n")
+        writer.writerow(["run", "controller", "x", "message"])
+        writer.writerows([i, "c", _cell(v), 'a "quoted", comma'] for i, v in enumerate(x))
+    table = SweepTable.read_csv(tmp_path / "runs.csv")
+    assert np.array_equal(table["x"].view(np.int64), x.view(np.int64))
+    assert set(table["message"]) == {'a "quoted", comma'}
+
+
 def test_failed_and_crashed_runs_are_rows_and_the_rest_complete(toy_dir, crash_fmu, tmp_path):
     # isolation "process": the FMU's os._exit ends the forked child; "none": the worker.
     for executor, isolation in (("serial", "process"), ("processes", "process"),
@@ -324,41 +371,66 @@ def test_failed_and_crashed_runs_are_rows_and_the_rest_complete(toy_dir, crash_f
         assert json.loads((kept / "metrics.json").read_text())["status"] != "ok"
 
 
-def test_a_row_settled_after_the_pool_broke_is_written_once(monkeypatch):
-    # The pool breaks with two runs in flight: one finished, one killed its worker. Writing
-    # the finished row fails (a full disk): the stop must not write that row again.
-    import concurrent.futures
+def test_a_row_settled_after_a_worker_died_is_written_once(monkeypatch):
+    # Two runs in flight: one finished, one killed its worker. Writing the finished row fails
+    # (a full disk): the stop must not write that row again, nor retry the other.
     from concurrent.futures import Future
     from concurrent.futures.process import BrokenProcessPool
 
+    from pebble import ProcessExpired
+
     from cosim.engine.errors import OutputError
-    from cosim.sweeps.executors import row_for, run_parallel
+    from cosim.sweeps import executors
     from cosim.sweeps.spec import Job
 
-    class Pool:                        # every run is done or broken as soon as submitted
-        def __init__(self, **kw):
-            pass
+    class Pool:                        # run 1 dies, the others are done, as soon as scheduled
+        scheduled, made, breaks = [], [], False
 
-        def submit(self, fn, job, ctx):
+        def __init__(self):
+            self.active = True
+            self.made.append(self)
+
+        def schedule(self, fn, args):
+            job = args[0]
+            assert self.active, "scheduled on a broken pool"
+            self.scheduled.append((job.run, len(self.made)))
             future = Future()
-            if job.run == 0:
-                future.set_result(row_for(job, "ok", ""))
+            if job.run == 1:            # pebble: a lone death, or one that broke the pool
+                self.active = not self.breaks
+                future.set_exception(BrokenProcessPool("all workers expired") if self.breaks
+                                     else ProcessExpired("Abnormal termination", code=-9))
             else:
-                future.set_exception(BrokenProcessPool("a worker died"))
+                future.set_result(executors.row_for(job, "ok", ""))
             return future
 
-        def shutdown(self, wait=True, cancel_futures=False):
+        def stop(self):
             pass
-    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", Pool)
+
+        close = join = stop
+    monkeypatch.setattr(executors, "_pool", lambda workers: Pool())
     written = []
 
     def on_row(row):
         written.append((row["run"], row["status"]))
-        if len(written) == 1:
+        if row["run"] == 0:
             raise OutputError("disk full")
     with pytest.raises(OutputError):
-        run_parallel([Job(run, "bsmc", "bsmc", {}, {}) for run in (0, 1)], None, 2, on_row)
-    assert written == [(0, "ok")]
+        executors.run_parallel([Job(run, "bsmc", "bsmc", {}, {}) for run in (0, 1)], None, 2,
+                               on_row)
+    assert written == [(0, "ok")] and [r for r, _ in Pool.scheduled] == [0, 1]
+    # Without the full disk, the dead run is retried once, alone, then a crashed row; a pool
+    # that broke is replaced before the next run is scheduled.
+    for breaks, pools in ((False, [1, 1, 1, 1]), (True, [1, 2, 2, 3])):
+        Pool.breaks = breaks
+        for seen in (Pool.scheduled, Pool.made, written):
+            seen.clear()
+        executors.run_parallel([Job(run, "bsmc", "bsmc", {}, {}) for run in (1, 0, 2)], None,
+                               2, lambda row: written.append((row["run"], row["status"],
+                                                              row["message"])))
+        assert Pool.scheduled == list(zip([1, 0, 1, 2], pools))
+        why = "all workers expired" if breaks else "SIGKILL"
+        assert written == [(0, "ok", ""), (1, "crashed", f"the worker process died running "
+                                                         f"it, twice ({why})"), (2, "ok", "")]
 
 
 def test_real_fmus_paired_and_rejected_values(fmu_dir, tmp_path):
@@ -382,6 +454,17 @@ def test_real_fmus_paired_and_rejected_values(fmu_dir, tmp_path):
             assert r["status"] == "ok" and np.isfinite(r["max_abs_error_carry[1]"])
     m = table["plant.m[1]"]
     assert np.array_equal(m[0::2], m[1::2])          # the same plant for both controllers
+
+
+def test_a_boolean_variable_takes_toml_booleans(fmu_dir, tmp_path):
+    # fnn-bsmc's Boolean parameter fuzzy, switched off and on; runs.csv writes TOML's spelling.
+    spec = {"base": {"stop_time": 0.01}, "vary": {"controller.fuzzy": "grid([true, false])"}}
+    table = sweep(spec, out=tmp_path / "out", executor="serial", fmu_dir=fmu_dir,
+                  report=False)
+    assert list(table["status"]) == ["ok", "ok"]
+    assert [r[2] for r in _rows(tmp_path / "out")] == ["true", "false"]
+    assert [j.overrides["controller.fuzzy"] for j in plan(load_spec(spec), fmu_dir).jobs] == \
+        [True, False]
 
 
 def test_a_refused_folder_is_not_left_locked(toy_dir, tmp_path):
@@ -427,9 +510,10 @@ def _command(spec, out, fmus, *extra):
 
 
 def _rows(out: Path) -> list:
+    """The rows of runs.csv as tuples of cells (the header left out)."""
     path = out / "runs.csv"
-    lines = path.read_text().splitlines() if path.exists() else []
-    return lines[1:]
+    with open(path, newline="") if path.exists() else io.StringIO() as f:
+        return [tuple(r) for r in csv.reader(f)][1:]
 
 
 def _wait_rows(out: Path, n: int, proc, timeout: float = 30.0) -> None:
@@ -477,9 +561,46 @@ def test_stop_kill_and_resume(toy_dir, tmp_path):
     done = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=60)
     assert done.returncode == 0, done.stderr
     assert "resuming" in done.stderr and "12 runs: 12 ok" in done.stdout
-    runs = sorted(int(line.split(",")[0]) for line in _rows(out))
+    runs = sorted(int(row[0]) for row in _rows(out))
     assert runs == list(range(12))
     assert set(killed) <= set(_rows(out))
+
+
+def test_ctrl_c_stops_the_runs_in_flight_at_their_next_step(toy_dir, tmp_path):
+    # Runs of 2000 s (200 000 steps, much longer than the test may wait) in both workers:
+    # Ctrl-C ends the sweep within seconds with no row (a run that had been let finish would
+    # be one), and no process of it is left.
+    import psutil
+    spec = _spec(tmp_path, """
+        samples = 4
+        [base]
+        stop_time = 2000.0
+        step_size = 1e-2
+        [vary]
+        "plant.m[1]" = "uniform(0.9, 1.1)"
+    """)
+    out = tmp_path / "out"
+    proc = subprocess.Popen(_command(spec, out, toy_dir), stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONPATH": str(REPO)},
+                            start_new_session=True)
+    try:
+        sweeper, end = psutil.Process(proc.pid), time.monotonic() + 60
+        while sum(bool(w.children()) for w in sweeper.children()) < 2:   # both runs forked
+            assert proc.poll() is None and time.monotonic() < end, "no runs in flight"
+            time.sleep(0.1)
+        tree = sweeper.children(recursive=True)
+        t0 = time.monotonic()
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+        stopped = time.monotonic() - t0
+    finally:
+        _reap(proc)
+    assert proc.returncode == 130 and "0 of 4 runs done" in err, err
+    assert stopped < 10 and _rows(out) == [], stopped
+    end = time.monotonic() + 10
+    while alive := [p for p in tree if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]:
+        assert time.monotonic() < end, f"left running: {alive}"
+        time.sleep(0.1)
 
 
 def _reap(proc) -> None:
@@ -550,6 +671,21 @@ def test_dask_cluster_of_processes_gets_the_fmus_as_bytes(toy_dir, crash_fmu, tm
             _reap(proc)
 
 
+def test_dask_a_run_that_kills_its_worker_is_crashed_after_one_retry(toy_dir, crash_fmu):
+    # isolation "none": the FMU runs in the worker's helper process and SIGKILLs the helper's
+    # parent, the Dask worker. Its nanny restarts it, the scheduler tries the run on one
+    # other worker (allowed-failures = 1), then reports KilledWorker; the other run is ok.
+    spec = {"base": {"controller": [str(crash_fmu)], "stop_time": 1.0, "isolation": "none"},
+            "vary": {"controller.crash_time": "grid([0.3, 100])",
+                     "controller.kill_parent": "grid([1])"}}
+    table = sweep(spec, executor="dask", workers=2, fmu_dir=toy_dir, report=False)
+    rows = {r["controller.crash_time"]: r for r in table.rows}
+    assert rows[100.0]["status"] == "ok", rows[100.0]
+    assert rows[0.3]["status"] == "crashed", rows[0.3]
+    assert "KilledWorker" in rows[0.3]["message"] and "on 2 different workers" in \
+        rows[0.3]["message"], rows[0.3]["message"]
+
+
 @pytest.mark.skipif(not hasattr(os, "getuid"), reason="POSIX owners and modes")
 def test_the_workers_fmu_cache_is_private_checked_and_pruned(toy_dir, tmp_path, monkeypatch):
     import stat
@@ -615,6 +751,8 @@ BAD = [
     ('samples = 2\n[vary]\n"plant.m[1]" = "relative(-0.1)"', "r >= 0"),
     ('samples = 2\n[vary]\n"plant.m[1]" = "normal(1, -1)"', "sigma >= 0"),
     ('samples = 2\n[vary]\n"plant.m[1]" = "uniform(1, x)"', "cannot read the arguments"),
+    ('samples = 2\n[vary]\n"plant.m[1]" = "uniform(lo=1, hi=2)"', "takes its arguments in order"),
+    ('[vary]\n"plant.m[1]" = "grid([1, 2)"', "is not of the form NAME(ARGUMENTS)"),
     ('[base]\ncontroller = ["bsmc", "missing.fmu"]', "controller FMU not found"),
     ('[base]\ncontroller = ["bsmc", "x/bsmc.fmu"]', "two controllers have one name"),
     ("samples = [", "not valid TOML"),

@@ -118,7 +118,7 @@ class RunProgress:
 def count_bar(total: int, unit: str, desc: str, quiet: bool):
     """A tqdm bar of ``total`` items (a sweep's runs) on stderr; disabled with ``quiet``."""
     return _tqdm()(total=total, unit=unit, desc=desc, file=sys.stderr, disable=quiet,
-                dynamic_ncols=True)
+                   dynamic_ncols=True, mininterval=0.5)
 
 
 def _tqdm() -> type:

@@ -29,7 +29,6 @@ import hashlib
 import itertools
 import json
 import math
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -44,7 +43,7 @@ except ModuleNotFoundError:      # Python 3.10: tomli is the same parser, before
 from ..robot import system as robot
 from ..engine.errors import ConfigurationError
 from ..engine.options import check_run_options, resolve_algorithm, resolve_clock
-from ..engine.supervisor import ISOLATIONS
+from ..engine.options import ISOLATIONS
 from ..engine.system import (WILDCARD, coerce_value, model_info, parameter_holders, parameter_value,
                      variable)
 
@@ -57,11 +56,29 @@ DISTRIBUTIONS = {"relative": 1, "uniform": 2, "normal": 2, "choice": 1, "grid": 
 BASE_DEFAULTS = {"case": 2, "controller": "fnn-bsmc", "stop_time": 8.0, "step_size": 1e-3,
                  "algorithm": None, "clock": "step-count", "engine": "fmpy",
                  "isolation": "process", "set": {}}
-_CALL = re.compile(r"^\s*([A-Za-z_]\w*)\s*\((.*)\)\s*$", re.S)
+#: The booleans a choice or grid may list in TOML's spelling (Python's are read too).
+_BOOLEANS = {"true": True, "false": False}
 
 
 class SpecError(ConfigurationError):
     """A bad sweep spec or option (exit status 2); the message names the problem."""
+
+
+class _TomlBooleans(ast.NodeTransformer):
+    """TOML's true and false, which Python reads as names, as the constants True and False."""
+
+    def visit_Name(self, node: ast.Name) -> ast.expr:
+        return ast.Constant(_BOOLEANS[node.id]) if node.id in _BOOLEANS else node
+
+
+def _literal(node: ast.expr) -> Any:
+    """The value of one argument of a distribution's call: ``ast.literal_eval`` of it, with
+    true and false read as TOML's booleans; ValueError naming the argument otherwise."""
+    shown = ast.unparse(node)                   # as written: the visit replaces true, false
+    try:
+        return ast.literal_eval(_TomlBooleans().visit(node))
+    except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError):
+        raise ValueError(f"{shown} is not a number, a string, true or false") from None
 
 
 def _number(value: Any, what: str) -> float:
@@ -95,17 +112,23 @@ class Axis:
         if not isinstance(text, str):
             raise SpecError(f"{where} = {text!r}: expected a distribution as a string, e.g. "
                             f"\"uniform(0.5, 1.5)\" or \"grid([1, 2])\"")
-        match = _CALL.match(text)
-        if not match:
+        try:
+            call = ast.parse(text.strip(), mode="eval").body
+        except (SyntaxError, ValueError, RecursionError, MemoryError):
+            call = None
+        if not isinstance(call, ast.Call) or not isinstance(call.func, ast.Name):
             raise SpecError(f"{where} = {text!r} is not of the form NAME(ARGUMENTS)")
-        kind = match.group(1)
+        kind = call.func.id
         if kind not in DISTRIBUTIONS:
             raise SpecError(f"{where}: unknown distribution {kind!r} (expected one of "
                             f"{', '.join(DISTRIBUTIONS)})")
+        if call.keywords:
+            raise SpecError(f"{where} = {text!r}: {kind} takes its arguments in order, "
+                            f"without names (got {ast.unparse(call.keywords[0])})")
         try:
-            args = ast.literal_eval(f"[{match.group(2)}]")
-        except (ValueError, SyntaxError):
-            raise SpecError(f"{where} = {text!r}: cannot read the arguments") from None
+            args = [_literal(a) for a in call.args]
+        except ValueError as exc:
+            raise SpecError(f"{where} = {text!r}: cannot read the arguments ({exc})") from None
         if len(args) != DISTRIBUTIONS[kind]:
             raise SpecError(f"{where}: {kind} takes {DISTRIBUTIONS[kind]} argument"
                             f"{'s' if DISTRIBUTIONS[kind] > 1 else ''}, got {len(args)}")

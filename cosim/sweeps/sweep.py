@@ -50,6 +50,7 @@ import numpy as np
 
 from ..engine.errors import ConfigurationError, Interrupted, OutputError
 from ..engine.locking import folder_lock
+from ..engine.progress import count_bar
 from .executors import (EXECUTORS, METRIC_COLUMNS, RunContext, available_cores, execute,
                         run_parallel, run_serial)
 from .spec import Plan, SpecError, SweepSpec, load_spec, plan
@@ -67,12 +68,14 @@ def columns(p: Plan) -> tuple:
 
 
 def _cell(value: Any) -> str:
+    """A runs.csv cell: empty for None, true/false, a float (numpy's too) by Python's repr (the
+    shortest text that reads back to the same double), anything else by str."""
     if value is None:
         return ""
-    if isinstance(value, bool):
+    if isinstance(value, (bool, np.bool_)):
         return "true" if value else "false"
-    if isinstance(value, float):
-        return repr(value)
+    if isinstance(value, (float, np.floating)):
+        return repr(float(value))
     return str(value)
 
 
@@ -162,11 +165,6 @@ class _Folder:
         self._lock = self._fd = None
 
     def __enter__(self) -> "_Folder":
-        try:
-            self.out.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise SpecError(f"cannot write to the sweep folder {str(self.out)!r}: "
-                            f"{exc.strerror or exc}") from None
         self._lock = contextlib.ExitStack()
         try:
             self._lock.enter_context(folder_lock(self.out, ".cosim-sweep.lock", "sweep folder",
@@ -292,13 +290,6 @@ def _preflight(p: Plan, ctx: RunContext) -> None:
             raise Interrupted(row["_interrupted"], None)
 
 
-def _progress(total: int, quiet: bool):
-    from tqdm import tqdm
-    tqdm.monitor_interval = 0      # no monitor thread (runs fork)
-    return tqdm(total=total, unit="run", desc="sweep", file=sys.stderr, disable=quiet,
-                dynamic_ncols=True, mininterval=0.5)
-
-
 def sweep(spec: str | os.PathLike | Mapping | SweepSpec, out: str | os.PathLike | None = None,
           executor: str = "processes", workers: int | None = None,
           scheduler: str | None = None, samples: int | None = None, seed: int | None = None,
@@ -357,7 +348,7 @@ def sweep(spec: str | os.PathLike | Mapping | SweepSpec, out: str | os.PathLike 
             if done and not quiet:
                 sys.stderr.write(f"resuming {out}: {len(p.jobs) - len(todo)} of "
                                  f"{len(p.jobs)} runs done, {len(todo)} to run\n")
-            bar = stack.enter_context(_progress(len(todo), quiet or not todo))
+            bar = stack.enter_context(count_bar(len(todo), "run", "sweep", quiet or not todo))
 
             def on_row(row: dict) -> None:
                 cells.append(folder.append(row) if folder is not None else
@@ -380,7 +371,7 @@ def sweep(spec: str | os.PathLike | Mapping | SweepSpec, out: str | os.PathLike 
         try:
             from .report import write_sweep_report
         except ModuleNotFoundError as exc:
-            if exc.name != f"{__package__}.sweep_report":
+            if exc.name != f"{__package__}.report":
                 raise
         else:
             write_sweep_report(out / "runs.csv", out)
