@@ -16,9 +16,7 @@ math package and the same interface definitions. Every FMU bundles the math pack
 as arrays) for FMI 3.0. The SSP files are FMI 2.0 only (libcosim has no FMI 3.0). The SSP 1.0
 system files ``case1.ssp``, ``case2.ssp`` (FNN-BSMC) and ``case1-bsmc.ssp``, ``case2-bsmc.ssp``
 (the FMUs inside, parameters bound inline, the 1 ms step in the OSP annotation; cosim/engine/ssp.py) go
-to ``--ssp-dest`` (default: ``ssp`` next to the FMU folder, i.e. <dest>/../ssp); each FMU inside
-also declares its component's bindings as its start values (``declare_bindings``), so that a
-host which ignores the bindings still runs the archive's case.
+to ``--ssp-dest`` (default: ``ssp`` next to the FMU folder, i.e. <dest>/../ssp).
 
 The host needs only Python and numpy. The FMUs can get, set and serialise their state.
 

@@ -50,7 +50,7 @@ def declared_parameter_starts(resources: str | None) -> dict:
         if var.get("causality") != "parameter":
             continue
         start = var.get("start")
-        if var.tag == "ScalarVariable":            # FMI 2.0: <Real start=.../> inside
+        if start is None:
             start = next((c.get("start") for c in var if c.get("start") is not None), None)
         if start is not None:
             starts[var.get("name")] = start.split()
