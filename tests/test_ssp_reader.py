@@ -93,11 +93,12 @@ def test_from_ssp_is_the_system_it_was_written_from(archives, fmu_dir):
 @pytest.mark.parametrize("stem", list(ARCHIVES))
 def test_round_trip_equals_the_case_run_byte_for_byte(archives, fmu_dir, tmp_path, stem,
                                                       algorithm):
+    # No --order: the plant declares q and qd independent of its inputs (ModelStructure), which
+    # breaks the loop there, so the order is the --case runs' without being told.
     case, controller = ARCHIVES[stem]
-    order = DUAL_ARM_ORDER if algorithm == "gauss-seidel" else None
     clock = {"case2": "libcosim", "case1": "accumulate"}.get(stem, "step-count")  # each once
-    cosim.run_ssp(archives[stem], stop_time=STOP, algorithm=algorithm, order=order,
-                  clock=clock, out=tmp_path / "ssp", plots=False)
+    cosim.run_ssp(archives[stem], stop_time=STOP, algorithm=algorithm, clock=clock,
+                  out=tmp_path / "ssp", plots=False)
     cosim.run(case, controller, stop_time=STOP, algorithm=algorithm, clock=clock,
               fmu_dir=fmu_dir, out=tmp_path / "case", plots=False)
     ssp_csv = (tmp_path / "ssp" / "result.csv").read_bytes()
@@ -110,16 +111,27 @@ def test_round_trip_equals_the_case_run_byte_for_byte(archives, fmu_dir, tmp_pat
     assert "max_abs_error" in metrics       # the dual-arm system keeps its tracking metrics
 
 
-def test_cli_open_order_names_the_loop(archives, tmp_path):
-    out = subprocess.run([sys.executable, "-m", "cosim", "run", "--ssp", str(archives["case2"]),
-                          "--stop-time", "0.01", "--out", str(tmp_path)],
+def test_the_plant_declares_its_states_independent_of_its_inputs(fmu_paths):
+    # Oracle: the physics. q, qd and the load's position are the state and functions of it;
+    # qdd and the grasp forces come from the torques at the same instant (eq. 9).
+    from cosim.engine.step_order import independent_outputs
+
+    states = {f"{v}[{j}]" for v in ("q", "qd") for j in range(1, 5)} | {"x_load", "y_load"}
+    assert independent_outputs(fmu_paths["DualArmRobot"]) == states
+    assert independent_outputs(fmu_paths["BsmcController"]) == set()
+
+
+def test_cli_open_order_names_the_loop(fmus, tmp_path):
+    # The foreign tank and pump declare nothing: their loop has no order until one is given.
+    open_loop = foreign.write_archive(tmp_path / "open.ssp", fmus, foreign.ssd(prefixed=False))
+    out = subprocess.run([sys.executable, "-m", "cosim", "run", "--ssp", str(open_loop),
+                          "--stop-time", "0.01", "--out", str(tmp_path / "out")],
                          capture_output=True, text=True, cwd=tmp_path)
     assert out.returncode == 2
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1, out.stderr
-    assert "plant, controller form a feedback loop" in lines[0]
-    assert "--order plant,controller" in lines[0]
-    assert not (tmp_path / "result.csv").exists()
+    assert "tank, pump form a feedback loop" in lines[0] and "--order " in lines[0]
+    assert not (tmp_path / "out" / "result.csv").exists()
 
 
 def test_cli_runs_an_archive_with_set_on_top(archives, fmu_dir, tmp_path):

@@ -37,13 +37,20 @@ class InterfaceError(ValueError):
 
 
 class Port(NamedTuple):
-    """One input or output: ``size`` None for a scalar, n for ``name[1..n]``."""
+    """One input or output: ``size`` None for a scalar, n for ``name[1..n]``.
+
+    ``feedthrough`` False declares an output that does not depend on the FMU's inputs at the
+    same instant (a state, or a function of the state alone, such as the plant's ``q``): the
+    Co-Simulation FMUs declare it in their ModelStructure (``dependencies=""``), so that a
+    master can break a feedback loop there and order a Gauss-Seidel step without being told.
+    """
 
     name: str
     size: int | None
     description: str
     unit: str = "1"
     start: float = 0.0
+    feedthrough: bool = True
 
     @property
     def length(self) -> int:
@@ -146,11 +153,11 @@ PLANT = FmuDefinition(
             Port("tau_dist", _JOINT, "joint disturbance torque T_d", "N m"),
             Port("load_mass", None, "load mass m (start = nominal)", "kg",
                  start=_NOMINAL.load_mass)),
-    outputs=(Port("q", _JOINT, "joint angle", "rad"),
-             Port("qd", _JOINT, "joint speed", "rad/s"),
+    outputs=(Port("q", _JOINT, "joint angle", "rad", feedthrough=False),
+             Port("qd", _JOINT, "joint speed", "rad/s", feedthrough=False),
              Port("qdd", _JOINT, "joint acceleration", "rad/s2"),
-             Port("x_load", None, "load centre x", "m"),
-             Port("y_load", None, "load centre y", "m"),
+             Port("x_load", None, "load centre x", "m", feedthrough=False),
+             Port("y_load", None, "load centre y", "m", feedthrough=False),
              Port("F", 4, "grasp forces (F1, F_s1y, F2, F_s2y)", "N"),
              Port("slip_margin", 2, "slip margin mu F_i - |friction demand| of hand i "
                   "(>= 0: no slip)", "N")),

@@ -175,7 +175,8 @@ class DualArmSlave(SlaveCore, Fmi2Slave):
         """pythonfmu's model description, plus the ``<UnitDefinitions>`` of the variables'
         units (SI exponents, dualarm_fmi_core.units) and the ``<InitialUnknowns>`` that FMI
         2.0 requires for calculated outputs (pythonfmu 0.7 writes neither; without
-        dependencies listed, each depends on every known, which is true of qdd and F)."""
+        dependencies listed, each depends on every known, which is true of qdd and F), and the
+        outputs that depend on no input (``Port.feedthrough``)."""
         root = super().to_xml({} if model_options is None else model_options)
         # UnitDefinitions follow the interface element (FMI 2.0 schema order).
         definitions = Element("UnitDefinitions")
@@ -190,6 +191,14 @@ class DualArmSlave(SlaveCore, Fmi2Slave):
             unknowns = SubElement(root.find("ModelStructure"), "InitialUnknowns")
             for index in indices:
                 SubElement(unknowns, "Unknown", attrib={"index": str(index)})
+        # Outputs that depend on no input (Port.feedthrough False): dependencies="", so that a
+        # master can break a feedback loop at them (an absent list means "on every input").
+        names = [v.name for v in self.vars.values()]
+        free = {n for port in self.definition.outputs if not port.feedthrough
+                for n in port.fmi_names}
+        for unknown in root.findall("ModelStructure/Outputs/Unknown"):
+            if names[int(unknown.get("index")) - 1] in free:
+                unknown.set("dependencies", "")
         return root
 
     # --- fast value access (module docstring, "Speed") --------------------------------------

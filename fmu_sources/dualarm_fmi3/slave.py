@@ -302,6 +302,21 @@ class DualArmSlave(SlaveCore, Fmi3Slave):
     def _set_fmu_state(self, state: dict) -> None:
         self.restore_now(state)
 
+    def to_xml(self, model_options: dict = dict()):   # noqa: B006 - pythonfmu3's signature
+        """pythonfmu3's model description, with ``dependencies=""`` on the Co-Simulation
+        outputs that depend on no input (``Port.feedthrough`` False), so that a master can
+        break a feedback loop at them; a Model Exchange FMU would have to name the states
+        they depend on, and declares nothing (model_exchange.py)."""
+        root = super().to_xml(model_options)
+        if root.find("CoSimulation") is None or root.find("ModelExchange") is not None:
+            return root
+        free = {port.name for port in self.definition.outputs if not port.feedthrough}
+        names = {str(vr): v.name for vr, v in self.vars.items()}
+        for output in root.findall("ModelStructure/Output"):
+            if names.get(output.get("valueReference")) in free:
+                output.set("dependencies", "")
+        return root
+
     # The hooks (build, start, advance, object_state, set_object_state) are SlaveCore's.
 
 
