@@ -51,7 +51,6 @@ import io
 import shutil
 import sys
 import tempfile
-import zipfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent
@@ -270,69 +269,9 @@ def build_ssp(fmu_dir: Path, ssp_dest: Path | None = None) -> dict[str, Path]:
 
     fmu_dir = Path(fmu_dir).resolve()
     ssp_dest = fmu_dir.parent / "ssp" if ssp_dest is None else Path(ssp_dest)
-    return {stem: declare_bindings(write_ssp(default_system(case, controller, fmu_dir),
-                                             ssp_dest / f"{stem}.ssp", SSP_STEP_SIZE,
-                                             SSP_STOP_TIME))
+    return {stem: write_ssp(default_system(case, controller, fmu_dir),
+                            ssp_dest / f"{stem}.ssp", SSP_STEP_SIZE, SSP_STOP_TIME)
             for stem, (case, controller) in SSP_FILES.items()}
-
-
-_SSD = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
-        "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
-
-
-def _bindings(ssd: bytes) -> dict:
-    """{FMU path in the archive: {parameter: start text}} of the SSD's inline bindings."""
-    from xml.etree import ElementTree
-
-    out: dict = {}
-    for component in ElementTree.fromstring(ssd).iter(f"{{{_SSD['ssd']}}}Component"):
-        for parameter in component.iter(f"{{{_SSD['ssv']}}}Parameter"):
-            value = next(iter(parameter))
-            kind = value.tag.rpartition("}")[2]
-            text = value.get("value")
-            text = repr(float(text)) if kind == "Real" else \
-                str(text).lower() if kind == "Boolean" else str(int(text))
-            out.setdefault(component.get("source"), {})[parameter.get("name")] = text
-    return out
-
-
-def _with_starts(fmu: bytes, starts: dict) -> bytes:
-    """The FMU ``fmu`` whose modelDescription.xml declares ``starts`` ({parameter: text})."""
-    from xml.etree import ElementTree
-
-    source = zipfile.ZipFile(io.BytesIO(fmu))
-    root = ElementTree.fromstring(source.read("modelDescription.xml"))
-    missing = dict(starts)
-    for var in root.iter("ScalarVariable"):
-        if var.get("name") in missing:
-            next(iter(var)).set("start", missing.pop(var.get("name")))
-    if missing:
-        raise RuntimeError(f"the FMU has no parameters {sorted(missing)}")
-    out = io.BytesIO()
-    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zf:
-        for info in source.infolist():
-            data = source.read(info)
-            if info.filename == "modelDescription.xml":
-                data = ElementTree.tostring(root, encoding="UTF-8", xml_declaration=True)
-            zf.writestr(info, data)
-    return out.getvalue()
-
-
-def declare_bindings(ssp: Path) -> Path:
-    """Rewrite the archive ``ssp`` so that each FMU inside declares its component's bindings
-    as its parameters' start values, and (the glue reads its own modelDescription.xml)
-    runs with them. A host that ignores the bindings (fmpy's simulate_ssp, Ecos without
-    --parameterSet) then runs the archive's case, not the FMUs' defaults (docs/other_tools.md).
-    The SSD is unchanged; a host that applies the bindings sets the same values."""
-    with zipfile.ZipFile(ssp) as zf:
-        entries = {info.filename: (info, zf.read(info)) for info in zf.infolist()}
-    bindings = _bindings(entries["SystemStructure.ssd"][1])
-    tmp = ssp.with_name(ssp.name + ".part")
-    with zipfile.ZipFile(tmp, "w") as zf:
-        for name, (info, data) in entries.items():
-            zf.writestr(info, _with_starts(data, bindings[name]) if name in bindings else data)
-    tmp.replace(ssp)
-    return ssp
 
 
 def variable_table(paths: dict[str, Path], fmi3_paths: dict[str, Path] | None = None) -> str:

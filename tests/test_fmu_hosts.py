@@ -182,35 +182,6 @@ def test_ecos_runs_archives_of_both_builds_in_turn(archives):
     _alone_and_in_turn(_ECOS, items)
 
 
-_ECOS_SETS = textwrap.dedent(f"""
-    import json, sys
-    from ecospy import EcosSimulation
-    out = []
-    for parameter_set in (None, "parameters"):
-        sim = EcosSimulation(step_size=1e-3, ssp_path=sys.argv[1])
-        sim.init(parameter_set=parameter_set)
-        sim.step({round(STOP / 1e-3)})
-        out.append([sim.get_integer("disturbance::scenario")]
-                   + [sim.get_real(f"disturbance::tau_dist[{{i}}]") for i in range(1, 5)]
-                   + [sim.get_real(f"plant::q[{{i}}]") for i in range(1, 5)])
-        sim.terminate()
-        sim.free()
-    print(json.dumps(out))
-""")
-
-
-def test_ecos_without_the_parameter_set_runs_the_archives_case(archives):
-    """Issue 22.7: Ecos applies no binding unless told the set's name; case1-bsmc.ssp then ran
-    Case 2 (the disturbance's default). Its FMUs now declare the bindings as their starts, so
-    the run without the set is the run with it, bit for bit, and it is Case 1."""
-    if ctypes.util.find_library("tbb") is None:
-        missing_tool("libtbb.so.12 is missing (Debian: apt-get install -y libtbb12)")
-    pytest.importorskip("ecospy")
-    without, with_set = _run(_ECOS_SETS, archives["A:case1-bsmc"])
-    assert without == with_set
-    assert without[0] == 1 and without[1:5] == [0.0] * 4
-
-
 # --- what a host reads before it loads anything ------------------------------------------------
 
 
@@ -386,48 +357,3 @@ def test_fmutool_finds_the_model_descriptions_conformant(builds, version):
         log = p.stdout + p.stderr
         assert p.returncode == 0 and "No semantic error" in log, (name, log[-2000:])
         assert "seems to be compliant" in log and "ERROR" not in log, (name, log[-2000:])
-
-
-@pytest.mark.parametrize("version, starts, given", [
-    ("A2", {"m[1]": "1.3", "n_substeps": "2", "paper_literal": "true"},
-     {"m[1]": 1.3, "n_substeps": 2, "paper_literal": True}),
-    ("A3", {"m": "1.3 1.0 1.2 0.8", "n_substeps": "2", "paper_literal": "true"},
-     {"m": [1.3, 1.0, 1.2, 0.8], "n_substeps": 2, "paper_literal": True}),
-])
-def test_an_fmu_runs_with_the_starts_its_model_description_declares(builds, tmp_path,
-                                                                     version, starts, given):
-    """The plant with edited start values in its modelDescription.xml (as build_ssp writes
-    the bindings) runs as the unedited plant with those values set by the host. The host
-    extracts the whole FMU, as the SSP hosts do (fmpy's simulate_fmu extracts only resources/
-    and binaries/ from an archive; given a folder, it runs that)."""
-    src = builds[version]["DualArmRobot"]
-    edited = tmp_path / "DualArmRobot.fmu"
-    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(edited, "w") as zout:
-        for info in zin.infolist():
-            data = zin.read(info)
-            if info.filename == "modelDescription.xml":
-                root = ElementTree.fromstring(data)
-                for var in root.iter():
-                    if var.get("causality") == "parameter" and var.get("name") in starts:
-                        target = var if var.get("start") is not None else next(iter(var))
-                        target.set("start", starts[var.get("name")])
-                data = ElementTree.tostring(root, encoding="UTF-8", xml_declaration=True)
-            zout.writestr(info, data)
-    with zipfile.ZipFile(edited) as zf:
-        zf.extractall(tmp_path / "edited")
-    code = textwrap.dedent(f"""
-        import json, sys
-        from fmpy import simulate_fmu
-        given = json.loads(sys.argv[3])
-        torque = {{"tau[1]": 0.5}} if sys.argv[4] == "2" else {{"tau": [0.5, 0.0, 0.0, 0.0]}}
-        kw = dict(stop_time={STOP}, output_interval=1e-3, start_values=torque)
-        a = simulate_fmu(sys.argv[1], **kw)
-        b = simulate_fmu(sys.argv[2], **dict(kw, start_values=dict(kw["start_values"], **given)))
-        c = simulate_fmu(sys.argv[2], **kw)
-        def rows(r):
-            return [[float(v) for v in __import__("numpy").ravel(r[n])] for n in r.dtype.names]
-        print(json.dumps([rows(a) == rows(b), rows(a) == rows(c)]))
-    """)
-    same_as_set, same_as_default = _run(code, tmp_path / "edited", src, json.dumps(given),
-                                        version[1])
-    assert same_as_set and not same_as_default

@@ -63,9 +63,7 @@ def test_build_writes_the_four_archives(ssp_files, fmu_paths):
                                      ("DualArmRobot", "TrajectoryGenerator", controller,
                                       "DisturbanceSource")}
             assert names == expected
-            for n in expected - {SSD_NAME, "resources/DisturbanceSource.fmu"}:
-                # the FMUs themselves, byte for byte; the disturbance declares the case
-                # (test_each_fmu_in_an_archive_declares_its_bindings)
+            for n in expected - {SSD_NAME}:   # the FMUs themselves, byte for byte
                 assert zf.read(n) == fmu_paths[Path(n).stem].read_bytes()
 
 
@@ -215,50 +213,3 @@ def test_ssd_text_uses_the_literal_prefixes_and_escapes_names(fmu_dir, tmp_path)
     assert set(re.findall(r"</?(\w+):", text)) == set(NS)
     root = lxml_etree.fromstring(text.encode("utf-8"))
     assert root.get("name") == name and root.find("ssd:System", NS).get("name") == name
-
-
-# --- a host that ignores the bindings (issue 22.7) -------------------------------------------
-
-
-def test_each_fmu_in_an_archive_declares_its_bindings(ssp_files, fmu_paths):
-    """build_ssp writes each component's bindings into its FMU's start values (the glue runs
-    with its declared starts); an FMU without bindings is the built FMU byte for byte."""
-    from fmpy import read_model_description
-
-    for stem, path in ssp_files.items():
-        bound = _bindings(_ssd(path))
-        with zipfile.ZipFile(path) as zf:
-            for comp in _ssd(path).findall("ssd:System/ssd:Elements/ssd:Component", NS):
-                fmu = zf.read(comp.get("source"))
-                built = Path(fmu_paths[Path(comp.get("source")).stem]).read_bytes()
-                mine = {p: v for (c, p), v in bound.items() if c == comp.get("name")}
-                if not mine:
-                    assert fmu == built, (stem, comp.get("name"))
-                    continue
-                tmp = path.with_name(f"{stem}-{comp.get('name')}.fmu")
-                tmp.write_bytes(fmu)
-                md = read_model_description(str(tmp))
-                starts = {v.name: v.start for v in md.modelVariables}
-                for name, (kind, value) in mine.items():
-                    assert starts[name] == value, (stem, name)
-
-
-@pytest.mark.parametrize("stem", sorted(STEMS))
-def test_a_host_that_ignores_the_bindings_runs_the_archives_case(ssp_files, stem):
-    """fmpy's simulate_ssp applies no inline binding: each archive still runs its own case.
-    Oracle: the disturbance model itself (Case 1: none; Case 2: DisturbanceSource.evaluate at
-    the end of each step, which is what simulate_ssp's rows hold under their start time)."""
-    from fmpy.ssp.simulation import simulate_ssp
-
-    from dualarm.disturbance import DisturbanceSource
-    from dualarm.params import DisturbanceParams
-
-    h = 1e-3
-    rows = simulate_ssp(str(ssp_files[stem]), stop_time=0.05, step_size=h)
-    tau = [rows[f"disturbance.tau_dist[{j}]"] for j in range(1, 5)]
-    case = STEMS[stem][0]
-    source = DisturbanceSource(DisturbanceParams(scenario=case))
-    for k, t in enumerate(rows["time"]):
-        expected, _ = source.evaluate(t + h)
-        assert [float(c[k]) for c in tau] == [float(v) for v in expected], (stem, t)
-    assert any(abs(c).max() > 0.1 for c in tau) == (case == 2)

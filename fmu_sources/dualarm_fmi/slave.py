@@ -99,7 +99,6 @@ class DualArmSlave(SlaveCore, Fmi2Slave):
         # The defaults are checked at instantiation (a wrapper whose defaults fail cannot be
         # built), and a host that reads an output before initialisation gets the value at
         # t = 0 for them. The outputs are initial="calculated" (_register_port).
-        self.adopt_declared_starts(self.resources)
         self.build(dict(self.flat))
         self.start(0.0)
 

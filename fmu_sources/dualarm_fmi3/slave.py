@@ -92,7 +92,6 @@ class DualArmSlave(SlaveCore, Fmi3Slave):
                 offsets[group] += port.length
         self.input_buffer = self._pack("inputs")
         self.output_buffer = self._pack("outputs")
-        self.adopt_declared_starts(self.resources)
         self.build(dict(self.flat))
         self.start(0.0)
 

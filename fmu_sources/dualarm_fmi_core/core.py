@@ -12,9 +12,7 @@ from __future__ import annotations
 
 import copy
 import math
-from pathlib import Path
 from typing import Any
-from xml.etree import ElementTree
 
 import numpy as np
 
@@ -35,32 +33,6 @@ def xml_double(value) -> str:
     if value in (float("inf"), float("-inf")):
         return "INF" if value > 0 else "-INF"
     return repr(value)
-
-
-def declared_parameter_starts(resources: str | None) -> dict:
-    """{name: [start texts]} of the parameters declared in the modelDescription.xml of the FMU
-    whose resources folder is ``resources`` (FMI 2.0: the start of the type element; FMI 3.0:
-    the variable's, array elements separated by spaces); {} when there is none, as while the
-    FMU is built."""
-    path = Path(resources).parent / "modelDescription.xml" if resources else None
-    if path is None or not path.is_file():
-        return {}
-    starts = {}
-    for var in ElementTree.parse(path).getroot().iter():
-        if var.get("causality") != "parameter":
-            continue
-        start = var.get("start")
-        if start is None:
-            start = next((c.get("start") for c in var if c.get("start") is not None), None)
-        if start is not None:
-            starts[var.get("name")] = start.split()
-    return starts
-
-
-def _parsed(kind: type, text: str):
-    if kind is bool:
-        return text.lower() in ("true", "1")
-    return kind(text)
 
 
 class FmiUsageError(ValueError):
@@ -89,18 +61,6 @@ class SlaveCore:
 
     def set_object_state(self, state: Any) -> None:
         """Restore what :meth:`object_state` returned."""
-
-    def adopt_declared_starts(self, resources: str | None) -> None:
-        """Take the parameter values from the FMU's own modelDescription.xml: its declared
-        start values are then what the FMU runs with, also where a tool changed them (the
-        FMUs inside an SSP archive declare the archive's bindings; build_fmus.build_ssp). An
-        FMU as built declares the exact defaults (``repr``), so nothing changes there."""
-        for name, texts in declared_parameter_starts(resources).items():
-            names = [name] if name in self.flat else \
-                [f"{name}[{i}]" for i in range(1, len(texts) + 1)]
-            for flat_name, text in zip(names, texts):
-                if flat_name in self.flat:
-                    self.flat[flat_name] = _parsed(type(self.flat[flat_name]), text)
 
     def _pack(self, group: str) -> np.ndarray:
         """One flat array of the group's values; the per-name arrays become views of it."""
