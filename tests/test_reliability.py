@@ -101,6 +101,12 @@ def test_fault_stops_cleanly_and_frees_every_instance(fmu_dir, doubles, tmp_path
 
 
 # --- divergence of the real plant ------------------------------------------------------------
+# The plant's own guards, so with the controller's torque limit out of reach (tau_limit=1e308;
+# cosim refuses non-finite values for --set):
+# with it on (the default), the controller refuses these torques first (the test after this).
+NO_LIMIT = ["--set", "controller.tau_limit=1e308"]
+
+
 @pytest.mark.parametrize("args, t_fail, reason", [
     (["--set", "plant.max_joint_speed=0.5"], 0.006,
      "speed qd[4]=-0.5125680287622582 rad/s exceeds max_joint_speed=0.5 rad/s at t=0.007 s"),
@@ -122,7 +128,7 @@ def test_fault_stops_cleanly_and_frees_every_instance(fmu_dir, doubles, tmp_path
 ], ids=["speed-limit", "huge-c1", "huge-lambda", "huge-step", "overflow", "nan-qdd"])
 def test_divergence_is_a_failure_of_the_plant_at_that_time(fmu_dir, tmp_path, args, t_fail,
                                                           reason):
-    p = cli([*args, "--stop-time", "1", "--out", "res"], tmp_path, fmu_dir)
+    p = cli([*args, *NO_LIMIT, "--stop-time", "1", "--out", "res"], tmp_path, fmu_dir)
     lines = message_lines(p.stderr)
     assert p.returncode == 1, p.stderr
     assert len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
@@ -135,6 +141,25 @@ def test_divergence_is_a_failure_of_the_plant_at_that_time(fmu_dir, tmp_path, ar
     n = round(t_fail / r.time[1]) + 1 if len(r) > 1 else 1
     assert len(r) == n and math.isclose(r.time[-1], t_fail)
     assert np.all(np.isfinite(r.data))       # never NaN rows
+
+
+@pytest.mark.parametrize("args, t_fail, joint", [
+    (["--set", "controller.c1_nominal=1e6", "--set", "controller.fuzzy=false"], 0.002, 1),
+    (["--controller", "bsmc", "--set", "controller.lambda[1]=1e6"], 0.002, 1),
+    (["--set", "plant.max_joint_speed=1e308", "--set", "controller.gamma=1e9"], 0.001, 1),
+], ids=["huge-c1", "huge-lambda", "huge-gamma"])
+def test_an_absurd_torque_is_a_failure_of_the_controller(fmu_dir, tmp_path, args, t_fail, joint):
+    # The default tau_limit (1e6 N m): the controller fails the step that computes such a torque,
+    # naming the joint, the value and the time, and no row holds it (issue 22.6).
+    p = cli([*args, "--stop-time", "1", "--out", "res"], tmp_path, fmu_dir)
+    lines = message_lines(p.stderr)
+    assert p.returncode == 1 and len(lines) == 1, p.stderr
+    head = (f"python -m cosim: failed: controller.doStep failed at t={t_fail:.9g} s: "
+            f"DivergenceError('torque tau[{joint}]=")
+    assert lines[0].startswith(head), lines[0]
+    assert f"N m at t={t_fail!r} s is beyond tau_limit=1000000.0 N m" in lines[0], lines[0]
+    r = Result.read_csv(tmp_path / "res" / "result.csv")
+    assert np.abs(r.vector("controller.tau[{}]")).max() <= 1e6
 
 
 # --- determinism -----------------------------------------------------------------------------
