@@ -22,6 +22,7 @@ share one interpreter (docs/fmi_notes.md §4: PythonFMU issue #228).
 from __future__ import annotations
 
 import contextlib
+import math
 import io
 import sys
 import tempfile
@@ -103,7 +104,10 @@ class {cls}(DualArmSlave):
 
 def _start(v):
     if v.type == "Real":
-        return float(v.start) if v.start is not None else 0.0
+        x = float(v.start) if v.start is not None else 0.0
+        # An infinite default (tau_max) as the largest double: bare pythonfmu writes a start
+        # with str(), and "inf" is no xs:double. The twins' values do not matter.
+        return x if math.isfinite(x) else math.copysign(sys.float_info.max, x)
     if v.type == "Boolean":
         return str(v.start).lower() in ("true", "1")
     return int(v.start) if v.start is not None else 0
