@@ -104,13 +104,6 @@ def hand_jacobian_derivatives(q: np.ndarray, qd: np.ndarray, p) -> tuple[np.ndar
             arm_jacobian_derivative(q[2], q[3], qd[2], qd[3], l3, l4))
 
 
-def hand_accelerations(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, p) -> np.ndarray:
-    """Hand accelerations J qdd + dJ/dt qd, shape (2, 2): rows hand 1, hand 2 [m/s2]."""
-    l1, l2, l3, l4 = p.l
-    return np.array([arm_hand_acceleration(q[0], q[1], qd[0], qd[1], qdd[0], qdd[1], l1, l2),
-                     arm_hand_acceleration(q[2], q[3], qd[2], qd[3], qdd[2], qdd[3], l3, l4)])
-
-
 def load_acceleration_xy(q, qd, qdd, p) -> tuple[float, float]:
     """Load acceleration a_m = mean of the hands' accelerations [m/s2] as floats (x, y)."""
     l1, l2, l3, l4 = p.l

@@ -315,7 +315,7 @@ def to_flat(params: Any) -> dict:
     return {v.name: v.default for v in flat_variables(params)}
 
 
-def from_flat(cls: type, flat: dict, _prefix_used: set | None = None) -> Any:
+def from_flat(cls: type, flat: dict) -> Any:
     """Build a parameter set of type ``cls`` from flat FMI values (missing names keep defaults).
 
     Raises ParameterError for an unknown name, a bad enumeration index, or any value the
