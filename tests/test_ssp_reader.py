@@ -335,12 +335,25 @@ def test_connection_stays_backward_compatible():
 
 
 @pytest.mark.parametrize("x", [0.3, -0.0, 1e-300, 123.456, -7.25])
-def test_the_reader_transforms_a_value_as_a_connection_does(x):
+def test_a_value_and_the_masters_arrays_are_transformed_alike(x):
+    # Connection.value (also the reader's rule for parameter values) on one float, and the
+    # stepping loop's path on a numpy array (FmuInstance._transform: the conversion and the
+    # linear transformation on the entries that have them) give the same double, sign of
+    # zero included.
+    from cosim.engine.fmi2_instance import FmuInstance
+
     for conversion, factor, offset in (((1.0, 0.0, 0.001, 0.0), 1.0, 0.0),
                                        ((1.0, 273.15, 1.0, 0.0), 1.8, 32.0),
                                        (None, 0.017453292519943295, 0.0), (None, 1.0, 0.0)):
         c = Connection("a", "y", "b", "u", factor, offset, conversion)
-        a, b = ssp_reader.transformed(x, conversion, factor, offset), c.value(x)
+        instance = FmuInstance.__new__(FmuInstance)
+        instance._conversion = None if conversion is None else (
+            np.array([0], dtype=np.intp), *(np.array([v]) for v in conversion))
+        instance._linear = None if not c.linear else (
+            np.array([0], dtype=np.intp), np.array([factor]), np.array([offset]))
+        values = np.array([x])
+        instance._transform(values)
+        a, b = float(values[0]), c.value(x)
         assert a == b and np.signbit(a) == np.signbit(b)
 
 

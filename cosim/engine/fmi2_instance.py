@@ -37,6 +37,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
 
 from .errors import ConfigurationError, CosimError
 from .system import ModelInfo, coerce_value
+from .transform import converted, linear
 
 _log = logging.getLogger(__name__)
 _STATUS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING")
@@ -168,13 +169,13 @@ class FmuInstance:
 
     def _transform(self, values: np.ndarray) -> None:
         """The connections' unit conversions, then their linear transformations, in place
-        on the Real inputs in their order (Connection.value on each)."""
+        on the Real inputs in their order (cosim.engine.transform, as Connection.value)."""
         if self._conversion is not None:
-            k, f_s, o_s, f_d, o_d = self._conversion
-            values[k] = (values[k] * f_s + o_s - o_d) / f_d
+            k, *units = self._conversion
+            values[k] = converted(values[k], *units)
         if self._linear is not None:
             k, factor, offset = self._linear
-            values[k] = values[k] * factor + offset
+            values[k] = linear(values[k], factor, offset)
 
     def _set_typed(self, current: np.ndarray, t: float, phase: str) -> None:
         """Set the Integer and Boolean inputs from the row (exact: the row holds them as

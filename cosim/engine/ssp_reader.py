@@ -56,6 +56,7 @@ from xml.parsers import expat
 
 from .errors import ConfigurationError
 from .step_order import gauss_seidel_order, independent_outputs
+from .transform import transformed
 
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
@@ -233,19 +234,6 @@ def _var_unit(var: Any) -> str | None:
     """An FMU variable's unit: its own, else its declared type's."""
     return getattr(var, "unit", None) or getattr(getattr(var, "declaredType", None), "unit",
                                                  None)
-
-
-def transformed(x: float, conversion: tuple | None, factor: float = 1.0,
-                offset: float = 0.0) -> float:
-    """SSP 1.0's rule on one value, the unit conversion (f_s, o_s, f_d, o_d) first, then the
-    linear transformation: the same operations in the same order as
-    cosim.engine.system.Connection.value (a test holds the two together)."""
-    if conversion is not None:
-        f_s, o_s, f_d, o_d = conversion
-        x = (x * f_s + o_s - o_d) / f_d
-    if factor != 1.0 or offset != 0.0:
-        x = x * factor + offset
-    return x
 
 
 def _boolean(xml: _Xml, el: ET.Element, text: str, what: str) -> bool:

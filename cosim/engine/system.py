@@ -30,6 +30,7 @@ import fmpy
 from fmpy import read_model_description
 
 from .errors import ConfigurationError, MissingFmuError, combined
+from .transform import transformed
 
 #: The range of an FMI 2.0 Integer (fmi2Integer is a C int, 32 bits on every platform FMI names).
 INT32_MIN, INT32_MAX = -2**31, 2**31 - 1
@@ -78,14 +79,9 @@ class Connection:
         return self.conversion is not None or self.linear
 
     def value(self, x: float) -> float:
-        """What the input receives when the output is ``x`` (the master applies the same
-        operations in the same order, on arrays)."""
-        if self.conversion is not None:
-            f_s, o_s, f_d, o_d = self.conversion
-            x = (x * f_s + o_s - o_d) / f_d
-        if self.linear:
-            x = x * self.factor + self.offset
-        return x
+        """What the input receives when the output is ``x`` (cosim.engine.transform; the
+        master applies the same functions to arrays)."""
+        return transformed(x, self.conversion, self.factor, self.offset)
 
     def to_dict(self) -> dict:
         """The fields, those left at their defaults omitted (the form older files have)."""
