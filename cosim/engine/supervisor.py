@@ -43,10 +43,9 @@ import numpy as np
 
 from .errors import ConfigurationError, CosimError, Interrupted
 from .interrupts import StopRequest
-from .options import ISOLATIONS, check_isolation  # noqa: F401  (re-exported)
 
 __all__ = ["Monitor", "SharedTable", "StopRequest", "run_in_child", "run_here",
-           "outcome_error", "check_isolation", "ISOLATIONS", "CALLS"]
+           "outcome_error", "CALLS"]
 
 #: The FMI calls the monitor can name (index = call code).
 CALLS = ("instantiate", "enterInitializationMode", "getReal", "setReal",

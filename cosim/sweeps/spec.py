@@ -42,8 +42,7 @@ except ModuleNotFoundError:      # Python 3.10: tomli is the same parser, before
 
 from ..robot import system as robot
 from ..engine.errors import ConfigurationError
-from ..engine.options import check_run_options, resolve_algorithm, resolve_clock
-from ..engine.options import ISOLATIONS
+from ..engine.options import RunOptions
 from ..engine.system import (WILDCARD, coerce_value, model_info, parameter_holders, parameter_value,
                      variable)
 
@@ -262,14 +261,13 @@ def load_spec(source: str | Path | Mapping, samples: int | None = None,
                         f"({', '.join(names)}): their rows could not be told apart")
     for key in ("stop_time", "step_size"):
         base[key] = float(_number(base[key], f"[base] {key}"))
-    if base["isolation"] not in ISOLATIONS:
-        raise SpecError(f"[base] isolation = {base['isolation']!r}: expected one of "
-                        f"{', '.join(ISOLATIONS)}")
     try:
         base["case"] = robot.check_case_option(base["case"])
-        base["algorithm"] = resolve_algorithm(base["engine"], base["algorithm"])
-        base["clock"] = resolve_clock(base["engine"], base["clock"])
-        check_run_options(base["stop_time"], base["step_size"], base["algorithm"], base["clock"])
+        # the run's options, checked as every run checks them (its algorithm and clock
+        # resolved for the engine)
+        options = RunOptions(base["stop_time"], base["step_size"], base["algorithm"],
+                             base["clock"], base["engine"], base["isolation"])
+        base["algorithm"], base["clock"] = options.algorithm, options.clock
     except ConfigurationError as exc:
         raise SpecError(f"[base]: {exc}") from None
     overrides = base_in.get("set", {})
