@@ -229,6 +229,29 @@ _RANDOM_CALLS = """
         record(kinematics.arm_inverse_kinematics, x, y, 0.15, 0.5, 0.5, 1.0, 1)
     record(dynamics.forward_dynamics_values, k, [float("inf")] * 4, [0.0] * 4, [0.0] * 4, 1.0,
            True, None)
+    # The controllers' typed parts: the fuzzy gains (inputs inside, outside and on the set
+    # boundaries of their universes), the sliding-mode law with each switching function, with
+    # and without the M-dot term, and its errors (an overflow, a bad switching, eps = 0).
+    fuzzy = importlib.import_module(name + ".fuzzy")
+    sliding_mode = importlib.import_module(name + ".sliding_mode")
+    fp = params.FnnBsmcParams()
+    gains = fuzzy.FuzzyGainModifier(fp)
+    edges = [0.0, 0.5, 1.0, -0.5, -1.0, 1.5]
+    for _ in range(4000):
+        e, ed = (rng.uniform(-1.5, 1.5, 2) * (fp.e_range, fp.ed_range)).tolist()
+        if rng.integers(8) == 0:
+            e = float(rng.choice(edges)) * fp.e_range
+        record(gains.gains, e, ed)
+    record(gains.gains, float("nan"), 0.0)
+    for kind in ("sign", "tanh", "sat", "bad"):
+        for _ in range(1000):
+            v = rng.normal(0, 2, (7, 4)).tolist()
+            M, Mdot = rng.uniform(0.1, 2, 6).tolist(), rng.normal(0, 1, 6).tolist()
+            record(sliding_mode.sliding_mode_law, *v[:6], float(rng.uniform(0, 5)),
+                   float(rng.uniform(0, 5)), np.abs(v[6]).tolist(), 1e-3, M,
+                   None if rng.integers(2) else Mdot, kind, float(rng.choice([0.05, 0.0])), 1.0)
+    record(sliding_mode.sliding_mode_law, [1e200] * 4, [1e200] * 4, [0.0] * 4, [0.0] * 4,
+           [0.0] * 4, [0.0] * 4, 1.0, 1.0, [1.0] * 4, 1e-3, [1.0] * 6, [1.0] * 6, "sign", 0.01)
     print(json.dumps({"path": package.math_path(), "digest": digest.hexdigest()}))
 """
 
@@ -237,7 +260,8 @@ def test_random_calls_of_the_typed_functions_agree_bit_for_bit(bundled):
     """Beyond the runs: 4000 random states through the typed functions (forward dynamics free
     and grasped, with and without a warm start, loads up to 40 kg; the grasp solve; the
     general case of grasp_root; the inverse kinematics inside and outside the reach; an
-    infinite state), every result and every error message hashed, compiled against pure."""
+    infinite state), the fuzzy gains and the sliding-mode law (each switching, errors
+    included), every result and every error message hashed, compiled against pure."""
     resources, package = bundled
     compiled = _python(_RANDOM_CALLS, package, path=resources)
     pure = _python(_RANDOM_CALLS, package, path=resources, env_extra={"DUALARM_PURE": "1"})

@@ -56,8 +56,6 @@ Rule table (rows e, columns de, entries (c1, c2)):
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from .errors import ParameterError
@@ -92,7 +90,11 @@ def input_memberships(x: float, x_range: float) -> np.ndarray:
 
 
 def _locate(x: float, x_range: float) -> tuple[int, float]:
-    """(i, f): x lies between the peaks of sets i and i + 1, mu_i = 1 - f, mu_(i+1) = f."""
+    """(i, f): x lies between the peaks of sets i and i + 1, mu_i = 1 - f, mu_(i+1) = f.
+
+    ValueError for a NaN x (which no set contains)."""
+    if x != x:
+        raise ValueError(f"fuzzy input {x!r} is not a number")
     if x < -x_range:
         x = -x_range
     elif x > x_range:
@@ -102,6 +104,13 @@ def _locate(x: float, x_range: float) -> tuple[int, float]:
     if i > 3:
         i = 3
     return i, u - i
+
+
+def _ceil(x: float) -> int:
+    """math.ceil(x) for the centroid's finite breakpoints (|x| < 2^31), in a form fuzzy.pxd
+    types as C (int(x) truncates toward zero: the ceiling for x <= 0, the floor for x > 0)."""
+    n = int(x)
+    return n + 1 if n < x else n
 
 
 def _prefix_sums(values) -> list:
@@ -141,40 +150,46 @@ class _Universe:
 
         levels : the five aggregated strengths a_VS .. a_VB, each in [0, 1], not all zero.
         """
-        ceil = math.ceil
-        m, q0, q1 = self.m, self.q0, self.q1
-        s0 = s1 = 0.0
-        n_left = 0                       # first index of set k's range
-        for k in range(5):
-            a = levels[k]
-            if k < 4:
-                b = levels[k + 1]
-                if a == 0.0 and b == 0.0:
-                    continue             # neither set covers any of this stretch
-                # The crossing t* with set k + 1 ends set k's range (module docstring).
-                if a <= b:
-                    t = a if a < 0.5 else 0.5
-                else:
-                    t = 0.5 if b > 0.5 else 1.0 - b
-                n_right = ceil(m * (k + t))
+        return _centroid(levels, self.m, self.n, self.q0, self.q1, self.qk0, self.qk1)
+
+
+def _centroid(levels: list, m: float, n: int, q0: list, q1: list, qk0: list,
+              qk1: list) -> float:
+    """``_Universe.centroid`` on the universe's tables: m grid steps per set spacing, n grid
+    points, the prefix sums Q (q0, q1) and Q_k (qk0[k], qk1[k]) (a function, so that
+    fuzzy.pxd can type it)."""
+    s0 = s1 = 0.0
+    n_left = 0                           # first index of set k's range
+    for k in range(5):
+        a = levels[k]
+        if k < 4:
+            b = levels[k + 1]
+            if a == 0.0 and b == 0.0:
+                continue                 # neither set covers any of this stretch
+            # The crossing t* with set k + 1 ends set k's range (module docstring).
+            if a <= b:
+                t = a if a < 0.5 else 0.5
             else:
-                n_right = self.n
-            if a > 0.0:
-                # The rising side up to n / m = k - 1 + a, the level a, the falling side from
-                # n / m = k + 1 - a on.
-                n_rise = ceil(m * (k - 1 + a))
-                if n_rise < n_left:
-                    n_rise = n_left
-                n_fall = ceil(m * (k + 1 - a))
-                if n_fall > n_right:
-                    n_fall = n_right
-                p0, p1 = self.qk0[k], self.qk1[k]
-                s0 += (p0[n_rise] - p0[n_left]) + (p0[n_right] - p0[n_fall]) + a * (
-                    q0[n_fall] - q0[n_rise])
-                s1 += (p1[n_rise] - p1[n_left]) + (p1[n_right] - p1[n_fall]) + a * (
-                    q1[n_fall] - q1[n_rise])
-            n_left = n_right
-        return s1 / s0
+                t = 0.5 if b > 0.5 else 1.0 - b
+            n_right = _ceil(m * (k + t))
+        else:
+            n_right = n
+        if a > 0.0:
+            # The rising side up to n / m = k - 1 + a, the level a, the falling side from
+            # n / m = k + 1 - a on.
+            n_rise = _ceil(m * (k - 1 + a))
+            if n_rise < n_left:
+                n_rise = n_left
+            n_fall = _ceil(m * (k + 1 - a))
+            if n_fall > n_right:
+                n_fall = n_right
+            p0, p1 = qk0[k], qk1[k]
+            s0 += (p0[n_rise] - p0[n_left]) + (p0[n_right] - p0[n_fall]) + a * (
+                q0[n_fall] - q0[n_rise])
+            s1 += (p1[n_rise] - p1[n_left]) + (p1[n_right] - p1[n_fall]) + a * (
+                q1[n_fall] - q1[n_rise])
+        n_left = n_right
+    return s1 / s0
 
 
 class FuzzyGainModifier:
@@ -199,9 +214,9 @@ class FuzzyGainModifier:
         self._universes = (_Universe(*self.c1_range, n), _Universe(*self.c2_range, n))
         # The grids the trapezoidal rule is defined on, shape (2, n_grid).
         self.grids = np.stack([u.grid for u in self._universes])
-        # Consequent set indices (c1, c2) per rule (i, j).
-        self._consequents = [[(OUTPUT_SETS.index(c1), OUTPUT_SETS.index(c2))
-                              for c1, c2 in row] for row in RULES]
+        # Consequent set indices of c1 and of c2 per rule (i, j), at 5 i + j.
+        self._sets1 = tuple(OUTPUT_SETS.index(c1) for row in RULES for c1, _ in row)
+        self._sets2 = tuple(OUTPUT_SETS.index(c2) for row in RULES for _, c2 in row)
 
     def activations(self, e: float, ed: float) -> np.ndarray:
         """Aggregated firing strength a_k of each output set, shape (5, 2): rows VS..VB,
@@ -213,22 +228,7 @@ class FuzzyGainModifier:
 
     def _fire(self, e: float, ed: float) -> tuple[list, list]:
         """(a_VS..a_VB of c1, a_VS..a_VB of c2), two lists of five floats."""
-        levels1 = [0.0] * 5
-        levels2 = [0.0] * 5
-        i, fi = _locate(e, self.e_range)
-        j, fj = _locate(ed, self.ed_range)
-        gi, gj = 1.0 - fi, 1.0 - fj
-        row, row_next = self._consequents[i], self._consequents[i + 1]
-        # The four rules (i or i + 1, j or j + 1), strength w = min(mu_e, mu_de); a rule with
-        # w = 0 changes nothing (the levels start at 0).
-        for (k1, k2), w in ((row[j], gi if gi < gj else gj), (row[j + 1], gi if gi < fj else fj),
-                            (row_next[j], fi if fi < gj else gj),
-                            (row_next[j + 1], fi if fi < fj else fj)):
-            if w > levels1[k1]:
-                levels1[k1] = w
-            if w > levels2[k2]:
-                levels2[k2] = w
-        return levels1, levels2
+        return _fire(e, ed, self.e_range, self.ed_range, self._sets1, self._sets2)
 
     def gains(self, e: float, ed: float) -> tuple[float, float]:
         """Defuzzified (c1 [1/s], c2 [N m]) for e [rad] and de/dt [rad/s].
@@ -237,6 +237,35 @@ class FuzzyGainModifier:
         At least one rule fires with strength >= 1/2 (each input has a set with membership
         >= 1/2), so the centroid's denominator is never zero.
         """
-        levels1, levels2 = self._fire(e, ed)
+        levels1, levels2 = _fire(e, ed, self.e_range, self.ed_range, self._sets1, self._sets2)
         u1, u2 = self._universes
-        return u1.centroid(levels1), u2.centroid(levels2)
+        return (_centroid(levels1, u1.m, u1.n, u1.q0, u1.q1, u1.qk0, u1.qk1),
+                _centroid(levels2, u2.m, u2.n, u2.q0, u2.q1, u2.qk0, u2.qk1))
+
+
+def _fire(e: float, ed: float, e_range: float, ed_range: float, sets1: tuple,
+          sets2: tuple) -> tuple[list, list]:
+    """``FuzzyGainModifier._fire``: the levels a_VS..a_VB of c1 and of c2 (two lists of five
+    floats) for the inputs e, ed with their ranges and the consequents sets1[5 i + j],
+    sets2[5 i + j] of rule (i, j)."""
+    levels1 = [0.0] * 5
+    levels2 = [0.0] * 5
+    i, fi = _locate(e, e_range)
+    j, fj = _locate(ed, ed_range)
+    gi, gj = 1.0 - fi, 1.0 - fj
+    r = 5 * i + j
+    # The four rules (i or i + 1, j or j + 1), strength w = min(mu_e, mu_de); a rule with
+    # w = 0 changes nothing (the levels start at 0).
+    _aggregate(levels1, levels2, sets1[r], sets2[r], gi if gi < gj else gj)
+    _aggregate(levels1, levels2, sets1[r + 1], sets2[r + 1], gi if gi < fj else fj)
+    _aggregate(levels1, levels2, sets1[r + 5], sets2[r + 5], fi if fi < gj else gj)
+    _aggregate(levels1, levels2, sets1[r + 6], sets2[r + 6], fi if fi < fj else fj)
+    return levels1, levels2
+
+
+def _aggregate(levels1: list, levels2: list, k1: int, k2: int, w: float) -> None:
+    """Max aggregation of one rule of strength w into the levels of its consequents k1, k2."""
+    if w > levels1[k1]:
+        levels1[k1] = w
+    if w > levels2[k2]:
+        levels2[k2] = w

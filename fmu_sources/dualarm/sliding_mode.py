@@ -75,12 +75,36 @@ class ControllerOutput(NamedTuple):
 
 def switching_values(s: Sequence[float], kind: str, boundary_layer: float) -> list:
     """sw(s) for four floats: sign(s), tanh(s / eps) or clip(s / eps, -1, 1)."""
+    _check_switching(kind, boundary_layer)
+    return [_switch(v, kind, boundary_layer) for v in s]
+
+
+#: The switching functions sw of the law, by name.
+SWITCHINGS = ("sign", "tanh", "sat")
+
+
+def _switch(v: float, kind: str, boundary_layer: float) -> float:
+    """sw(v) of one float (``switching_values``)."""
     if kind == "sign":
-        return [1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0) for v in s]
+        return 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
     if kind == "tanh":
-        return [math.tanh(v / boundary_layer) for v in s]
+        return math.tanh(v / boundary_layer)
     if kind == "sat":
-        return [max(-1.0, min(1.0, v / boundary_layer)) for v in s]
+        return max(-1.0, min(1.0, v / boundary_layer))
+    _bad_switching(kind)
+
+
+def _check_switching(kind, boundary_layer: float) -> None:
+    """ValueError for an unknown switching function, or eps = 0 where sw divides by it (the
+    one check before ``_switch`` runs, so that both paths raise the same error)."""
+    if kind not in SWITCHINGS:
+        _bad_switching(kind)
+    if boundary_layer == 0.0 and kind != "sign":
+        raise ValueError(f"boundary_layer=0.0 is invalid for switching={kind!r}: "
+                         "sw(s) = tanh(s / eps) or sat(s / eps) needs eps != 0")
+
+
+def _bad_switching(kind) -> None:
     raise ValueError(f"switching={kind!r} is invalid: expected sign, tanh or sat")
 
 
@@ -102,39 +126,50 @@ def sliding_mode_law(q, qd, q_ref, qd_ref, qdd_ref, K_hat, c1: float, c2: float,
     """
     m11, m12, m22, m33, m34, m44 = M
     # z1 = q - q_ref;  z1_dot = qd - qd_ref;  z2 = qd - alpha, alpha = -c1 z1 + qd_ref (11)-(12)
-    e1, e2, e3, e4 = q[0] - q_ref[0], q[1] - q_ref[1], q[2] - q_ref[2], q[3] - q_ref[3]
-    d1, d2, d3, d4 = (qd[0] - qd_ref[0], qd[1] - qd_ref[1], qd[2] - qd_ref[2],
-                      qd[3] - qd_ref[3])
-    z1, z2, z3, z4 = (qd[0] - (qd_ref[0] - c1 * e1), qd[1] - (qd_ref[1] - c1 * e2),
-                      qd[2] - (qd_ref[2] - c1 * e3), qd[3] - (qd_ref[3] - c1 * e4))
+    q1, q2, q3, q4 = q
+    v1, v2, v3, v4 = qd
+    r1, r2, r3, r4 = q_ref
+    p1, p2, p3, p4 = qd_ref
+    a1, a2, a3, a4 = qdd_ref
+    e1, e2, e3, e4 = q1 - r1, q2 - r2, q3 - r3, q4 - r4
+    d1, d2, d3, d4 = v1 - p1, v2 - p2, v3 - p3, v4 - p4
+    z1, z2, z3, z4 = v1 - (p1 - c1 * e1), v2 - (p2 - c1 * e2), v3 - (p3 - c1 * e3), v4 - (
+        p4 - c1 * e4)
     # alpha_dot = -c1 z1_dot + qdd_ref
-    g1, g2, g3, g4 = (qdd_ref[0] - c1 * d1, qdd_ref[1] - c1 * d2, qdd_ref[2] - c1 * d3,
-                      qdd_ref[3] - c1 * d4)
+    g1, g2, g3, g4 = a1 - c1 * d1, a2 - c1 * d2, a3 - c1 * d3, a4 - c1 * d4
     l1, l2, l3, l4 = lam
-    s = [l1 * e1 + (m11 * z1 + m12 * z2), l2 * e2 + (m12 * z1 + m22 * z2),      # eq. (15)
-         l3 * e3 + (m33 * z3 + m34 * z4), l4 * e4 + (m34 * z3 + m44 * z4)]
-    s1, s2, s3, s4 = s
+    s1 = l1 * e1 + (m11 * z1 + m12 * z2)                                # eq. (15)
+    s2 = l2 * e2 + (m12 * z1 + m22 * z2)
+    s3 = l3 * e3 + (m33 * z3 + m34 * z4)
+    s4 = l4 * e4 + (m34 * z3 + m44 * z4)
     ratio = ((e1 * z1 + e2 * z2) + (e3 * z3 + e4 * z4)) / (
         ((s1 * s1 + s2 * s2) + (s3 * s3 + s4 * s4)) + sigma)         # z1'z2 / (s's + sigma)
-    w1, w2, w3, w4 = switching_values(s, switching, boundary_layer)
+    _check_switching(switching, boundary_layer)
     k1, k2, k3, k4 = K_hat
-    u = [s1 * ratio + c2 * w1 + l1 * d1 + k1 - (m11 * g1 + m12 * g2),
-         s2 * ratio + c2 * w2 + l2 * d2 + k2 - (m12 * g1 + m22 * g2),
-         s3 * ratio + c2 * w3 + l3 * d3 + k3 - (m33 * g3 + m34 * g4),
-         s4 * ratio + c2 * w4 + l4 * d4 + k4 - (m34 * g3 + m44 * g4)]
+    u1 = s1 * ratio + c2 * _switch(s1, switching, boundary_layer) + l1 * d1 + k1 - (
+        m11 * g1 + m12 * g2)
+    u2 = s2 * ratio + c2 * _switch(s2, switching, boundary_layer) + l2 * d2 + k2 - (
+        m12 * g1 + m22 * g2)
+    u3 = s3 * ratio + c2 * _switch(s3, switching, boundary_layer) + l3 * d3 + k3 - (
+        m33 * g3 + m34 * g4)
+    u4 = s4 * ratio + c2 * _switch(s4, switching, boundary_layer) + l4 * d4 + k4 - (
+        m34 * g3 + m44 * g4)
     if Mdot is not None:
         n11, n12, n22, n33, n34, n44 = Mdot
-        u = [u[0] + (n11 * z1 + n12 * z2), u[1] + (n12 * z1 + n22 * z2),
-             u[2] + (n33 * z3 + n34 * z4), u[3] + (n34 * z3 + n44 * z4)]
-    if not math.isfinite(u[0] + u[1] + u[2] + u[3]):
+        u1 = u1 + (n11 * z1 + n12 * z2)
+        u2 = u2 + (n12 * z1 + n22 * z2)
+        u3 = u3 + (n33 * z3 + n34 * z4)
+        u4 = u4 + (n34 * z3 + n44 * z4)
+    if not math.isfinite(u1 + u2 + u3 + u4):
         # Only reachable with absurd inputs (|qd| ~ 1e154 overflows qd^2): never publish NaN.
         # (A sum that overflows with four finite torques is no failure.)
+        u = [u1, u2, u3, u4]
         for j, v in enumerate(u):
             if not math.isfinite(v):
                 at = "" if t is None else f" at t={float(t)!r} s"
                 raise InputError(f"torque tau[{j + 1}]={-v!r} N m{at} is not finite: the control "
                                  f"law overflows for these inputs (tau={[-v for v in u]})")
-    return [-u[0], -u[1], -u[2], -u[3]], s                             # eq. (21)
+    return [-u1, -u2, -u3, -u4], [s1, s2, s3, s4]                     # eq. (21)
 
 
 def saturated(tau: list, tau_max: float, tau_limit: float = math.inf, t=None) -> list:
