@@ -3,17 +3,20 @@
 The ``.py`` files in ``fmu_sources/dualarm/`` stay the one definition of the math: readable,
 tested, and the fallback. Cython compiles the hot modules (``COMPILED``) from those very files
 into extension modules; a ``.pxd`` beside a module (dynamics, grasp, plant, kinematics,
-trajectory) types its hot functions and their locals as C doubles and changes nothing else. An extension module sits
-beside its ``.py`` and the import system prefers it (extension loaders come before source
-loaders); an extension built for another interpreter has another ABI tag in its file name, so
+trajectory, fuzzy, sliding_mode) types its hot functions and their locals as C doubles and
+changes nothing else. An extension module sits beside its ``.py`` and the import system
+prefers it (extension loaders come before source loaders); an extension built for another interpreter has another ABI tag in its file name, so
 such a host imports the ``.py`` instead. ``DUALARM_PURE=1`` in the environment makes the
 package import its ``.py`` files even where extensions exist (``dualarm/__init__.py``).
 
-Two users of this module:
-- ``setup.py`` (``pip install .``): ``extensions("dualarm", ...)``, optional, so an install
-  without a C compiler gets the pure package;
-- ``build_fmus.py``: ``compile_package`` on the FMUs' renamed copy ``dualarm_<tag>``, with a
-  cache keyed by content, so that a rebuild of unchanged sources compiles nothing.
+Its user is ``build_fmus.py``: ``compile_package`` on the FMUs' renamed copy ``dualarm_<tag>``,
+with a cache keyed by content, so that a rebuild of unchanged sources compiles nothing. This is
+the one compile of an install: ``pip install .`` installs the pure package (no setup.py). An
+extension module cannot serve under another package name: Cython writes the module's full
+name into it (the runtime import of a cimported module, e.g. ``dualarm.grasp``, and the
+``__module__`` of its functions and classes), so modules built for an installed ``dualarm``
+would import that package from inside an FMU. Only the FMUs run the hot path (the hosts step
+them), so they carry the compiled modules.
 
 Compiler flags (``CFLAGS``) and why: ``-O2`` (the speed), ``-ffp-contract=off`` (no fused
 multiply-add: CPython rounds after every multiplication, so a contracted ``a * b + c`` could
@@ -51,14 +54,17 @@ DIRECTIVES = {"language_level": 3, "annotation_typing": False, "binding": True}
 CYTHON_VERSION = "3.3.1"
 EXT_SUFFIX = importlib.machinery.EXTENSION_SUFFIXES[0]      # e.g. .cpython-311-x86_64-linux-gnu.so
 CACHE = Path(__file__).resolve().parent / "build" / "cache" / "math"
+#: Parallel jobs of a build, both for Cython's translation to C and for the C compiler: one
+#: per core (the modules are independent; on 2 cores this halves a quiet machine's build).
+JOBS = os.cpu_count() or 1
 
 
 def extensions(package: str, folder: Path) -> list:
     """setuptools Extensions of the COMPILED modules of ``folder`` as ``package.<stem>``."""
     from setuptools import Extension
     return [Extension(f"{package}.{stem}", [str(Path(folder) / f"{stem}.py")],
-                      extra_compile_args=list(CFLAGS), extra_link_args=list(LDFLAGS),
-                      optional=True) for stem in COMPILED]
+                      extra_compile_args=list(CFLAGS), extra_link_args=list(LDFLAGS))
+            for stem in COMPILED]
 
 
 def cythonized(package: str, folder: Path, build_dir: Path, include_dir: Path) -> list:
@@ -66,7 +72,8 @@ def cythonized(package: str, folder: Path, build_dir: Path, include_dir: Path) -
     ``.pxd`` files under ``include_dir`` resolve one module's cimport of another)."""
     from Cython.Build import cythonize
     return cythonize(extensions(package, folder), quiet=True, compiler_directives=DIRECTIVES,
-                     build_dir=str(build_dir), include_path=[str(include_dir)])
+                     build_dir=str(build_dir), include_path=[str(include_dir)],
+                     nthreads=JOBS if JOBS > 1 else 0)
 
 
 def unavailable() -> str | None:
@@ -137,10 +144,8 @@ def _build(package_dir: Path, out: Path) -> None:
     package_dir, out = Path(package_dir).resolve(), Path(out).resolve()
     os.chdir(package_dir.parent)                # Cython names the modules from the package
     exts = cythonized(package_dir.name, Path(package_dir.name), out / "c", package_dir.parent)
-    for ext in exts:
-        ext.optional = False                    # here a failure must fail
     cmd = build_ext(Distribution({"ext_modules": exts}))
-    cmd.build_lib, cmd.build_temp, cmd.parallel = str(out), str(out / "tmp"), os.cpu_count()
+    cmd.build_lib, cmd.build_temp, cmd.parallel = str(out), str(out / "tmp"), JOBS
     cmd.ensure_finalized()
     cmd.run()
 

@@ -170,16 +170,14 @@ def test_the_cache_key_follows_the_sources_and_the_types(tmp_path):
     assert len({key, changed, compile_math.cache_key(package)}) == 3
 
 
-def test_the_installed_package_is_compiled_unless_it_is_the_source_tree():
-    """pip install . compiles (setup.py); an editable install imports the source tree, which
-    holds no extensions, and is pure."""
+def test_the_installed_package_is_pure_python():
+    """One compile per install: pip install . compiles nothing (the FMUs, which run the hot
+    path, carry the compiled modules that build_fmus.py builds): the installed dualarm holds no
+    extension module and imports its .py files."""
     import dualarm
-    if Path(dualarm.__file__).resolve().parent == REPO / "fmu_sources" / "dualarm":
-        pytest.skip("an editable install: dualarm is the source tree (pure)")
-    _require_compiler()
-    if os.environ.get("DUALARM_PURE", "") not in ("", "0"):
-        pytest.skip("DUALARM_PURE is set")
-    assert dualarm.math_path() == "compiled"
+    folder = Path(dualarm.__file__).resolve().parent
+    assert not sorted(folder.glob(f"*{compile_math.EXT_SUFFIX}"))
+    assert dualarm.math_path() == "pure"
 
 
 def test_a_failing_compile_falls_back_to_pure_and_says_why(tmp_path):
