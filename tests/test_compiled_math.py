@@ -250,6 +250,15 @@ _RANDOM_CALLS = """
                    None if rng.integers(2) else Mdot, kind, float(rng.choice([0.05, 0.0])), 1.0)
     record(sliding_mode.sliding_mode_law, [1e200] * 4, [1e200] * 4, [0.0] * 4, [0.0] * 4,
            [0.0] * 4, [0.0] * 4, 1.0, 1.0, [1.0] * 4, 1e-3, [1.0] * 6, [1.0] * 6, "sign", 0.01)
+    # The reference (typed hands' path and joint values): approach, carry and hold, with the
+    # paper's constant carry speed and the quintic time scaling.
+    import dataclasses
+    trajectory = importlib.import_module(name + ".trajectory")
+    for scaling in ("constant", "quintic"):
+        tp = dataclasses.replace(params.TrajectoryParams(), time_scaling=scaling)
+        reference = trajectory.Reference(tp)
+        for t in rng.uniform(-0.5, tp.t_end + 1.0, 2000).tolist() + [tp.t_grasp, tp.t_end]:
+            record(reference.values, t)
     print(json.dumps({"path": package.math_path(), "digest": digest.hexdigest()}))
 """
 
@@ -258,8 +267,9 @@ def test_random_calls_of_the_typed_functions_agree_bit_for_bit(bundled):
     """Beyond the runs: 4000 random states through the typed functions (forward dynamics free
     and grasped, with and without a warm start, loads up to 40 kg; the grasp solve; the
     general case of grasp_root; the inverse kinematics inside and outside the reach; an
-    infinite state), the fuzzy gains and the sliding-mode law (each switching, errors
-    included), every result and every error message hashed, compiled against pure."""
+    infinite state), the fuzzy gains, the sliding-mode law (each switching, errors included)
+    and the reference in each phase, every result and every error message hashed, compiled
+    against pure."""
     resources, package = bundled
     compiled = _python(_RANDOM_CALLS, package, path=resources)
     pure = _python(_RANDOM_CALLS, package, path=resources, env_extra={"DUALARM_PURE": "1"})

@@ -112,6 +112,59 @@ def _arm_reference(x: float, y: float, vx: float, vy: float, ax: float, ay: floa
     return qa, qb, qda, qdb, qdda, qddb
 
 
+def _carry_angle(t: float, path: tuple) -> tuple:
+    """(theta [rad], dtheta [rad/s], ddtheta [rad/s2]) of the carry at t >= t_g, with the
+    constants ``Reference._path``."""
+    hold_from, quintic, phi, t_grasp, T = path[10], path[11], path[12], path[13], path[14]
+    if t >= hold_from:
+        return 0.0, 0.0, 0.0
+    if not quintic:
+        return -math.pi + phi * (t - t_grasp), phi, 0.0
+    tau = (t - t_grasp) / T
+    s = tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
+    ds = 30.0 * tau * tau * (1.0 + tau * (-2.0 + tau))
+    dds = 60.0 * tau * (1.0 + tau * (-3.0 + 2.0 * tau))
+    return -math.pi + math.pi * s, math.pi * ds / T, math.pi * dds / (T * T)
+
+
+def _hand_values(t: float, path: tuple) -> tuple:
+    """``Reference._hands``: the hands' positions, velocities, accelerations at t as 12
+    scalars, with the constants ``Reference._path`` (a function, so that trajectory.pxd can
+    type it)."""
+    if t < path[0]:
+        a = path[1]
+        xi1, yi1, xi2, yi2, xf1, yf1, xf2, yf2 = path[2:10]
+        e = math.exp(-a * t * t)
+        fv = -2.0 * a * t * e
+        fa = (4.0 * a * a * t * t - 2.0 * a) * e
+        d1, d2, d3, d4 = xi1 - xf1, yi1 - yf1, xi2 - xf2, yi2 - yf2
+        return (xf1 + d1 * e, yf1 + d2 * e, xf2 + d3 * e, yf2 + d4 * e,
+                d1 * fv, d2 * fv, d3 * fv, d4 * fv,
+                d1 * fa, d2 * fa, d3 * fa, d4 * fa)
+    th, thd, thdd = _carry_angle(t, path)
+    c, s = math.cos(th), math.sin(th)
+    r, x0, y0, h = path[15], path[16], path[17], path[18]
+    xm, ym = x0 + r * c, y0 + r * s
+    vx, vy = -r * s * thd, r * c * thd
+    ax = -r * c * thd * thd - r * s * thdd
+    ay = -r * s * thd * thd + r * c * thdd
+    return (xm + h, ym, xm - h, ym, vx, vy, vx, vy, ax, ay, ax, ay)
+
+
+def _joint_values(hands: tuple, arms: tuple) -> tuple:
+    """``Reference.values`` as 14 floats from the 12 hand scalars of ``Reference._hands`` and
+    the arms' constants ``Reference._arms`` (half_d2, l1..l4, the two elbow signs, the four
+    start angles) (a function, so that trajectory.pxd can type it)."""
+    x1, y1, x2, y2, vx1, vy1, vx2, vy2, ax1, ay1, ax2, ay2 = hands
+    half_d2, l1, l2, l3, l4, elbow1, elbow2, st1, st2, st3, st4 = arms
+    qa1, qb1, qda1, qdb1, qdda1, qddb1 = _arm_reference(x1, y1, vx1, vy1, ax1, ay1, half_d2, l1,
+                                                        l2, elbow1, 1, st1, st2)
+    qa2, qb2, qda2, qdb2, qdda2, qddb2 = _arm_reference(x2, y2, vx2, vy2, ax2, ay2, -half_d2,
+                                                        l3, l4, elbow2, 2, st3, st4)
+    return (qa1, qb1, qa2, qb2, qda1, qdb1, qda2, qdb2, qdda1, qddb1, qdda2, qddb2,
+            0.5 * (x1 + x2), 0.5 * (y1 + y2))
+
+
 class Reference:
     """The joint reference of both arms, a pure function of time.
 
@@ -145,11 +198,21 @@ class Reference:
                 f"reference unreachable at t=0 s: the start posture q0 + dq_offset = "
                 f"{self._start} is singular (sin q2 = {s2:.3g}, sin q4 = {s4:.3g})")
         self._elbow = (math.copysign(1.0, s2), math.copysign(1.0, s4))
+        # _joint_values' constants: base x of arm 1 (arm 2's is its negative), the links, the
+        # elbow branches and the start angles
+        self._arms = (self._half_d2, *(float(v) for v in self._l), *self._elbow,
+                      *self._start)
         hands = hand_positions(np.array(self._start), p)
         self._hand_start = (float(hands[0, 0]), float(hands[0, 1]),
                             float(hands[1, 0]), float(hands[1, 1]))
         x_grasp = p.x0 - p.r_m
         self._hand_grasp = (x_grasp + self._half_d1, p.y0, x_grasp - self._half_d1, p.y0)
+        # _hand_values' constants: the approach (its end, rate, start and grasp points), the
+        # carry (its end, time scaling, phi, t_g, duration, radius, centre) and half of d1
+        self._path = (self._carry_from, float(p.approach_rate), *self._hand_start,
+                      *self._hand_grasp, self._hold_from, self._quintic, float(p.phi),
+                      float(self.t_grasp), self._duration, float(p.r_m), float(p.x0),
+                      float(p.y0), self._half_d1)
         checked = _PATH_MEMO.get(p)
         if checked is None:
             checked = self._check_path()
@@ -161,44 +224,14 @@ class Reference:
 
     def _carry_angle(self, t: float) -> tuple[float, float, float]:
         """(theta [rad], dtheta [rad/s], ddtheta [rad/s2]) of the carry at t >= t_g."""
-        p = self.params
-        if t >= self._hold_from:
-            return 0.0, 0.0, 0.0
-        if not self._quintic:
-            return -math.pi + p.phi * (t - self.t_grasp), p.phi, 0.0
-        T = self._duration
-        tau = (t - self.t_grasp) / T
-        s = tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
-        ds = 30.0 * tau * tau * (1.0 + tau * (-2.0 + tau))
-        dds = 60.0 * tau * (1.0 + tau * (-3.0 + 2.0 * tau))
-        return -math.pi + math.pi * s, math.pi * ds / T, math.pi * dds / (T * T)
+        return _carry_angle(t, self._path)
 
     def _hands(self, t: float) -> tuple:
         """Hand 1 and hand 2 position, velocity, acceleration as 12 scalars.
 
         Order: x1, y1, x2, y2, vx1, vy1, vx2, vy2, ax1, ay1, ax2, ay2 (SI units).
         """
-        if t < self._carry_from:
-            a = self.params.approach_rate
-            e = math.exp(-a * t * t)
-            fv = -2.0 * a * t * e
-            fa = (4.0 * a * a * t * t - 2.0 * a) * e
-            xi1, yi1, xi2, yi2 = self._hand_start
-            xf1, yf1, xf2, yf2 = self._hand_grasp
-            d = (xi1 - xf1, yi1 - yf1, xi2 - xf2, yi2 - yf2)
-            return (xf1 + d[0] * e, yf1 + d[1] * e, xf2 + d[2] * e, yf2 + d[3] * e,
-                    d[0] * fv, d[1] * fv, d[2] * fv, d[3] * fv,
-                    d[0] * fa, d[1] * fa, d[2] * fa, d[3] * fa)
-        p = self.params
-        th, thd, thdd = self._carry_angle(t)
-        c, s = math.cos(th), math.sin(th)
-        r = p.r_m
-        xm, ym = p.x0 + r * c, p.y0 + r * s
-        vx, vy = -r * s * thd, r * c * thd
-        ax = -r * c * thd * thd - r * s * thdd
-        ay = -r * s * thd * thd + r * c * thdd
-        h = self._half_d1
-        return (xm + h, ym, xm - h, ym, vx, vy, vx, vy, ax, ay, ax, ay)
+        return _hand_values(t, self._path)
 
     def hand_reference(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Hand positions, velocities, accelerations at t, each shape (2, 2) (rows: hands)."""
@@ -235,18 +268,10 @@ class Reference:
         return self._values(max(t, 0.0))
 
     def _values(self, t: float) -> tuple:
-        x1, y1, x2, y2, vx1, vy1, vx2, vy2, ax1, ay1, ax2, ay2 = self._hands(t)
-        l1, l2, l3, l4 = self._l
-        st = self._start
         try:
-            a1 = _arm_reference(x1, y1, vx1, vy1, ax1, ay1, self._half_d2, l1, l2,
-                                self._elbow[0], 1, st[0], st[1])
-            a2 = _arm_reference(x2, y2, vx2, vy2, ax2, ay2, -self._half_d2, l3, l4,
-                                self._elbow[1], 2, st[2], st[3])
+            return _joint_values(self._hands(t), self._arms)
         except UnreachableError as exc:
             raise UnreachableError(f"reference unreachable at t={t:.6g} s: {exc}") from exc
-        return (a1[0], a1[1], a2[0], a2[1], a1[2], a1[3], a2[2], a2[3], a1[4], a1[5], a2[4],
-                a2[5], 0.5 * (x1 + x2), 0.5 * (y1 + y2))
 
     def _angles(self, t: float) -> tuple:
         """q_ref at t as 4 floats: the position part of ``_values`` (for the path check)."""
