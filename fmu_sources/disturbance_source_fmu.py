@@ -6,9 +6,13 @@ initialization their values at the start time (docs/design.md, sampling semantic
 Variables: dualarm.interface.DISTURBANCE.
 """
 
-from dualarm.disturbance import DisturbanceSource as _Source
+from dualarm.disturbance import VALUES, DisturbanceSource as _Source
 from dualarm.interface import DISTURBANCE
 from dualarm_fmi import SourceSlave
+
+# publish fills the output buffer from DisturbanceSource.values in one assignment: its order
+# (VALUES) must be the interface's.
+DISTURBANCE.check_layout(VALUES)
 
 
 class DisturbanceSource(SourceSlave):
@@ -18,6 +22,4 @@ class DisturbanceSource(SourceSlave):
     source_class = _Source
 
     def publish(self, t):
-        tau_dist, load_mass = self.source.evaluate(t)
-        self.outputs["tau_dist"][:] = tau_dist
-        self.outputs["load_mass"][0] = load_mass
+        self.output_buffer[:] = self.source.values(t)

@@ -259,6 +259,14 @@ _RANDOM_CALLS = """
         reference = trajectory.Reference(tp)
         for t in rng.uniform(-0.5, tp.t_end + 1.0, 2000).tolist() + [tp.t_grasp, tp.t_end]:
             record(reference.values, t)
+    # The disturbance (typed scenario-2 sinusoids and steps), with and without noise, and the
+    # phase overflow of an absurd time.
+    disturbance = importlib.import_module(name + ".disturbance")
+    for noise in (0.0, 0.5):
+        dp = dataclasses.replace(params.DisturbanceParams(), noise_std=noise)
+        source = disturbance.DisturbanceSource(dp)
+        for t in rng.uniform(-1.0, 9.0, 2000).tolist() + [3.0, 4.0, 5.0, 1e308]:
+            record(source.values, t)
     print(json.dumps({"path": package.math_path(), "digest": digest.hexdigest()}))
 """
 
@@ -267,9 +275,9 @@ def test_random_calls_of_the_typed_functions_agree_bit_for_bit(bundled):
     """Beyond the runs: 4000 random states through the typed functions (forward dynamics free
     and grasped, with and without a warm start, loads up to 40 kg; the grasp solve; the
     general case of grasp_root; the inverse kinematics inside and outside the reach; an
-    infinite state), the fuzzy gains, the sliding-mode law (each switching, errors included)
-    and the reference in each phase, every result and every error message hashed, compiled
-    against pure."""
+    infinite state), the fuzzy gains, the sliding-mode law (each switching, errors included),
+    the reference in each phase and the disturbance with and without noise, every result and
+    every error message hashed, compiled against pure."""
     resources, package = bundled
     compiled = _python(_RANDOM_CALLS, package, path=resources)
     pure = _python(_RANDOM_CALLS, package, path=resources, env_extra={"DUALARM_PURE": "1"})

@@ -41,6 +41,9 @@ from .timing import event_threshold
 #: Number of sinusoids per joint in the band-limited noise.
 NOISE_TERMS = 32
 
+#: The order of ``DisturbanceSource.values``: (name, length), as the FMU's output buffer takes it.
+VALUES = (("tau_dist", 4), ("load_mass", 1))
+
 
 def _check_time(t: float) -> float:
     t = float(t)
@@ -70,14 +73,25 @@ def _step_thresholds(params: DisturbanceParams) -> tuple:
 def _joint_disturbance(t: float, p: DisturbanceParams, step_from: tuple) -> np.ndarray:
     if p.scenario == 1:
         return np.zeros(4)
-    out = np.empty(4)
+    return np.array(_joint_values(t, _sinusoids(p), step_from))
+
+
+def _sinusoids(p: DisturbanceParams) -> tuple:
+    """(A_1..A_4, w_1..w_4, p_1..p_4, S_1..S_4) as 16 floats, for ``_joint_values``."""
+    return tuple(float(v) for v in (*p.amplitude, *p.omega, *p.phase, *p.step))
+
+
+def _joint_values(t: float, sines: tuple, step_from: tuple) -> tuple:
+    """The scenario-2 T_d at t [N m] as four floats (sines: ``_sinusoids``; step_from: the
+    steps' ``_step_thresholds``) (a function, so that disturbance.pxd can type it)."""
+    out = [0.0, 0.0, 0.0, 0.0]
     for i in range(4):
-        x = p.omega[i] * t + p.phase[i]
+        x = sines[4 + i] * t + sines[8 + i]
         if not math.isfinite(x):        # math.sin(inf) would raise a bare "math domain error"
             raise InputError(f"t={t!r} s is out of range: the phase omega[{i + 1}] t + "
                              f"phase[{i + 1}] overflows")
-        out[i] = p.amplitude[i] * math.sin(x) + (p.step[i] if t >= step_from[i] else 0.0)
-    return out
+        out[i] = sines[i] * math.sin(x) + (sines[12 + i] if t >= step_from[i] else 0.0)
+    return tuple(out)
 
 
 def _load_mass(t: float, p: DisturbanceParams, mass_step_from: float) -> float:
@@ -112,6 +126,7 @@ class DisturbanceSource:
         self._omega_noise_max = float(self._omega_noise.max())
         self._step_from = _step_thresholds(params)
         self._mass_step_from = event_threshold(params.mass_step_time)
+        self._sines = _sinusoids(params)
 
     def noise(self, t: float) -> np.ndarray:
         """The band-limited noise n(t), shape (4,) [N m] (zeros without noise)."""
@@ -130,8 +145,18 @@ class DisturbanceSource:
         InputError
             t is not finite, or so large (|t| > ~5e306 s) that a phase omega t overflows.
         """
+        v = self.values(t)
+        return np.array(v[:4]), v[4]
+
+    def values(self, t: float) -> tuple:
+        """``evaluate(t)`` as five floats: tau_dist (4) [N m], load_mass [kg] (``VALUES``), one
+        tuple for an FMU's output buffer; the same errors."""
         t = _check_time(t)
-        tau = _joint_disturbance(t, self.params, self._step_from)
+        mass = _load_mass(t, self.params, self._mass_step_from)
+        if self.params.scenario == 1:
+            return 0.0, 0.0, 0.0, 0.0, mass
+        d1, d2, d3, d4 = _joint_values(t, self._sines, self._step_from)
         if self._noisy:
-            tau = tau + self.noise(t)
-        return tau, _load_mass(t, self.params, self._mass_step_from)
+            n1, n2, n3, n4 = self.noise(t).tolist()
+            return d1 + n1, d2 + n2, d3 + n3, d4 + n4, mass
+        return d1, d2, d3, d4, mass
