@@ -21,7 +21,8 @@ Each path: all in one process, pinned to one core (``--cpu``), on FMUs built fro
    project's FMU glue (``glue``, the floor of our FMUs) and on bare pythonfmu (``plain``);
 3. the monolithic run of the same loop (``dualarm.closed_loop.simulate``, timed around the whole
    call like the co-simulation);
-4. the per-doStep cost of each FMU, and of set inputs + doStep + get outputs, in the real run;
+4. the per-doStep cost of each FMU, and of set inputs + doStep + get outputs, in the real run,
+   and the same of its trivial twin on the glue floor;
 5. the cost against the number of RBF neurons (25, 100, 400) and the plant's RK4 substeps
    (1, 2, 4, 8), from shorter runs, and the full run's RTF with 1, 2 and 4 substeps.
 
@@ -299,10 +300,15 @@ def main() -> None:
 
         do_step, exchange = per_step(real, args.stop_time)
         figures["do_step_us"], figures["set_step_get_us"] = do_step, exchange
+        # The same run on the glue floor: each trivial twin's doStep (the FMU glue, no math).
+        floor_step, floor_exchange = per_step(floors["glue"], args.stop_time)
+        figures["floor_do_step_us"] = floor_step
+        figures["floor_set_step_get_us"] = floor_exchange
         print("\nper-step cost of each FMU in the real run (median, us): doStep | "
-              "set + doStep + get")
+              "set + doStep + get; the same of its trivial twin (glue floor)")
         for k in do_step:
-            print(f"  {k:12s} {do_step[k]:7.1f} | {exchange[k]:7.1f}")
+            print(f"  {k:12s} {do_step[k]:7.1f} | {exchange[k]:7.1f}    trivial "
+                  f"{floor_step[k]:7.1f} | {floor_exchange[k]:7.1f}")
 
         print(f"\nscaling (median doStep [us] over the steps after the grasp of "
               f"{args.scaling_time:g} s runs; median of {args.repeats} runs):")
