@@ -10,7 +10,7 @@ from __future__ import annotations
 from argparse import ArgumentTypeError
 from pathlib import Path
 
-from ..engine.options import ALGORITHMS, CLOCKS, ENGINES
+from ..engine.options import ALGORITHMS, CALL_TIMEOUT_S, CLOCKS, ENGINES
 from ..robot.report import summary_line
 from ..robot.system import CONTROLLER_CHOICES, DEFAULT_FMU_DIR, DEFAULT_FMU_DIRS
 from .common import (PROG, Parser, UsageError, assignment, case, command_line,
@@ -50,6 +50,7 @@ def add_parsers(sub, verbosity: Parser) -> None:
     simulation.add_argument("--in-process", action="store_true",
                             help="run the FMUs in this process instead of a supervised child "
                                  "(for a debugger; a crashing FMU then ends this process)")
+    add_timeouts(simulation)
     controllers = ", ".join(CONTROLLER_CHOICES)
     commands = {      # name: (summary, --controller, what --set adds)
         "run": ("run one controller",
@@ -85,6 +86,29 @@ def add_parsers(sub, verbosity: Parser) -> None:
         p.set_defaults(execute=_execute, interrupted=_rows_kept)
 
 
+def seconds(text: str) -> float:
+    """A finite number of seconds >= 0 (``--call-timeout``, ``--max-wall``; 0 turns it off)."""
+    import math
+    try:
+        value = float(text)
+    except ValueError:
+        raise ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not math.isfinite(value) or value < 0:
+        raise ArgumentTypeError(f"{text!r} must be finite and >= 0 (0 turns it off)")
+    return value
+
+
+def add_timeouts(parser) -> None:
+    """--call-timeout and --max-wall (run, compare, sweep)."""
+    parser.add_argument("--call-timeout", type=seconds, default=CALL_TIMEOUT_S, metavar="S",
+                        help=f"end a run whose FMU call has not returned within S seconds "
+                             f"(status timeout, exit 1, the rows so far kept; default "
+                             f"{CALL_TIMEOUT_S:g}, 0 = no bound; not with --in-process)")
+    parser.add_argument("--max-wall", type=seconds, default=0.0, metavar="S",
+                        help="end a run that takes longer than S seconds of wall time "
+                             "(likewise; default 0 = no bound)")
+
+
 def _rows_kept(exc, args) -> str:
     """What the interrupted run's error line adds: how many rows were written."""
     if exc.result is None or not len(exc.result):
@@ -116,7 +140,8 @@ def _execute_ssp(args) -> int:
                      algorithm=args.algorithm, order=args.order, overrides=dict(args.set),
                      out=args.out, quiet=args.quiet, clock=args.clock,
                      isolation="none" if args.in_process else "process",
-                     plots=not args.no_plots, command=command_line(args.argv))
+                     plots=not args.no_plots, command=command_line(args.argv),
+                     call_timeout=args.call_timeout, max_wall=args.max_wall)
     if not args.quiet:
         print(summary_line(result, args.out))
     return 0
@@ -140,7 +165,8 @@ def _execute(args) -> int:
                   fmu_dir=args.fmu_dir, fmi=args.fmi, quiet=args.quiet, clock=args.clock,
                   engine=args.engine, plots=not args.no_plots,
                   isolation="none" if args.in_process else "process",
-                  command=command_line(args.argv))
+                  command=command_line(args.argv), call_timeout=args.call_timeout,
+                  max_wall=args.max_wall)
     if args.command == "run":
         result = run(controller=args.controller or _DUAL_ARM["controller"], **common)
         if not args.quiet:

@@ -2,7 +2,7 @@
 
     python -m cosim sweep SPEC.toml [--out DIR] [--executor serial|processes|dask]
         [--workers N] [--scheduler tcp://HOST:PORT] [--samples N] [--seed S] [--keep-runs]
-        [--fmu-dir DIR] [--no-report] [--quiet] [--debug]
+        [--fmu-dir DIR] [--call-timeout S] [--max-wall S] [--no-report] [--quiet] [--debug]
     python -m cosim sweep --replot DIR
 
 Exit status: 0 when every run has its row (failed runs are rows, not a failed sweep); 2 with
@@ -21,6 +21,7 @@ from ..engine.errors import ConfigurationError
 from ..robot.system import DEFAULT_FMU_DIR
 from ..sweeps.executors import EXECUTORS
 from .common import Parser, UsageError, command_line, positive_int, seed
+from .run import add_timeouts
 
 
 def add_parser(sub, verbosity: Parser) -> None:
@@ -48,6 +49,7 @@ def add_parser(sub, verbosity: Parser) -> None:
                    help="also keep each run's result.csv and metrics.json in DIR/runs/")
     p.add_argument("--fmu-dir", type=Path, default=DEFAULT_FMU_DIR,
                    help=f"folder of the built FMUs (default {DEFAULT_FMU_DIR})")
+    add_timeouts(p)
     p.add_argument("--no-report", action="store_true",
                    help="skip summary.md and the plots (cosim.sweeps.report) at the end")
     p.add_argument("--replot", type=Path, default=None, metavar="DIR",
@@ -79,7 +81,8 @@ def _execute(args) -> int:
     table = sweep(args.spec, out=args.out, executor=args.executor, workers=args.workers,
                   scheduler=args.scheduler, samples=args.samples, seed=args.seed,
                   keep_runs=args.keep_runs, fmu_dir=args.fmu_dir, quiet=args.quiet,
-                  report=not args.no_report)
+                  report=not args.no_report, call_timeout=args.call_timeout,
+                  max_wall=args.max_wall)
     if not args.quiet:
         statuses = list(table["status"]) if len(table) else []
         counts = {s: statuses.count(s) for s in dict.fromkeys(statuses)}

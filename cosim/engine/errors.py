@@ -19,6 +19,8 @@
   ``result`` holds the rows computed before the failure. The command line maps the types and
   phases to exit statuses (``exit_status``): a bad option or parameter value is 2, a failure
   of the run is 1.
+  ``RunTimeout`` (a CosimError) is a run whose FMI call did not return within the call
+  timeout, or that took longer than its wall-time budget: exit status 1, the rows so far kept.
 - ``Interrupted`` (a KeyboardInterrupt): SIGINT or SIGTERM stopped the run at a step; it
   carries the signal and the rows so far. Exit status 128 + the signal number (130, 143).
 - ``OutputError`` (a RuntimeError): the run finished but its files could not be
@@ -78,6 +80,25 @@ class CosimError(RuntimeError):
         #: FMU reporting a failure (cosim.engine.supervisor); a sweep retries such a run once.
         self.crashed = False
         super().__init__(f"{instance}.{call} failed at t={time:.9g} s: {reason}")
+
+
+class RunTimeout(CosimError):
+    """The simulation process was killed because ``instance.call`` (at the step from ``time``
+    [s]) did not return within ``limit_s`` (``what`` "call"), or the run took longer than its
+    wall-time budget ``limit_s`` (``what`` "wall"). A failure of the run (phase "step")."""
+
+    def __init__(self, instance: str, call: str, time: float, limit_s: float,
+                 what: str = "call"):
+        super().__init__(instance, call, time, f"timeout after {limit_s:g} s")
+        self.limit_s, self.what = limit_s, what
+        at = f"at t={time:.9g} s" if time is not None else "before the first step"
+        if what == "call":
+            text = (f"timeout: {instance}.{call} {at} did not return within {limit_s:g} s "
+                    f"(the call timeout)")
+        else:
+            text = (f"timeout: the run took longer than its wall-time budget of {limit_s:g} s "
+                    f"(max_wall), {at} in {instance}.{call}")
+        self.args = (text + "; the simulation process was killed",)
 
 
 class Interrupted(KeyboardInterrupt):

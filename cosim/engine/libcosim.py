@@ -139,7 +139,8 @@ def run(system: System | CheckedSystem, options: RunOptions,
     else:
         monitor = Monitor(shared=True)
         outcome = run_in_child(work, monitor, on_poll=lambda m: throttle.rows(m.rows),
-                               stop=stop)
+                               stop=stop, call_timeout=options.call_timeout,
+                               max_wall=options.max_wall)
     forget_vanished_modules()
     if outcome[0] == "ok":
         throttle.rows(monitor.rows)                     # the last chunk's 100 %

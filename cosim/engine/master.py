@@ -26,7 +26,9 @@ writes the rows into shared memory, so an FMU that crashes (a signal, an abort) 
 not the caller; the crash becomes a CosimError naming the instance and call it was in, with the
 rows so far. ``isolation="none"`` steps in the caller's process (for a debugger or a profiler).
 Either way SIGINT and SIGTERM (with a ``StopRequest``) end the run at the next macro step with
-``Interrupted`` and the rows so far.
+``Interrupted`` and the rows so far. In the child, an FMI call longer than the options'
+``call_timeout``, or a run longer than ``max_wall``, ends it with ``RunTimeout`` and the rows so
+far; a stalled run's progress says which call it is in (cosim.engine.progress).
 """
 
 from __future__ import annotations
@@ -134,9 +136,16 @@ def run(system: System | CheckedSystem, options: RunOptions,
     else:
         table, monitor = SharedTable(p.shape), Monitor(shared=True)
         data = table.array
+        names = [i.name for i in p.system.instances]
+
+        def where(m=monitor) -> str | None:
+            instance, call = m.where(names)
+            return f"{instance}.{call}" if instance else None
         try:
             outcome = run_in_child(lambda m: execute(p, data, m), monitor,
-                                   on_poll=lambda m: throttle.rows(m.rows), stop=stop)
+                                   on_poll=lambda m: throttle.poll(m.rows, where), stop=stop,
+                                   call_timeout=options.call_timeout,
+                                   max_wall=options.max_wall)
         except CosimError as err:   # the child could not be started
             err.result = Result(p.columns, data[:0], status=str(err), wall_time_s=0.0)
             raise

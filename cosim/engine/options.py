@@ -19,6 +19,11 @@
 - The step rule (a run is a whole number of steps; a step is finite and > 0) is
   ``dualarm.timing.step_count``, the one definition that the FMUs and the monolithic run apply
   too; ``check_run_options`` wraps its message into a ConfigurationError.
+- Timeouts (``check_timeout``): ``call_timeout`` [s] bounds every FMI call of a supervised run
+  (default ``CALL_TIMEOUT_S``; a healthy call of these FMUs takes milliseconds), ``max_wall``
+  [s] the whole run (default none); 0 or None turns either off. cosim.engine.supervisor
+  enforces them (a run in the caller's process, isolation 'none', cannot be: a stuck call
+  there is not interruptible).
 - ``RunOptions``: one run's options as one object, checked once when it is made (the algorithm
   and clock resolved for the engine, the number of steps computed); the engines, the API and
   the sweeps take it instead of loose arguments.
@@ -27,6 +32,7 @@
 from __future__ import annotations
 
 import importlib.util
+import math
 from dataclasses import dataclass, field
 
 from dualarm.errors import TimingError
@@ -43,6 +49,10 @@ ISOLATIONS = ("process", "none")
 #: The one algorithm libcosim's fixed-step master has, and the clock it runs on.
 LIBCOSIM_ALGORITHM, LIBCOSIM_CLOCK = "jacobi", "libcosim"
 _NS = 1_000_000_000
+#: The default bound on one FMI call [s] (``--call-timeout``): far above any healthy call (a
+#: doStep of the real FMUs takes well under 10 ms, an instantiate about 0.1 s), short enough
+#: that a stuck FMU does not hold a sweep for long.
+CALL_TIMEOUT_S = 60.0
 
 
 def _choice(label: str, value, choices: tuple) -> None:
@@ -54,6 +64,18 @@ def _choice(label: str, value, choices: tuple) -> None:
 def check_isolation(isolation: str) -> None:
     """ConfigurationError unless ``isolation`` is one of ISOLATIONS."""
     _choice("isolation", isolation, ISOLATIONS)
+
+
+def check_timeout(label: str, value) -> float | None:
+    """``value`` as a timeout [s]: None for 0 or None (no bound), else a finite number > 0;
+    ConfigurationError naming ``label`` for anything else."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            or not math.isfinite(value) or value < 0:
+        raise ConfigurationError(f"{label}={value!r} is invalid: expected a number of seconds "
+                                 f">= 0 (0 turns it off)")
+    return float(value) or None
 
 
 def check_run_options(stop_time: float, step_size: float, algorithm: str = "gauss-seidel",
@@ -145,6 +167,9 @@ class RunOptions:
     engine : one of ENGINES.
     isolation : one of ISOLATIONS.
     start_time : [s] the first communication point (the fmpy engine only).
+    call_timeout : [s] the longest one FMI call may take (default CALL_TIMEOUT_S); 0 or None
+        turns it off. Enforced with isolation 'process' only.
+    max_wall : [s] the longest the whole run may take (default None: no bound); likewise.
 
     ``n_steps`` is the number of macro steps; ``times()`` the communication grid.
     """
@@ -156,6 +181,8 @@ class RunOptions:
     engine: str = "fmpy"
     isolation: str = "process"
     start_time: float = 0.0
+    call_timeout: float | None = CALL_TIMEOUT_S
+    max_wall: float | None = None
     n_steps: int = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -170,6 +197,9 @@ class RunOptions:
         object.__setattr__(self, "algorithm", algorithm)
         object.__setattr__(self, "clock", clock)
         object.__setattr__(self, "n_steps", n_steps)
+        object.__setattr__(self, "call_timeout", check_timeout("call_timeout",
+                                                               self.call_timeout))
+        object.__setattr__(self, "max_wall", check_timeout("max_wall", self.max_wall))
 
     @property
     def n_rows(self) -> int:

@@ -3,6 +3,9 @@
 - **When**: an engine reports a run's progress at every tenth of its steps and at least every
   ``PROGRESS_S`` of wall time, so that a slow run still shows that it moves; ``Throttle``
   decides it for the fmpy master (in the child's poll and in-process) and for libcosim alike.
+- **Stalls**: a supervised run whose row count has not moved for ``STALL_S`` says which FMI
+  call it is in (``Throttle.poll``, ``RunProgress.note``), again every ``STALL_S``, until the
+  call returns or the call timeout (cosim.engine.options) ends the run.
 - **How**: ``RunProgress`` shows one run as a tqdm bar redrawn in place when stderr is a
   terminal, and as one plain line per report when it is not (a log file or a pipe would
   otherwise collect tqdm's carriage returns): ``case 2 fnn-bsmc: 40% (t=3.200 s, 0.4 s wall,
@@ -21,10 +24,12 @@ import sys
 import time as _time
 from typing import Callable
 
-__all__ = ["PROGRESS_S", "Throttle", "RunProgress", "count_bar", "speed_text"]
+__all__ = ["PROGRESS_S", "STALL_S", "Throttle", "RunProgress", "count_bar", "speed_text"]
 
 #: A run's progress is reported at every tenth of its steps and at least this often [s].
 PROGRESS_S = 1.0
+#: A run whose rows have not moved for this long says which call it is in [s].
+STALL_S = 10.0
 
 #: ``progress(fraction, t, wall_s)``: the engines' progress callback.
 ProgressCallback = Callable[[float, float, float], None]
@@ -55,6 +60,7 @@ class Throttle:
         self.marks = {max(1, round(self.n * j / 10)) for j in range(1, 11)}
         self.wall0 = _time.perf_counter()
         self.last_wall, self.last_rows = self.wall0, 0
+        self.stall_rows, self.stall_since, self.stall_notes = 0, self.wall0, 0
 
     def rows(self, rows: int) -> None:
         """``rows`` rows are written: report if a tenth was passed or PROGRESS_S went by."""
@@ -66,6 +72,25 @@ class Throttle:
                                                      or now - self.last_wall >= PROGRESS_S):
             self.last_wall, self.last_rows = now, rows
             self.progress(done / self.n, self.time_of(rows), now - self.wall0)
+
+    def poll(self, rows: int, where: Callable[[], str | None]) -> None:
+        """``rows`` as ``rows``; and when they have not moved for STALL_S (then every
+        STALL_S), ``progress.note`` (if the callback has one) gets what ``where()`` names:
+        the call in progress, e.g. "controller.doStep"."""
+        self.rows(rows)
+        now = _time.perf_counter()
+        if rows != self.stall_rows:
+            self.stall_rows, self.stall_since, self.stall_notes = rows, now, 0
+            return
+        note = getattr(self.progress, "note", None)
+        stalled = now - self.stall_since
+        if note is not None and stalled >= STALL_S * (self.stall_notes + 1):
+            self.stall_notes += 1
+            call = where()
+            if call:
+                t = self.time_of(rows) if rows else None
+                at = f"t={t:.3f} s" if t is not None else "before the first step"
+                note(f"{at}: {call} has not returned for {stalled:.0f} s")
 
     def step(self, k: int, rows: int) -> None:
         """In-process, after macro step ``k`` (1-based): cheap unless a tenth is reached or
@@ -101,6 +126,16 @@ class RunProgress:
             return
         self.file.write(f"{self.label}: {fraction:.0%} (t={t:.3f} s, {wall:.1f} s wall, "
                         f"{speed})\n")
+        self.file.flush()
+
+    def note(self, text: str) -> None:
+        """One line about the run (a stalled call) below its progress."""
+        if self.quiet:
+            return
+        if self.bar is not None:
+            self.bar.write(f"{self.label}: {text}", file=self.file)
+            return
+        self.file.write(f"{self.label}: {text}\n")
         self.file.flush()
 
     def close(self) -> None:

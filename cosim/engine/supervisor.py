@@ -16,14 +16,23 @@ crossing between processes:
 - the parent polls the monitor (progress, at least every ``POLL_S``) and waits for the child;
   the child's outcome (ok, a CosimError's fields, interrupted) comes back through a pipe;
 - a child that dies without an outcome (a signal, an abort, ``os._exit``) becomes a CosimError
-  naming the instance and the call it was in and the time of the step, with the rows so far.
+  naming the instance and the call it was in and the time of the step, with the rows so far;
+  one that the kernel killed for memory (SIGKILL while its memory use was at RLIMIT_AS or the
+  OOM killer's doing), or whose FMU raised MemoryError, says "out of memory";
+- watchdog: a call whose (call in progress, rows written) pair has not changed for
+  ``call_timeout`` seconds (each call of a macro step has its own code, and the row count
+  changes every step, so two successive calls never look alike), or a run longer than
+  ``max_wall``, is killed (SIGKILL) and becomes a ``RunTimeout`` with the rows so far
+  (cosim.engine.options: the defaults). No extra store in the stepping loop is needed.
 
 Signals (``StopRequest``, cosim.engine.interrupts): while a run is on, SIGINT and SIGTERM set a stop flag instead of
 raising inside whatever FMU call is running; the stepping loop reads it once per macro step and
 ends the run there (``Interrupted``, with the rows so far). The child ignores SIGINT (a Ctrl-C
 reaches the whole process group; the parent decides) and turns SIGTERM into the same flag. A
 second signal, or a child that does not stop within ``GRACE_S`` (stuck inside an FMU call), is
-killed (SIGKILL) and the rows so far are kept.
+killed (SIGKILL) and the rows so far are kept. In the caller's process (``run_here``) a stuck
+call cannot be interrupted: there a second signal ends the process at once
+(cosim.engine.interrupts).
 """
 
 from __future__ import annotations
@@ -41,8 +50,8 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .errors import ConfigurationError, CosimError, Interrupted
-from .interrupts import StopRequest
+from .errors import ConfigurationError, CosimError, Interrupted, RunTimeout
+from .interrupts import StopRequest, die_with_parent
 
 __all__ = ["Monitor", "SharedTable", "StopRequest", "run_in_child", "run_here",
            "outcome_error", "CALLS"]
@@ -53,8 +62,9 @@ CALLS = ("instantiate", "enterInitializationMode", "getReal", "setReal",
 
 #: How often the parent looks at the child [s] (progress and signals).
 POLL_S = 0.1
-#: How long a stop request may take before the child is killed [s].
-GRACE_S = 5.0
+#: How long a stop request may take without a new row before the child is killed [s]: a
+#: macro step of a healthy system takes milliseconds, and "every stop stops within 2 s".
+GRACE_S = 1.0
 
 class Monitor:
     """Shared state of one run: rows written, the FMI call in progress, the stop request.
@@ -121,7 +131,7 @@ def _child_main(work: Callable[[Monitor], object], monitor: Monitor, fd: int,
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, lambda s, f: monitor.request_stop(s))
         signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
-        _die_with(parent)
+        die_with_parent(parent)     # no orphan stepping on (kill -9, OOM of the parent)
         try:
             outcome = ("ok", work(monitor))
         except CosimError as err:
@@ -129,6 +139,8 @@ def _child_main(work: Callable[[Monitor], object], monitor: Monitor, fd: int,
                                  err.result))
         except Interrupted as err:
             outcome = ("interrupted", (err.signum, err.time, err.result, None))
+        except MemoryError:
+            outcome = ("exception", "out of memory (MemoryError in the simulation process)")
         except BaseException as err:  # noqa: BLE001 - reported to the parent, never lost
             outcome = ("exception", f"{type(err).__name__}: {err}")
         payload = pickle.dumps(outcome, protocol=pickle.HIGHEST_PROTOCOL)
@@ -152,19 +164,6 @@ def _child_main(work: Callable[[Monitor], object], monitor: Monitor, fd: int,
 _STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
 
 
-def _die_with(parent: int) -> None:
-    """Linux: the kernel kills this child when its parent dies (kill -9, OOM), so an orphan
-    never steps on, holding the output folder's lock."""
-    try:
-        import ctypes
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, signal.SIGKILL)       # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):       # not Linux: the parent's GRACE_S still applies
-        return
-    if os.getppid() != parent:              # it died before prctl took effect
-        os._exit(71)
-
-
 def _libc_flush() -> None:
     try:
         import ctypes
@@ -175,14 +174,17 @@ def _libc_flush() -> None:
 
 def run_in_child(work: Callable[[Monitor], object], monitor: Monitor,
                  on_poll: Callable[[Monitor], None] | None = None,
-                 stop: StopRequest | None = None) -> tuple:
+                 stop: StopRequest | None = None, call_timeout: float | None = None,
+                 max_wall: float | None = None) -> tuple:
     """Run ``work(monitor)`` in a forked child; return its outcome as (kind, value).
 
     kind "ok": value is what ``work`` returned (picklable); "error": ((instance, call, time,
     reason, phase) of the CosimError, its ``result``); "interrupted": (signum, time or None,
     its ``result``, the monitor's call code when the child was killed, else None);
     "exception": another Python error of the child, as text;
-    "crash": a one-line description (the child died without an outcome).
+    "crash": a one-line description (the child died without an outcome);
+    "timeout": ("call" or "wall", the monitor's call code, the limit [s]): the watchdog killed
+    it (module docstring; ``call_timeout``/``max_wall`` [s], None: no bound).
     ``on_poll(monitor)`` is called about every POLL_S while the child runs. Whatever ends the
     parent's wait (an exception of ``on_poll``, a KeyboardInterrupt) kills the child first.
     """
@@ -201,6 +203,7 @@ def run_in_child(work: Callable[[Monitor], object], monitor: Monitor,
     freeze = gc.get_freeze_count() == 0
     if freeze:
         gc.freeze()
+    oom_kills = _oom_kills()
     signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
     try:
         pid = os.fork()
@@ -224,10 +227,12 @@ def run_in_child(work: Callable[[Monitor], object], monitor: Monitor,
     os.close(write_fd)
     if stop is not None:
         stop.attach(monitor)
-    chunks, killed, reaped = [], None, False
+    chunks, killed, reaped, timed_out = [], None, False, None
+    cells = monitor.cells
     try:
         with os.fdopen(read_fd, "rb") as pipe:
             last_rows, last_change = monitor.rows, _time.monotonic()
+            started, last_call, call_since = last_change, None, last_change
             while True:
                 ready, _, _ = select.select([pipe], [], [], POLL_S)
                 if ready:
@@ -241,10 +246,22 @@ def run_in_child(work: Callable[[Monitor], object], monitor: Monitor,
                 now = _time.monotonic()
                 if monitor.rows != last_rows:
                     last_rows, last_change = monitor.rows, now
+                call = (cells[Monitor.WHERE], cells[Monitor.ROWS])
+                if call != last_call:
+                    last_call, call_since = call, now
+                if killed is None and timed_out is None:
+                    if call_timeout and call[0] and now - call_since > call_timeout:
+                        timed_out = ("call", call[0], call_timeout)
+                    elif max_wall and now - started > max_wall:
+                        timed_out = ("wall", call[0], max_wall)
+                    if timed_out is not None:
+                        os.kill(pid, signal.SIGKILL)
+                        continue
                 # A stop request the child has not acted on for GRACE_S without progress
                 # (stuck inside one FMU call), or a second signal: kill it.
                 stuck = monitor.stop and now - last_change > GRACE_S
-                if killed is None and (stuck or (stop is not None and stop.hard)):
+                if killed is None and timed_out is None and (
+                        stuck or (stop is not None and stop.hard)):
                     killed = monitor.cells[Monitor.WHERE]
                     os.kill(pid, signal.SIGKILL)
         with (stop.deferred() if stop is not None else contextlib.nullcontext()):
@@ -257,14 +274,17 @@ def run_in_child(work: Callable[[Monitor], object], monitor: Monitor,
             _wait(pid)
         if stop is not None:
             stop.attach(None)
+    if timed_out is not None:
+        return "timeout", timed_out
     if killed is not None:
         return "interrupted", (monitor.stop or signal.SIGINT, None, None, killed)
+    memory_limited = oom_kills is not None and (_oom_kills() or 0) > oom_kills
     if chunks:
         try:
             return pickle.loads(b"".join(chunks))
         except Exception as exc:  # noqa: BLE001 - a truncated outcome: the child died writing
             return "crash", f"the simulation process died writing its outcome ({exc})"
-    return "crash", _describe_exit(wait_status)
+    return "crash", _describe_exit(wait_status, memory_limited)
 
 
 def _wait(pid: int) -> int | None:
@@ -278,7 +298,20 @@ def _wait(pid: int) -> int | None:
             return None
 
 
-def _describe_exit(wait_status: int | None) -> str:
+def _oom_kills() -> int | None:
+    """The kernel's count of processes its out-of-memory killer ended (Linux /proc/vmstat
+    ``oom_kill``), or None where there is none."""
+    try:
+        with open("/proc/vmstat", "rb") as f:
+            for line in f:
+                if line.startswith(b"oom_kill "):
+                    return int(line.split()[1])
+    except (OSError, ValueError):
+        pass
+    return None
+
+
+def _describe_exit(wait_status: int | None, memory_limited: bool = False) -> str:
     if wait_status is None:
         return ("the simulation process ended without an outcome (its exit status was "
                 "collected elsewhere: the host ignores SIGCHLD)")
@@ -288,6 +321,9 @@ def _describe_exit(wait_status: int | None) -> str:
             name = signal.Signals(sig).name
         except ValueError:
             name = f"signal {sig}"
+        if sig == signal.SIGKILL and memory_limited:
+            return ("out of memory: the kernel's out-of-memory killer ended the simulation "
+                    "process (SIGKILL)")
         return f"the FMU crashed the simulation process ({name})"
     if os.WIFEXITED(wait_status):
         return (f"the FMU ended the simulation process (exit status "
@@ -300,7 +336,7 @@ def run_here(work: Callable[[Monitor], object], monitor: Monitor,
     """``work(monitor)`` in this process, its outcome as ``run_in_child`` gives it (a crash
     of an FMU then ends this process)."""
     if stop is not None:
-        stop.attach(monitor)
+        stop.attach(monitor, in_process=True)
     try:
         return "ok", work(monitor)
     except CosimError as err:
@@ -333,6 +369,11 @@ def outcome_error(outcome: tuple, monitor: Monitor, instances: Sequence[str],
             when = (f"{where}: {what} {GRACE_S:g} s after the request, so the simulation "
                     f"process was killed")
         err = Interrupted(signum, t, when)
+    elif kind == "timeout":
+        what, code, limit = value
+        instance, call = Monitor.decode(code, instances)
+        err, result = RunTimeout(instance or "master", call or "run", time_of(rows), limit,
+                                 what), None
     elif kind == "exception":   # a Python error of the child's own code: a failure, no crash
         err, result = CosimError("master", "run", time_of(rows), value), None
     else:

@@ -18,7 +18,7 @@ from typing import Any, Mapping
 
 from ..engine import master
 from ..engine.errors import ConfigurationError, CosimError, Interrupted, exit_status
-from ..engine.options import RunOptions, resolve_algorithm
+from ..engine.options import CALL_TIMEOUT_S, RunOptions, resolve_algorithm
 from ..engine.outputs import OutputFolder
 from ..engine.progress import RunProgress
 from ..engine.results import Result, check_table_fits, run_metrics
@@ -55,7 +55,8 @@ def run_system(system: System, stop_time: float = 8.0, step_size: float = 1e-3,
                quiet: bool = True, clock: str = "step-count", t_grasp: float | None = None,
                label: str = "cosim", plots: bool = True, engine: str = "fmpy",
                metadata: Mapping[str, Any] | None = None, isolation: str = "process",
-               command: str | None = None) -> Result:
+               command: str | None = None, call_timeout: float | None = CALL_TIMEOUT_S,
+               max_wall: float | None = None) -> Result:
     """Simulate any ``System``, add metrics, and write the files to ``out`` (None: no files).
 
     ``metadata`` (e.g. the case and the controller) is added to the metrics before they are
@@ -65,7 +66,10 @@ def run_system(system: System, stop_time: float = 8.0, step_size: float = 1e-3,
     as an SSP file, run by libcosim, Jacobi on its nanosecond clock; with ``out`` the SSP is kept
     as ``out/system.ssp``). ``algorithm`` None is the engine's default (gauss-seidel for fmpy).
     ``isolation`` 'process' (default: the FMUs run in a supervised child process, so a crash
-    becomes a CosimError) or 'none' (in this process, for a debugger).
+    becomes a CosimError) or 'none' (in this process, for a debugger). ``call_timeout`` [s]
+    bounds each FMI call and ``max_wall`` [s] the whole run (0 or None: no bound; with
+    isolation 'process' only): past it the run ends with ``RunTimeout`` (a CosimError, exit
+    status 1) and the rows so far.
 
     The files (cosim.engine.outputs): ``out`` is locked for the run (another run into it fails at
     once), the files are staged and replace the previous run's only when written. A failure
@@ -74,7 +78,8 @@ def run_system(system: System, stop_time: float = 8.0, step_size: float = 1e-3,
     next step, write the partial result and raise ``Interrupted``; an option or parameter the
     system rejects before the first step leaves ``out`` as it was.
     """
-    options = RunOptions(stop_time, step_size, algorithm, clock, engine, isolation)
+    options = RunOptions(stop_time, step_size, algorithm, clock, engine, isolation,
+                         call_timeout=call_timeout, max_wall=max_wall)
     reporting = Reporting(quiet, label, plots, command, t_grasp, dict(metadata or {}))
     return _run_and_write(system, options, reporting, out)
 
@@ -205,7 +210,8 @@ def run(case: int = 2, controller: str | Path = "fnn-bsmc", stop_time: float = 8
         overrides: Mapping[str, Any] | None = None, out: str | Path | None = None,
         fmu_dir: str | Path | None = None, quiet: bool = True,
         clock: str = "step-count", engine: str = "fmpy", isolation: str = "process",
-        plots: bool = True, command: str | None = None, fmi: int = 2) -> Result:
+        plots: bool = True, command: str | None = None, fmi: int = 2,
+        call_timeout: float | None = CALL_TIMEOUT_S, max_wall: float | None = None) -> Result:
     """Run the interface's system (docs/interface.md) and return its ``Result``.
 
     Parameters mirror ``python -m cosim run``: case 1 or 2; controller 'fnn-bsmc', 'bsmc' or a
@@ -215,7 +221,9 @@ def run(case: int = 2, controller: str | Path = "fnn-bsmc", stop_time: float = 8
     overrides {"plant.m[1]": 1.2}; out: folder for result.csv, metrics.json, plots and
     report.html (None: no files); fmu_dir: the built FMUs (default build/fmus, build/fmus3
     with fmi=3); fmi: 2 or 3, the FMI version of the FMUs in fmu_dir; isolation
-    'process' (a supervised child runs the FMUs, default) or 'none'; plots False skips them.
+    'process' (a supervised child runs the FMUs, default) or 'none'; plots False skips them;
+    call_timeout [s] bounds each FMI call (default 60), max_wall [s] the whole run (default
+    none); 0 or None turns either off (enforced with isolation 'process' only).
 
     Raises ConfigurationError (a ValueError) for invalid options, MissingFmuError when the FMUs
     are not built, CosimError (a RuntimeError, with ``.result``) on a failure during the run
@@ -223,7 +231,8 @@ def run(case: int = 2, controller: str | Path = "fnn-bsmc", stop_time: float = 8
     SIGINT/SIGTERM.
     """
     robot.check_case_option(case)
-    options = RunOptions(stop_time, step_size, algorithm, clock, engine, isolation)
+    options = RunOptions(stop_time, step_size, algorithm, clock, engine, isolation,
+                         call_timeout=call_timeout, max_wall=max_wall)
     system = robot.checked_default_system(case, controller, fmu_dir, overrides, fmi=fmi)
     metadata = _metadata(system.system, controller, overrides) | {"fmi": fmi}
     _warn(metadata["warnings"], quiet)
@@ -236,7 +245,9 @@ def run_ssp(path: str | Path, stop_time: float | None = None, step_size: float |
             algorithm: str | None = None, order: list | tuple | None = None,
             overrides: Mapping[str, Any] | None = None, out: str | Path | None = None,
             quiet: bool = True, clock: str = "step-count", isolation: str = "process",
-            plots: bool = True, command: str | None = None) -> Result:
+            plots: bool = True, command: str | None = None,
+            call_timeout: float | None = CALL_TIMEOUT_S, max_wall: float | None = None
+            ) -> Result:
     """Run the system of an SSP 1.0 archive (or unpacked folder) on this package's master.
 
     ``stop_time`` and ``step_size`` [s] default to the archive's DefaultExperiment stopTime
@@ -269,7 +280,8 @@ def run_ssp(path: str | Path, stop_time: float | None = None, step_size: float |
                                      f" {where}): give --{label.replace('_', '-')}")
     options = RunOptions(stop_time if stop_time is not None else read.stop_time,
                          step_size if step_size is not None else read.step_size,
-                         algorithm, clock, "fmpy", isolation, read.start_time or 0.0)
+                         algorithm, clock, "fmpy", isolation, read.start_time or 0.0,
+                         call_timeout, max_wall)
     system = checked(system)
     dual_arm = robot.is_dual_arm(system.columns)
     metadata = {"ssp": str(path),
@@ -298,17 +310,20 @@ def compare(case: int = 2, controllers: tuple = robot.CONTROLLER_CHOICES, stop_t
             overrides: Mapping[str, Any] | None = None, out: str | Path | None = None,
             fmu_dir: str | Path | None = None, quiet: bool = True,
             engine: str = "fmpy", clock: str = "step-count", isolation: str = "process",
-            plots: bool = True, command: str | None = None, fmi: int = 2) -> dict:
+            plots: bool = True, command: str | None = None, fmi: int = 2,
+            call_timeout: float | None = CALL_TIMEOUT_S, max_wall: float | None = None) -> dict:
     """Run each controller on the same scenario; return {controller: Result}.
 
-    Unlike ``run``, a failed run does not raise: its partial Result has ``status`` != "ok"
+    ``call_timeout``/``max_wall`` bound each run as in ``run`` (a run past them is a failed
+    run). Unlike ``run``, a failed run does not raise: its partial Result has ``status`` != "ok"
     and ``.error`` set, and the other runs still happen. SIGINT/SIGTERM stop the compare at
     once (``Interrupted``; the runs done and the partial one are written). With ``out``, each
     run's files go to ``out/<controller>/``, the overlay plots and ``compare.md`` to ``out``;
     they replace the previous files in ``out`` only when all are written (as ``run_system``).
     """
     robot.check_case_option(case)
-    options = RunOptions(stop_time, step_size, algorithm, clock, engine, isolation)
+    options = RunOptions(stop_time, step_size, algorithm, clock, engine, isolation,
+                         call_timeout=call_timeout, max_wall=max_wall)
     controllers = tuple(dict.fromkeys(str(c) for c in controllers))
     if not controllers:
         raise ConfigurationError("compare needs at least one controller")

@@ -24,6 +24,20 @@
   is daemonic and multiprocessing starts no child of a daemonic process. A helper that dies
   fails the task (``HelperDied``; the next task starts a new helper), which Dask retries
   once; a second death, or ``KilledWorker``, is a ``crashed`` row.
+- Stops and lifetimes: a task watches its own state while its helper runs (every
+  ``WATCH_S``); when the client cancels it (the sweep stops, or its client is gone), it sends
+  the helper SIGTERM, which the run takes as its stop request, and kills the helper after
+  ``HELPER_STOP_S`` (a run stuck in an FMU call), so a worker is free again within seconds
+  and the next sweep is not held. A helper dies with its worker, and a local cluster's
+  workers with the sweep's process (PR_SET_PDEATHSIG, cosim.engine.interrupts; a plugin on
+  the local cluster only), also after kill -9; they ignore SIGINT, as pool workers do. On a stop the sweep waits ``STOP_WAIT_S`` for
+  the tasks, closes the client and the local cluster within ``CLOSE_S``, and a second signal
+  ends it at once. A stuck FMU call ends as every run's: the call timeout (a ``timeout``
+  row, not retried).
+- ``check_scheduler``: an address must answer as a Dask scheduler (its ``identity``) within
+  ``CONNECT_S``, else SpecError (exit 2) naming it; a port that accepts and says nothing, or
+  speaks another protocol (the dashboard's HTTP), is refused there instead of hanging the
+  client or misreading its bytes as a frame length.
 """
 
 from __future__ import annotations
@@ -35,6 +49,7 @@ import io
 import logging
 import os
 import pickle
+import select
 import shutil
 import signal
 import socket
@@ -51,12 +66,22 @@ from pathlib import Path
 from typing import Mapping
 
 from ..engine.errors import ConfigurationError, Interrupted
-from .executors import RunContext, died_row, row_for
+from ..engine.interrupts import die_with_parent, exit_on_signal
+from .executors import SECOND_SIGNAL, RunContext, died_row, row_for
 from .spec import SpecError
 
 #: A cached copy of the FMUs unused for this long goes when another is written [s].
 CACHE_MAX_AGE_S = 7 * 24 * 3600.0
 _private: dict = {}         # {unsafe cache root: this process's own folder instead}
+#: How often a task looks whether it was cancelled while its helper runs [s].
+WATCH_S = 0.2
+#: How long a cancelled task's helper may take to stop its run before it is killed [s]: the
+#: supervisor's GRACE_S for a stuck call plus the helper's reply.
+HELPER_STOP_S = 2.0
+#: The bound on closing the client and the local cluster after a sweep [s].
+CLOSE_S = 10.0
+#: The bound on reaching a scheduler and hearing it answer as one [s].
+CONNECT_S = 5.0
 
 
 def fmu_bundle(fmu_files: Mapping[str, Path], controllers: Mapping[str, str]) -> dict:
@@ -164,17 +189,24 @@ class _Helper:
     def __init__(self):
         down_r, down_w = os.pipe()
         up_r, up_w = os.pipe()
-        code = f"from cosim.sweeps.dask_executor import helper_main; helper_main({down_r}, {up_w})"
+        code = (f"from cosim.sweeps.dask_executor import helper_main; "
+                f"helper_main({down_r}, {up_w}, {os.getpid()})")
         self.proc = subprocess.Popen([sys.executable, "-c", code], pass_fds=(down_r, up_w),
                                      stdin=subprocess.DEVNULL)
         os.close(down_r)
         os.close(up_w)
         self.down, self.up = os.fdopen(down_w, "wb"), os.fdopen(up_r, "rb")
 
-    def call(self, job, ctx) -> dict:
+    def call(self, job, ctx, cancelled=lambda: False) -> dict:
+        """The row of ``job``; while it runs, ``cancelled()`` is asked every WATCH_S, and
+        when it says so the run is stopped (``stop``) and HelperDied raised."""
         try:
             pickle.dump((job, ctx), self.down)
             self.down.flush()
+            while not select.select([self.up], [], [], WATCH_S)[0]:
+                if cancelled():
+                    self.stop()
+                    raise HelperDied("its task was cancelled: the run was stopped")
             return pickle.load(self.up)
         except (OSError, EOFError, pickle.UnpicklingError) as exc:
             code = self.proc.wait()
@@ -185,9 +217,26 @@ class _Helper:
                              f"{signal.Signals(-code).name}") from exc
 
 
-def helper_main(down: int, up: int) -> None:
-    """The helper's loop: read (job, ctx), write execute's row; end at EOF."""
+    def stop(self) -> None:
+        """SIGTERM (the run's stop request), SIGKILL after HELPER_STOP_S; the pipes closed."""
+        with contextlib.suppress(ProcessLookupError):
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            self.proc.wait(HELPER_STOP_S)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        for f in (self.down, self.up):
+            with contextlib.suppress(OSError):
+                f.close()
+
+
+def helper_main(down: int, up: int, parent: int | None = None) -> None:
+    """The helper's loop: read (job, ctx), write execute's row; end at EOF. It dies with
+    its worker (``parent``), and SIGTERM between runs ends it."""
     from .executors import execute
+    if parent is not None:
+        die_with_parent(parent)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     with os.fdopen(down, "rb") as jobs, os.fdopen(up, "wb") as rows:
         while True:
@@ -210,10 +259,57 @@ def dask_task(bundle: dict, job, ctx: RunContext) -> dict:
     if helper is None:
         helper = _local.helper = _Helper()
     try:
-        return helper.call(job, ctx)
+        return helper.call(job, ctx, _cancelled_check())
     except HelperDied:
         _local.helper = None
         raise
+
+
+def _cancelled_check():
+    """A function telling whether this thread's Dask task was cancelled (released, or no
+    longer known to its worker); outside a worker, never."""
+    try:
+        from distributed import get_worker
+        worker = get_worker()
+        key = worker.get_current_task()
+    except (ImportError, ValueError, AttributeError):
+        return lambda: False
+
+    def cancelled() -> bool:
+        ts = worker.state.tasks.get(key)
+        return ts is None or ts.state in ("cancelled", "released", "forgotten")
+    return cancelled
+
+
+def _die_with_sweep(parent: int):
+    """A worker plugin for the local cluster: its worker processes die with the sweep's
+    process ``parent`` (``die_with_parent``), even after kill -9. (Made here: distributed is
+    imported only when the dask executor runs.)"""
+    from distributed import WorkerPlugin
+
+    class DieWithSweep(WorkerPlugin):
+        name = "cosim-die-with-sweep"
+
+        def setup(self, worker) -> None:
+            die_with_parent(parent)
+            with contextlib.suppress(ValueError):   # a Ctrl-C is the sweep's to handle
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return DieWithSweep()
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    """SIGINT ignored in this process while the local cluster starts its worker processes
+    (an ignored signal stays ignored in a spawned process, so a Ctrl-C to the process group
+    does not end them with a traceback); the main thread only."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    saved = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, saved)
 
 
 def run_dask(jobs, ctx, workers: int, scheduler: str | None, fmu_files, controllers,
@@ -237,13 +333,16 @@ def run_dask(jobs, ctx, workers: int, scheduler: str | None, fmu_files, controll
         with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
             try:
                 if scheduler is None:
-                    cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
-                                           processes=True, dashboard_address=":0",
-                                           silence_logs=logging.ERROR)
-                client = Client(cluster or scheduler, timeout=10)
+                    with _sigint_ignored():     # the workers inherit it: the sweep decides
+                        cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
+                                               processes=True, dashboard_address=":0",
+                                               silence_logs=logging.ERROR)
+                client = Client(cluster or scheduler, timeout=CONNECT_S * 2)
             except (OSError, TimeoutError) as exc:
                 raise SpecError(f"cannot reach the dask scheduler at {scheduler}: "
                                 f"{exc}") from None
+        if cluster is not None:
+            client.register_plugin(_die_with_sweep(os.getpid()))
         [data] = client.scatter([bundle], broadcast=True)
         futures = {client.submit(dask_task, data, job, ctx, pure=False, retries=1,
                                  key=f"cosim-run-{job.run}-{job.name}-{token}"): job
@@ -265,17 +364,39 @@ def run_dask(jobs, ctx, workers: int, scheduler: str | None, fmu_files, controll
             if "_interrupted" in row:       # a local cluster's worker got our Ctrl-C
                 raise Interrupted(row["_interrupted"], None)
             on_row(row)
+    except BaseException:
+        if futures and client is not None:
+            _stop_tasks(client, futures, on_row)
+        raise
     finally:
         if futures and client is not None:
             client.cancel(list(futures))
         for closable in (client, cluster):
             if closable is not None:
-                closable.close()
+                with contextlib.suppress(Exception):
+                    closable.close(timeout=CLOSE_S)
         log.setLevel(level)
 
 
+def _stop_tasks(client, futures: dict, on_row) -> None:
+    """A stopping sweep (module docstring): a second signal exits at once; the tasks in flight
+    are cancelled (their helpers stop their runs: not rows, a resume runs them again) and
+    the rows of the tasks that had finished are kept."""
+    exit_on_signal(SECOND_SIGNAL)
+    done = [f for f in futures if f.done()]
+    client.cancel([f for f in futures if not f.done()])
+    for future in done:
+        with contextlib.suppress(Exception):
+            row = future.result(timeout=0)
+            if isinstance(row, dict) and "_interrupted" not in row:
+                on_row(row)
+        futures.pop(future, None)
+
+
 def check_scheduler(address: str) -> None:
-    """SpecError unless a TCP connection to the scheduler ``address`` opens within 5 s."""
+    """SpecError unless ``address`` answers as a Dask scheduler within CONNECT_S (module
+    docstring): a TCP connection opens, the comm handshake completes, and its identity says
+    Scheduler."""
     scheme, sep, rest = address.rpartition("://")
     if sep and scheme not in ("tcp", "tls"):
         return
@@ -283,7 +404,48 @@ def check_scheduler(address: str) -> None:
     if not colon or not port.isdigit():
         raise SpecError(f"--scheduler {address!r}: expected tcp://HOST:PORT")
     try:
-        socket.create_connection((host.strip("[]") or "127.0.0.1", int(port)), 5).close()
+        socket.create_connection((host.strip("[]") or "127.0.0.1", int(port)),
+                                 CONNECT_S).close()
     except OSError as exc:
         raise SpecError(f"cannot reach the dask scheduler at {address}: "
                         f"{exc.strerror or exc}") from None
+    why = _identity_problem(address if sep else f"tcp://{address}")
+    if why:
+        raise SpecError(f"{address} does not answer as a Dask scheduler within "
+                        f"{CONNECT_S:g} s ({why})")
+
+
+def _identity_problem(address: str) -> str | None:
+    """None if the scheduler at ``address`` gives its identity within CONNECT_S, else what
+    went wrong, in a few words. It runs in a thread of its own, with its own event loop, so
+    that neither a loop of the caller nor a server that never answers can hold it."""
+    import asyncio
+
+    from distributed.core import rpc
+
+    async def identity():
+        remote = rpc(address, timeout=CONNECT_S)
+        try:
+            return await remote.identity()
+        finally:
+            await remote.close_rpc()
+
+    answer: dict = {}
+
+    def probe() -> None:
+        try:
+            answer["value"] = asyncio.run(asyncio.wait_for(identity(), CONNECT_S))
+        except (asyncio.TimeoutError, TimeoutError):
+            answer["error"] = "no answer"
+        except BaseException as exc:  # noqa: BLE001 - any failure is "not a scheduler"
+            answer["error"] = f"{type(exc).__name__}: {' '.join(str(exc).split())[:120]}"
+
+    thread = threading.Thread(target=probe, name="cosim-scheduler-probe", daemon=True)
+    thread.start()
+    thread.join(CONNECT_S + 2.0)
+    if thread.is_alive():
+        return "no answer"
+    if "error" in answer:
+        return answer["error"]
+    kind = answer["value"].get("type") if isinstance(answer.get("value"), dict) else None
+    return None if kind == "Scheduler" else f"it says it is {kind or 'something else'}"

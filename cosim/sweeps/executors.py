@@ -6,7 +6,9 @@ the FMUs in a forked child), and its outcome is a plain row (a dict; ``row_for``
 - ``ok``; ``failed`` (a CosimError during the run: divergence, an infeasible grasp, an FMU
   error, or any other exception, named); ``rejected`` (a value the FMUs refuse before the
   first step, phase parameter or initialization); ``crashed`` (the simulation process died:
-  it is run once more, and only a second death is ``crashed``).
+  it is run once more, and only a second death is ``crashed``); ``timeout`` (an FMI call did
+  not return within the call timeout, or the run outlasted ``max_wall``: the message names
+  the call and the time; not retried, the sweep goes on).
 - The metrics are metrics.json's, flattened: a per-joint list ``rmse`` becomes ``rmse[1]`` ..
   ``rmse[4]`` (``METRIC_COLUMNS``: derived from dualarm.metrics, plus ``stopped_at_s``; the
   wall-time figures are left out but for ``wall_time_s``, the row's whole wall time [s]).
@@ -19,8 +21,12 @@ for each finished row, in completion order):
   flight per worker (cosim.sweeps.sweep's default: one per core of ``available_cores``). A
   worker that dies fails only its own run (pebble's ProcessExpired) and pebble starts another
   worker; that run is retried once, alone, so a run that kills its worker again is ``crashed``
-  and the others complete. Workers ignore SIGINT; on a stop the pool sends them SIGTERM,
-  which a run in flight takes as its stop request (cosim.engine.interrupts).
+  and the others complete. Workers ignore SIGINT (a Ctrl-C reaches the whole process group:
+  the sweep decides) and die with the sweep's process (PR_SET_PDEATHSIG, also after kill -9).
+  On a stop every worker gets SIGTERM at once, which a run in flight takes as its stop
+  request: it ends at its next step (a child stuck in a call is killed after the
+  supervisor's GRACE_S) and is not a row (a resume runs it again); after ``STOP_WAIT_S`` the
+  pool kills what is left. A second signal meanwhile ends the sweep at once.
 - ``dask``: cosim.sweeps.dask_executor (the FMUs travel to the workers as bytes).
 """
 
@@ -38,10 +44,18 @@ from typing import Mapping
 import numpy as np
 from dualarm.metrics import tracking_metrics
 
-from ..engine.errors import ConfigurationError, CosimError, Interrupted
+from ..engine.errors import ConfigurationError, CosimError, Interrupted, RunTimeout
+from ..engine.interrupts import die_with_parent, exit_on_signal
+from ..engine.options import CALL_TIMEOUT_S
 
 EXECUTORS = ("serial", "processes", "dask")
-STATUSES = ("ok", "failed", "rejected", "crashed")
+STATUSES = ("ok", "failed", "rejected", "crashed", "timeout")
+#: How long a stopping sweep waits for its workers' runs to end before killing them [s]: the
+#: supervisor's GRACE_S for a stuck call, plus the worker's own exit.
+STOP_WAIT_S = 3.0
+#: The line of a second signal while a sweep stops (cosim.engine.interrupts.exit_on_signal).
+SECOND_SIGNAL = ("sweep stopped at once by a second {signal}: the runs in flight were killed; "
+                 "every finished row is in runs.csv, the same command resumes")
 
 
 def _metric_columns() -> tuple:
@@ -70,6 +84,8 @@ class RunContext:
     fmu_dir: str
     keep: bool = False
     controller_files: Mapping[str, str] | None = None
+    call_timeout: float | None = CALL_TIMEOUT_S
+    max_wall: float | None = None
 
 
 def _flat_metrics(metrics: Mapping) -> dict:
@@ -111,13 +127,16 @@ def execute(job, ctx: RunContext) -> dict:
     options = dict(case=ctx.case, controller=controller, stop_time=ctx.stop_time,
                    step_size=ctx.step_size, algorithm=ctx.algorithm, clock=ctx.clock,
                    engine=ctx.engine, isolation=ctx.isolation, overrides=dict(job.overrides),
-                   fmu_dir=ctx.fmu_dir, quiet=True, plots=False)
+                   fmu_dir=ctx.fmu_dir, quiet=True, plots=False,
+                   call_timeout=ctx.call_timeout, max_wall=ctx.max_wall)
     wall0 = _time.perf_counter()
     result, first = None, None
     for attempt in (1, 2):
         try:
             result = run(**options)
             status, message = "ok", ""
+        except RunTimeout as err:
+            result, status, message = err.result, "timeout", str(err)
         except CosimError as err:
             result = err.result
             if err.crashed and attempt == 1:
@@ -166,11 +185,12 @@ def run_serial(jobs, ctx, on_row) -> None:
 
 def _pool(workers: int):
     """A pebble ProcessPool of ``workers`` spawned processes (the caller may run threads; a
-    pebble worker ignores SIGINT between runs, and SIGTERM ends it there)."""
+    pebble worker ignores SIGINT, and SIGTERM ends it between runs) that die with this one."""
     import multiprocessing
 
     from pebble import ProcessPool
-    return ProcessPool(max_workers=workers, context=multiprocessing.get_context("spawn"))
+    return ProcessPool(max_workers=workers, context=multiprocessing.get_context("spawn"),
+                       initializer=die_with_parent, initargs=(os.getpid(),))
 
 
 def run_parallel(jobs, ctx, workers: int, on_row) -> None:
@@ -221,6 +241,18 @@ def run_parallel(jobs, ctx, workers: int, on_row) -> None:
     pool.join()
 
 
+def _worker_pids(pool) -> list:
+    """The pids of the pool's worker processes (pebble keeps them in its worker manager; an
+    older or newer pebble without it: none, and pebble's own stop signals them one by one)."""
+    manager = getattr(getattr(pool, "_pool_manager", None), "worker_manager", None)
+    return [pid for pid in getattr(manager, "workers", {}) if isinstance(pid, int)]
+
+
+def _suppress_lookup():
+    import contextlib
+    return contextlib.suppress(ProcessLookupError, PermissionError)
+
+
 def _death(exc: BaseException) -> str:
     """How a worker died: its signal or exit status (pebble's ProcessExpired.exitcode)."""
     code = getattr(exc, "exitcode", None)
@@ -233,9 +265,17 @@ def _death(exc: BaseException) -> str:
 
 
 def _stop_pool(pool, inflight: dict, on_row) -> None:
-    """Stop the pool: pebble sends each worker SIGTERM, which a run in flight takes as its stop
-    request (it ends at its next step; its row is not written, a resume runs it again). The
-    rows of the runs that finished meanwhile are kept."""
+    """Stop the pool (module docstring): SIGTERM to every worker at once, which a run in
+    flight takes as its stop request (it ends at its next step; its row is not written, a
+    resume runs it again); up to STOP_WAIT_S for them, then pebble stops the pool (SIGTERM,
+    SIGKILL). The rows of the runs that finished meanwhile are kept."""
+    from concurrent.futures import wait
+
+    exit_on_signal(SECOND_SIGNAL)
+    for pid in _worker_pids(pool):
+        with _suppress_lookup():
+            os.kill(pid, signal.SIGTERM)
+    wait(inflight, timeout=STOP_WAIT_S)
     pool.stop()
     pool.join()
     for future in inflight:

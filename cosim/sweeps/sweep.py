@@ -50,6 +50,7 @@ import numpy as np
 
 from ..engine.errors import ConfigurationError, Interrupted, OutputError
 from ..engine.locking import folder_lock
+from ..engine.options import CALL_TIMEOUT_S, check_timeout
 from ..engine.progress import count_bar
 from .executors import (EXECUTORS, METRIC_COLUMNS, RunContext, available_cores, execute,
                         run_parallel, run_serial)
@@ -294,7 +295,9 @@ def sweep(spec: str | os.PathLike | Mapping | SweepSpec, out: str | os.PathLike 
           executor: str = "processes", workers: int | None = None,
           scheduler: str | None = None, samples: int | None = None, seed: int | None = None,
           keep_runs: bool = False, fmu_dir: str | os.PathLike | None = None,
-          quiet: bool = True, report: bool = True) -> SweepTable:
+          quiet: bool = True, report: bool = True,
+          call_timeout: float | None = CALL_TIMEOUT_S,
+          max_wall: float | None = None) -> SweepTable:
     """Run the sweep ``spec`` (a TOML file, its dict, or a SweepSpec) and return its table.
 
     ``out``: folder of runs.csv and sweep.json (None: no files, no resume). ``executor``
@@ -304,7 +307,8 @@ def sweep(spec: str | os.PathLike | Mapping | SweepSpec, out: str | os.PathLike 
     ``samples``/``seed`` replace the spec's. ``keep_runs`` keeps each run's result.csv and
     metrics.json in ``out/runs/<run>-<controller>/``. ``quiet=False`` shows a progress bar on
     stderr. ``report`` writes cosim.sweeps.report's summary.md and plots into ``out`` at the
-    end (when that module is installed). Raises SpecError (a ConfigurationError) for a bad
+    end (when that module is installed). ``call_timeout``/``max_wall`` [s] bound each run as
+    in cosim.run (a run past them is a ``timeout`` row). Raises SpecError (a ConfigurationError) for a bad
     spec or option before any run, SweepInterrupted on SIGINT/SIGTERM (the finished rows are
     kept), OutputError when runs.csv cannot be written.
     """
@@ -334,7 +338,9 @@ def sweep(spec: str | os.PathLike | Mapping | SweepSpec, out: str | os.PathLike 
     ctx = RunContext(case=b["case"], stop_time=b["stop_time"], step_size=b["step_size"],
                      algorithm=b["algorithm"], clock=b["clock"], engine=b["engine"],
                      isolation=b["isolation"], keep=keep_runs and out is not None,
-                     fmu_dir=str(p.fmu_dir))
+                     fmu_dir=str(p.fmu_dir),
+                     call_timeout=check_timeout("call_timeout", call_timeout),
+                     max_wall=check_timeout("max_wall", max_wall))
     out = None if out is None else Path(out)
     cells, counts = [], {}
     with _stop_signals(), contextlib.ExitStack() as stack:
