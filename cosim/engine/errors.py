@@ -94,10 +94,10 @@ class RunTimeout(CosimError):
         at = f"at t={time:.9g} s" if time is not None else "before the first step"
         if what == "call":
             text = (f"timeout: {instance}.{call} {at} did not return within {limit_s:g} s "
-                    f"(the call timeout)")
+                    f"(the call timeout, --call-timeout)")
         else:
             text = (f"timeout: the run took longer than its wall-time budget of {limit_s:g} s "
-                    f"(max_wall), {at} in {instance}.{call}")
+                    f"(--max-wall), {at} in {instance}.{call}")
         self.args = (text + "; the simulation process was killed",)
 
 

@@ -437,6 +437,8 @@ def _identity_problem(address: str) -> str | None:
             answer["value"] = asyncio.run(asyncio.wait_for(identity(), CONNECT_S))
         except (asyncio.TimeoutError, TimeoutError):
             answer["error"] = "no answer"
+        except MemoryError:     # another protocol's bytes read as a frame length
+            answer["error"] = "it speaks another protocol"
         except BaseException as exc:  # noqa: BLE001 - any failure is "not a scheduler"
             answer["error"] = f"{type(exc).__name__}: {' '.join(str(exc).split())[:120]}"
 
