@@ -135,8 +135,8 @@ def _child_main(work: Callable[[Monitor], object], monitor: Monitor, fd: int,
         try:
             outcome = ("ok", work(monitor))
         except CosimError as err:
-            outcome = ("error", ((err.instance, err.call, err.time, err.reason, err.phase),
-                                 err.result))
+            outcome = ("error", ((err.instance, err.call, err.time, _memory_reason(err.reason),
+                                  err.phase), err.result))
         except Interrupted as err:
             outcome = ("interrupted", (err.signum, err.time, err.result, None))
         except MemoryError:
@@ -162,6 +162,29 @@ def _child_main(work: Callable[[Monitor], object], monitor: Monitor, fd: int,
 
 
 _STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
+def _memory_reason(reason: str) -> str:
+    """An FMU failure's reason, headed "out of memory" when it was one: the FMU reported a
+    MemoryError (pythonfmu names the exception), or this process's peak address space
+    reached 90 % of its RLIMIT_AS (an FMU whose allocation failed there often cannot even
+    say why: pythonfmu then reports "unknown error")."""
+    if reason.startswith("MemoryError"):
+        return f"out of memory ({reason} in the FMU)"
+    try:
+        import resource
+        limit = resource.getrlimit(resource.RLIMIT_AS)[0]
+        if limit == resource.RLIM_INFINITY or limit <= 0:
+            return reason
+        with open("/proc/self/status") as f:
+            peak = next(int(line.split()[1]) * 1024 for line in f
+                        if line.startswith("VmPeak:"))
+    except (ImportError, OSError, ValueError, StopIteration):
+        return reason
+    if peak >= 0.9 * limit:
+        return (f"out of memory (the simulation process reached its address-space limit "
+                f"RLIMIT_AS of {limit / 2**30:.3g} GiB; the FMU said: {reason})")
+    return reason
 
 
 def _libc_flush() -> None:

@@ -23,6 +23,12 @@ Where the FMUs come from, in this order:
    errors with one line saying to pass --cosim-fmu-dir. Not a skip: a CI run that skipped
    them would pass without checking anything.
 
+Every run of ``cosim_run`` is bounded: an FMU call that does not return within the call
+timeout (cosim.run's ``call_timeout``, default 60 s; ``--cosim-call-timeout S`` or
+COSIM_CALL_TIMEOUT sets the session's, 0 turns it off; a test's own ``call_timeout=`` wins)
+ends that run with status ``timeout: ...`` and its rows so far, which ``assert_ok`` reports;
+the session goes on instead of hanging.
+
 Importing this module builds nothing and imports no fmpy or matplotlib itself (the ``cosim``
 package's ``__init__`` imports its master, and so fmpy); ``cosim.run`` is imported when a test
 first asks for a run.
@@ -62,6 +68,8 @@ def pytest_addoption(parser) -> None:
                     "build them (env COSIM_FMU_DIR)")
     group.addoption("--cosim-controller", metavar="FMU", help="the cosim_controller fixture's "
                     "value: an FMU, bsmc or fnn-bsmc (env COSIM_CONTROLLER)")
+    group.addoption("--cosim-call-timeout", metavar="S", help="cosim_run's bound on one FMU "
+                    "call [s] (default 60, 0 = none; env COSIM_CALL_TIMEOUT)")
 
 
 def _option(config, name: str) -> str | None:
@@ -94,9 +102,20 @@ def cosim_fmu_dir(request, tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
-def cosim_run(cosim_fmu_dir) -> "Runner":
-    """``cosim_run(**options) -> Result``: cosim.run on the session's FMUs, cached by options."""
-    return Runner(cosim_fmu_dir)
+def cosim_run(request, cosim_fmu_dir) -> "Runner":
+    """``cosim_run(**options) -> Result``: cosim.run on the session's FMUs, cached by options,
+    with the session's call timeout (module docstring)."""
+    text = _option(request.config, "call_timeout")
+    if not text:
+        return Runner(cosim_fmu_dir)
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not math.isfinite(value) or value < 0:
+        pytest.fail(f"cosim.testing: --cosim-call-timeout/COSIM_CALL_TIMEOUT {text!r} is not "
+                    f"a number of seconds >= 0", pytrace=False)
+    return Runner(cosim_fmu_dir, defaults={"call_timeout": value})
 
 
 @pytest.fixture(scope="session")
@@ -144,17 +163,22 @@ class Runner:
     Options compare with the defaults filled in, mappings in any order and paths as absolute
     paths: ``runner(case=2)`` and ``runner()`` share one run. A failed run (CosimError) gives
     its partial Result (``assert_ok`` reports it); a bad option raises as ``cosim.run`` does.
-    Tests share the Results: do not change them. ``run`` stands in for ``cosim.run``.
+    Tests share the Results: do not change them. ``run`` stands in for ``cosim.run``;
+    ``defaults`` are options given to every run unless the test gives them (the session's
+    ``call_timeout``). A run past its call timeout gives its partial Result (status
+    ``timeout: ...``), as a failed run does.
     """
 
-    def __init__(self, fmu_dir: str | os.PathLike, run: Callable[..., Result] | None = None):
+    def __init__(self, fmu_dir: str | os.PathLike, run: Callable[..., Result] | None = None,
+                 defaults: Mapping[str, Any] | None = None):
         from .api import run as cosim_run   # the package imported it already: no cost
         self.fmu_dir, self.cache, self._run = Path(fmu_dir), {}, run or cosim_run
+        self.defaults = {"fmu_dir": self.fmu_dir, **(defaults or {})}
 
     def key(self, **options: Any) -> tuple:
         """The cache key of ``options``: every keyword of cosim.run, defaults filled in."""
         from .system import CONTROLLER_CHOICES
-        bound = inspect.signature(self._run).bind(**{"fmu_dir": self.fmu_dir, **options})
+        bound = inspect.signature(self._run).bind(**{**self.defaults, **options})
         bound.apply_defaults()
         key = []
         for name, value in sorted(bound.arguments.items()):
@@ -169,7 +193,7 @@ class Runner:
         if key not in self.cache:
             from ..engine.errors import CosimError
             try:
-                result = self._run(**{"fmu_dir": self.fmu_dir, **options})
+                result = self._run(**{**self.defaults, **options})
             except CosimError as err:
                 result = err.result
             self.cache[key] = result
