@@ -5,7 +5,7 @@ contract gives users, e.g. ``except cosim.errors.Interrupted``.
 """
 
 from .engine.errors import (ConfigurationError, CosimError, Interrupted,  # noqa: F401
-                            MissingFmuError, OutputError, exit_status)
+                            MissingFmuError, OutputError, RunTimeout, exit_status)
 
 __all__ = ["ConfigurationError", "CosimError", "Interrupted", "MissingFmuError", "OutputError",
-           "exit_status"]
+           "RunTimeout", "exit_status"]

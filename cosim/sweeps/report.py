@@ -35,7 +35,7 @@ KEY_METRICS = (("max_abs_error_carry", "carry max |e|", "rad"),
                ("peak_torque", "peak |tau|", "N m"))
 #: The metrics of the sensitivity figures; the first orders the variables.
 FIGURE_METRICS = ("max_abs_error_carry", "settling_time", "peak_torque")
-STATUSES = ("ok", "failed", "rejected", "crashed")      # cosim.sweeps.executors's
+STATUSES = ("ok", "failed", "rejected", "crashed", "timeout")  # cosim.sweeps.executors's
 VARS_PER_FIGURE, N_WORST, N_UNFINISHED = 6, 5, 20
 _COLOURS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:brown", "tab:orange") * 9
 _DPI = 110
