@@ -257,7 +257,7 @@ def test_no_ok_run_gives_the_summary_only(tmp_path):
     assert [p.name for p in paths] == ["summary.md"]
     text = paths[0].read_text()
     assert "No ok run." in text
-    assert _table_row(text, "fnn-bsmc") == ["2", "0", "2", "0", "0", "0.0 %"]
+    assert _table_row(text, "fnn-bsmc") == ["2", "0", "2", "0", "0", "0", "0.0 %"]   # + timeout
 
 
 def _order(text: str) -> list:
