@@ -218,9 +218,12 @@ class _Helper:
 
 
     def stop(self) -> None:
-        """SIGTERM (the run's stop request), SIGKILL after HELPER_STOP_S; the pipes closed."""
+        """SIGTERM (the run's stop request) and end of its jobs (so that it leaves once the
+        run stopped, cleaning up as it exits); SIGKILL after HELPER_STOP_S."""
         with contextlib.suppress(ProcessLookupError):
             self.proc.send_signal(signal.SIGTERM)
+        with contextlib.suppress(OSError):
+            self.down.close()
         try:
             self.proc.wait(HELPER_STOP_S)
         except subprocess.TimeoutExpired:
