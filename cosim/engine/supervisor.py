@@ -17,8 +17,9 @@ crossing between processes:
   the child's outcome (ok, a CosimError's fields, interrupted) comes back through a pipe;
 - a child that dies without an outcome (a signal, an abort, ``os._exit``) becomes a CosimError
   naming the instance and the call it was in and the time of the step, with the rows so far;
-  one that the kernel killed for memory (SIGKILL while its memory use was at RLIMIT_AS or the
-  OOM killer's doing), or whose FMU raised MemoryError, says "out of memory";
+  one that the kernel's OOM killer ended (its count in /proc/vmstat went up while the child
+  ran and it died of SIGKILL), or whose FMU failed with a MemoryError or at the child's
+  RLIMIT_AS (``_memory_reason``), says "out of memory";
 - watchdog: a call whose (call in progress, rows written) pair has not changed for
   ``call_timeout`` seconds (each call of a macro step has its own code, and the row count
   changes every step, so two successive calls never look alike), or a run longer than
