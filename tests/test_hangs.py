@@ -288,16 +288,19 @@ def test_a_signal_stops_a_sweep_with_a_stuck_run(executor, sig, hang_fmu, toy_di
 
 
 @pytest.mark.slow
-def test_a_second_signal_ends_a_stopping_sweep_at_once(hang_fmu, toy_dir, tmp_path):
+@pytest.mark.parametrize("executor", ["processes", "dask"])
+def test_a_second_signal_ends_a_stopping_sweep_at_once(executor, hang_fmu, toy_dir, tmp_path):
+    """Two Ctrl-C in a row (the second while the sweep stops its runs): exit 130, no
+    traceback, no process left, whichever of the two the sweep was handling."""
+    if executor == "dask":
+        pytest.importorskip("distributed")
     spec, out = _spec(tmp_path, hang_fmu, "[100, 0.3]"), tmp_path / "out"
-    proc = _start_sweep(spec, out, "processes", toy_dir)
+    proc = _start_sweep(spec, out, executor, toy_dir)
     try:
         children = _wait_stuck(proc, out)
         os.killpg(proc.pid, signal.SIGINT)
-        time.sleep(0.2)
-        with_second = proc.poll() is None
-        if with_second:
-            os.killpg(proc.pid, signal.SIGINT)
+        time.sleep(0.05)
+        os.killpg(proc.pid, signal.SIGINT)
         _, stderr = proc.communicate(timeout=MARGIN_S)
     finally:
         if proc.poll() is None:
@@ -457,3 +460,70 @@ def test_an_fmu_at_the_address_space_limit_says_out_of_memory(hang_fmu, toy_dir,
     assert proc.stderr.startswith("python -m cosim: failed: controller.doStep failed at t=0.3 "
                                   "s: out of memory (the simulation process reached its "
                                   "address-space limit RLIMIT_AS of 3 GiB"), proc.stderr
+
+
+# --- a Dask scheduler of our own: a cancelled run ends on its worker -----------------------------
+@pytest.mark.slow
+def test_a_stopped_sweep_frees_the_dask_worker_for_the_next(hang_fmu, toy_dir, tmp_path):
+    """The sweep is stopped while its run is stuck on a worker of a scheduler we started: the
+    task's helper and its child end there, and the next sweep runs on that one worker (it
+    hung: the worker stayed blocked in the stuck run)."""
+    pytest.importorskip("distributed")
+    import json
+    env = {**os.environ, "PYTHONPATH": str(REPO), "TMPDIR": str(tmp_path)}
+    file = tmp_path / "scheduler.json"
+    procs = [subprocess.Popen([PYTHON, "-m", "distributed.cli.dask_scheduler", "--host",
+                               "127.0.0.1", "--port", "0", "--no-dashboard",
+                               "--scheduler-file", str(file)], env=env,
+                              stderr=subprocess.DEVNULL, start_new_session=True)]
+    try:
+        end = time.monotonic() + 60
+        while not file.exists() or not file.read_text().strip():
+            assert time.monotonic() < end
+            time.sleep(0.05)
+        address = json.loads(file.read_text())["address"]
+        procs.append(subprocess.Popen([PYTHON, "-m", "distributed.cli.dask_worker", address,
+                                       "--nthreads", "1", "--nworkers", "1", "--no-dashboard",
+                                       "--local-directory", str(tmp_path)], env=env,
+                                      stderr=subprocess.DEVNULL, start_new_session=True))
+
+        def start(grid: str, out: Path) -> subprocess.Popen:
+            return subprocess.Popen(
+                [PYTHON, "-m", "cosim", "sweep", str(_spec(tmp_path, hang_fmu, grid)), "--out",
+                 str(out), "--executor", "dask", "--scheduler", address, "--fmu-dir",
+                 str(toy_dir), "--no-report", "--call-timeout", "0"],
+                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                start_new_session=True)
+        first = start("[100, 0.3]", tmp_path / "first")
+        try:
+            _wait_stuck(first, tmp_path / "first")
+            worker = psutil.Process(procs[1].pid)
+            stuck = worker.children(recursive=True)
+            assert len(stuck) >= 3          # the worker process, its helper, the run's child
+            helpers = [p for p in stuck if "helper_main" in " ".join(p.cmdline())]
+            victims = helpers + [c for h in helpers for c in h.children(recursive=True)]
+            assert len(victims) >= 2        # the helper and the stuck run's supervised child
+            os.killpg(first.pid, signal.SIGINT)
+            first.communicate(timeout=MARGIN_S)
+        finally:
+            if first.poll() is None:
+                os.killpg(first.pid, signal.SIGKILL)
+                first.communicate()
+        assert first.returncode == 130
+        # the helper (and with it the run's child) ends on the worker itself
+        assert not _gone(victims, MARGIN_S)
+        second = start("[100]", tmp_path / "second")
+        try:
+            _, stderr = second.communicate(timeout=60)   # + a Dask client's start-up
+        finally:
+            if second.poll() is None:
+                os.killpg(second.pid, signal.SIGKILL)
+                second.communicate()
+        assert second.returncode == 0, stderr
+        assert (tmp_path / "second" / "runs.csv").read_text().count(",ok,") == 1
+    finally:
+        for proc in procs:
+            with_group = proc.poll() is None
+            if with_group:
+                os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
