@@ -26,14 +26,15 @@
   once; a second death, or ``KilledWorker``, is a ``crashed`` row.
 - Stops and lifetimes: a task watches its own state while its helper runs (every
   ``WATCH_S``); when the client cancels it (the sweep stops, or its client is gone), it sends
-  the helper SIGTERM, which the run takes as its stop request, and kills the helper after
-  ``HELPER_STOP_S`` (a run stuck in an FMU call), so a worker is free again within seconds
-  and the next sweep is not held. A helper dies with its worker, and a local cluster's
-  workers with the sweep's process (PR_SET_PDEATHSIG, cosim.engine.interrupts; a plugin on
-  the local cluster only), also after kill -9; they ignore SIGINT, as pool workers do. On a stop the sweep waits ``STOP_WAIT_S`` for
-  the tasks, closes the client and the local cluster within ``CLOSE_S``, and a second signal
-  ends it at once. A stuck FMU call ends as every run's: the call timeout (a ``timeout``
-  row, not retried).
+  the helper SIGTERM, which the run takes as its stop request, and ends its jobs, so the
+  helper leaves once the run stopped (it is killed if still there after ``HELPER_STOP_S``):
+  a worker is free again within seconds and the next sweep is not held. A helper dies with
+  its worker, and a local cluster's workers with the sweep's process (PR_SET_PDEATHSIG,
+  cosim.engine.interrupts; a plugin on the local cluster only), also after kill -9; they
+  ignore SIGINT, as pool workers do. On a stop the sweep cancels the tasks in flight
+  (keeping the rows of those that had finished), closes the client and the local cluster
+  within ``CLOSE_S``, and a second signal ends it at once. A stuck FMU call ends as every
+  run's: the call timeout (a ``timeout`` row, not retried).
 - ``check_scheduler``: an address must answer as a Dask scheduler (its ``identity``) within
   ``CONNECT_S``, else SpecError (exit 2) naming it; a port that accepts and says nothing, or
   speaks another protocol (the dashboard's HTTP), is refused there instead of hanging the

@@ -25,8 +25,8 @@ for each finished row, in completion order):
   the sweep decides) and die with the sweep's process (PR_SET_PDEATHSIG, also after kill -9).
   On a stop every worker gets SIGTERM at once, which a run in flight takes as its stop
   request: it ends at its next step (a child stuck in a call is killed after the
-  supervisor's GRACE_S) and is not a row (a resume runs it again); after ``STOP_WAIT_S`` the
-  pool kills what is left. A second signal meanwhile ends the sweep at once.
+  supervisor's GRACE_S) and is not a row (a resume runs it again); pebble's stop then ends
+  the workers (SIGKILL after 3 s). A second signal meanwhile ends the sweep at once.
 - ``dask``: cosim.sweeps.dask_executor (the FMUs travel to the workers as bytes).
 """
 
@@ -50,9 +50,6 @@ from ..engine.options import CALL_TIMEOUT_S
 
 EXECUTORS = ("serial", "processes", "dask")
 STATUSES = ("ok", "failed", "rejected", "crashed", "timeout")
-#: How long a stopping sweep waits for its workers' runs to end before killing them [s]: the
-#: supervisor's GRACE_S for a stuck call, plus the worker's own exit.
-STOP_WAIT_S = 3.0
 #: The line of a second signal while a sweep stops (cosim.engine.interrupts.exit_on_signal).
 SECOND_SIGNAL = ("sweep stopped at once by a second {signal}: the runs in flight were killed; "
                  "every finished row is in runs.csv, the same command resumes")
@@ -241,11 +238,12 @@ def run_parallel(jobs, ctx, workers: int, on_row) -> None:
     pool.join()
 
 
-def _worker_pids(pool) -> list:
-    """The pids of the pool's worker processes (pebble keeps them in its worker manager; an
-    older or newer pebble without it: none, and pebble's own stop signals them one by one)."""
+def _workers(pool) -> list:
+    """The pool's worker processes (multiprocessing Process objects, which pebble keeps in its
+    worker manager; a pebble without it: none, and its own stop signals them one by one)."""
     manager = getattr(getattr(pool, "_pool_manager", None), "worker_manager", None)
-    return [pid for pid in getattr(manager, "workers", {}) if isinstance(pid, int)]
+    return [w for w in list(getattr(manager, "workers", {}).values())
+            if getattr(w, "pid", None) and hasattr(w, "join")]
 
 
 def _suppress_lookup():
@@ -265,19 +263,20 @@ def _death(exc: BaseException) -> str:
 
 
 def _stop_pool(pool, inflight: dict, on_row) -> None:
-    """Stop the pool (module docstring): SIGTERM to every worker at once, which a run in
-    flight takes as its stop request (it ends at its next step; its row is not written, a
-    resume runs it again); up to STOP_WAIT_S for them, then pebble stops the pool (SIGTERM,
-    SIGKILL). The rows of the runs that finished meanwhile are kept."""
-    from concurrent.futures import wait
-
+    """Stop the pool (module docstring): pebble is told to stop first (so that it starts no
+    worker in place of one that exits now: a worker spawned while the pool goes away fails
+    with a traceback), then every worker gets SIGTERM at once, which a run in flight takes as
+    its stop request (it ends at its next step; its row is not written, a resume runs it
+    again); then pebble's own stop (SIGTERM, and SIGKILL after 3 s) ends the workers. The
+    rows of the runs that had finished are kept."""
     exit_on_signal(SECOND_SIGNAL)
-    for pid in _worker_pids(pool):
+    pool.stop()             # first: pebble starts no worker in place of one that leaves now
+    workers = _workers(pool)
+    for worker in workers:
         with _suppress_lookup():
-            os.kill(pid, signal.SIGTERM)
-    wait(inflight, timeout=STOP_WAIT_S)
-    pool.stop()
-    pool.join()
+            os.kill(worker.pid, signal.SIGTERM)
+    pool.join()             # pebble: SIGTERM again (a worker between runs leaves at once,
+    #                         a run still stopping is cut), SIGKILL after its term_timeout
     for future in inflight:
         if future.done() and not future.cancelled() and future.exception() is None \
                 and "_interrupted" not in future.result():
