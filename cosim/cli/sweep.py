@@ -15,6 +15,8 @@ finished row, with the command that resumes. ``--out`` defaults to ``results/<sp
 
 from __future__ import annotations
 
+import csv
+import json
 from pathlib import Path
 
 from ..engine.errors import ConfigurationError
@@ -91,8 +93,31 @@ def _execute(args) -> int:
 def _replot(folder: Path) -> int:
     from ..sweeps.report import write_sweep_report
 
-    runs = folder / "runs.csv"
-    if not runs.is_file():
-        raise ConfigurationError(f"--replot: {runs} does not exist")
-    write_sweep_report(runs, folder)
+    check_sweep_folder(folder)
+    write_sweep_report(folder / "runs.csv", folder)
     return 0
+
+
+def check_sweep_folder(folder: Path) -> None:
+    """A folder a sweep wrote, or ConfigurationError in one line: its sweep.json (JSON with the
+    list of ``columns``) and its runs.csv, whose header is those columns."""
+    meta, runs = folder / "sweep.json", folder / "runs.csv"
+    for path in (meta, runs):
+        if not path.is_file():
+            raise ConfigurationError(f"--replot: {folder} is not a sweep's folder ({path.name} "
+                                     f"is missing)")
+    try:
+        columns = json.loads(meta.read_text(encoding="utf-8")).get("columns")
+    except (OSError, UnicodeDecodeError, ValueError, AttributeError) as exc:
+        raise ConfigurationError(f"--replot: {meta} is not a sweep's sweep.json "
+                                 f"({type(exc).__name__}: {exc})") from None
+    if not isinstance(columns, list) or not columns:
+        raise ConfigurationError(f"--replot: {meta} lists no columns: not a sweep's sweep.json")
+    try:
+        with open(runs, newline="", encoding="utf-8") as f:
+            header = next(csv.reader(f), None)
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise ConfigurationError(f"--replot: cannot read {runs} as CSV ({exc})") from None
+    if header != columns:
+        raise ConfigurationError(f"--replot: {runs} does not have the header sweep.json gives "
+                                 f"(it starts {', '.join((header or ['(empty)'])[:3])})")

@@ -73,7 +73,8 @@ def _cgroup_files() -> list:
     return pairs
 
 
-def _size(n: float) -> str:
+def size_text(n: float) -> str:
+    """A byte count as text: 464 GB, 3.1 MB, 12 kB."""
     for unit, scale in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6)):
         if n >= scale:
             return f"{n / scale:.3g} {unit}"
@@ -95,7 +96,8 @@ def check_table_fits(rows: int, columns: int, runs: int = 1) -> int:
         what = f"{runs} tables need" if runs > 1 else "the table needs"
         raise ConfigurationError(
             f"the run would record {rows:,} rows x {columns} columns: {what} "
-            f"{_size(need)}, more than {MEMORY_SHARE:.0%} of the {_size(avail)} available; "
+            f"{size_text(need)}, more than {MEMORY_SHARE:.0%} of the {size_text(avail)} "
+            f"available; "
             f"shorten the stop time or lengthen the step size")
     return need
 

@@ -172,7 +172,11 @@ def _worst_runs(sweep: Sweep) -> list:
         ranked = [r for r in sweep.ok(c) if key in sweep.metrics
                   and sweep.worst[id(r)][key] is not None]
         ranked = sorted(ranked, key=lambda r: -sweep.worst[id(r)][key])[:N_WORST]
-        lines += [f"### {c}", ""] + ([] if ranked else ["No ok run.", ""])
+        n_ok = len(sweep.ok(c))
+        lines += [f"### {c}", ""] + ([] if ranked else ["No ok run." if not n_ok else
+                                                        f"None of the {n_ok} ok runs has carry "
+                                                        f"metrics (every run ended before the "
+                                                        f"grasp, where the carry begins).", ""])
         rows = [[_LABEL[key] + " (joint)"] + [
             f"{fmt(sweep.worst[id(r)][key], 3)} "
             f"(joint {sweep.joint[id(r)][key].index(sweep.worst[id(r)][key]) + 1})"
@@ -249,7 +253,11 @@ def distributions_figure(sweep: Sweep, path: Path) -> Path:
         _maybe_log(ax, "x", every if name != "settling_time" else [])
         ax.set(ylim=(0, 1.02), xlabel=_LABEL[name].replace("[", "(max over joints) ["),
                ylabel="fraction of ok runs")
-        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, frameon=False)
+        if ax.get_legend_handles_labels()[0]:   # no curve (no finite value): no legend
+            ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, frameon=False)
+        else:
+            ax.text(0.5, 0.5, "no finite value", transform=ax.transAxes, ha="center",
+                    color="0.35")
     return _save(fig, path, right=0.93, bottom=0.22, wspace=0.28)
 
 

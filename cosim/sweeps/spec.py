@@ -29,6 +29,8 @@ import hashlib
 import itertools
 import json
 import math
+import shutil
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -43,11 +45,13 @@ except ModuleNotFoundError:      # Python 3.10: tomli is the same parser, before
 from ..robot import system as robot
 from ..engine.errors import ConfigurationError
 from ..engine.options import RunOptions
+from ..engine.results import MEMORY_SHARE, available_memory, check_table_fits, size_text
+from .executors import METRIC_COLUMNS
 from ..engine.system import (WILDCARD, coerce_value, model_info, parameter_holders, parameter_value,
                      variable)
 
 __all__ = ["SpecError", "Axis", "SweepSpec", "Job", "Plan", "load_spec", "plan",
-           "DISTRIBUTIONS", "BASE_DEFAULTS"]
+           "check_limits", "DISTRIBUTIONS", "BASE_DEFAULTS"]
 
 #: name -> number of arguments (a list for choice and grid).
 DISTRIBUTIONS = {"relative": 1, "uniform": 2, "normal": 2, "choice": 1, "grid": 1}
@@ -55,6 +59,15 @@ DISTRIBUTIONS = {"relative": 1, "uniform": 2, "normal": 2, "choice": 1, "grid": 
 BASE_DEFAULTS = {"case": 2, "controller": "fnn-bsmc", "stop_time": 8.0, "step_size": 1e-3,
                  "algorithm": None, "clock": "step-count", "engine": "fmpy",
                  "isolation": "process", "set": {}}
+#: Bytes one run of a sweep holds in the sweeping process until its end, for the limit of
+#: ``check_limits``: its Job (a base plus one value per varied variable) and its row of
+#: runs.csv as text cells, then in the SweepTable. Measured with tracemalloc on plans of 4000
+#: runs (1 to 4 axes, 1 or 2 controllers: 394..612 B per Job, 76..78 B per cell), rounded up
+#: so that the limit errs on the side of refusing.
+JOB_BYTES, AXIS_BYTES, CELL_BYTES = 700, 100, 100
+#: Bytes of one value in a kept run's result.csv: a float's repr (at most 24 characters,
+#: e.g. -1.2345678901234567e-100) and its comma.
+CSV_CELL_BYTES = 25
 #: The booleans a choice or grid may list in TOML's spelling (Python's are read too).
 _BOOLEANS = {"true": True, "false": False}
 
@@ -146,6 +159,13 @@ class Axis:
             raise SpecError(f"{where}: uniform(lo, hi) has lo > hi ({nums[0]!r} > {nums[1]!r})")
         if kind == "normal" and nums[1] < 0:
             raise SpecError(f"{where}: normal(mu, sigma) needs sigma >= 0, got {nums[1]!r}")
+        # The range a draw spans must be a finite float (numpy's uniform raises OverflowError
+        # for hi - lo = inf; a normal draw beyond mu +- 8 sigma has a chance below 1e-15).
+        span = {"relative": lambda r: 2 * r, "uniform": lambda lo, hi: hi - lo,
+                "normal": lambda mu, sigma: abs(mu) + 8 * sigma}[kind](*nums)
+        if not math.isfinite(span):
+            raise SpecError(f"{where} = {text.strip()!r}: the range of its draws overflows "
+                            f"(it exceeds the largest float, {sys.float_info.max:.3g})")
         return cls(name, kind, nums)
 
     def draw(self, rng: np.random.Generator, integer: bool = False) -> Any:
@@ -185,6 +205,16 @@ class SweepSpec:
     @property
     def n_draws(self) -> int:
         return self.samples if self.random_axes else 1
+
+    @property
+    def n_grid_points(self) -> int:
+        """Grid points (1 without grid axes), counted, not enumerated."""
+        return math.prod(len(a.args[0]) for a in self.grid_axes)
+
+    @property
+    def n_runs(self) -> int:
+        """Runs of the sweep: grid points x draws x controllers, counted, not enumerated."""
+        return self.n_grid_points * self.n_draws * len(self.base["controller"])
 
     def grid_points(self) -> list:
         """Every grid point as a tuple of values (one per grid axis), in run order."""
@@ -309,6 +339,7 @@ class Plan:
     controllers: Mapping[str, str]
     fmu_files: Mapping[str, Path]
     fmu_dir: Path
+    run_columns: int = 0        # columns of the widest run's table (its systems' outputs)
 
 
 def _bundle_names(paths, fmu_dir: Path) -> dict:
@@ -379,12 +410,15 @@ def plan(spec: SweepSpec, fmu_dir: Path | str | None = None) -> Plan:
             for c in spec.base["controller"]}
     try:
         per_base, _ = robot.controller_overrides(list(refs.values()), spec.set, fmu_dir)
-        systems = {n: robot.default_system(spec.base["case"], r, fmu_dir, per_base[r])
-                   for n, r in refs.items()}
+        checked_systems = {n: robot.checked_default_system(spec.base["case"], r, fmu_dir,
+                                                           per_base[r])
+                           for n, r in refs.items()}
     except ConfigurationError as exc:       # the set's, unless the FMUs fail without it too
         for ref in refs.values():
             robot.default_system(spec.base["case"], ref, fmu_dir)
         raise SpecError(f"[base] set: {exc}") from None
+    systems = {n: c.system for n, c in checked_systems.items()}
+    _check_count(spec)
     infos = {n: {i.name: model_info(i.fmu) for i in s.instances} for n, s in systems.items()}
     aliases = {n: {r, n, Path(infos[n][robot.CONTROLLER].path).stem} for n, r in refs.items()}
     targets, claimed = {a.name: _targets(a, refs, infos, aliases) for a in spec.vary}, {}
@@ -399,6 +433,10 @@ def plan(spec: SweepSpec, fmu_dir: Path | str | None = None) -> Plan:
         variables[a.name, n].type in ("Integer", "Enumeration") for n in targets[a.name])}
     if bad := [a for a in spec.random_axes if a.name in ints and math.ceil(a.args[0]) > a.args[1]]:
         raise SpecError(f"[vary] {bad[0].name}: {bad[0].text} holds no whole number")
+    if bad := [a for a in spec.random_axes if a.name in ints and not
+               -2 ** 63 <= math.ceil(a.args[0]) <= math.floor(a.args[1]) < 2 ** 63 - 1]:
+        raise SpecError(f"[vary] {bad[0].name}: {bad[0].text} reaches beyond the 64-bit "
+                        f"integers (-2**63 .. 2**63 - 2) its whole numbers are drawn from")
     bases = {(a.name, n): parameter_value(systems[n], *keys[0].split(".", 1))
              for a in spec.vary if a.kind == "relative" for n, keys in targets[a.name].items()}
     jobs, grid_axes, random_axes = [], spec.grid_axes, spec.random_axes
@@ -421,4 +459,52 @@ def plan(spec: SweepSpec, fmu_dir: Path | str | None = None) -> Plan:
                     overrides.update((k, value) for k in targets[axis.name][name])
                 jobs.append(Job(run, name, ref, values, overrides))
     files = _bundle_names((i.fmu for s in systems.values() for i in s.instances), fmu_dir)
-    return Plan(spec, tuple(jobs), tuple(a.name for a in spec.vary), refs, files, fmu_dir)
+    return Plan(spec, tuple(jobs), tuple(a.name for a in spec.vary), refs, files, fmu_dir,
+                max(len(c.columns) for c in checked_systems.values()))
+
+
+def _count_text(spec: SweepSpec) -> str:
+    n_controllers = len(spec.base["controller"])
+    return (f"{spec.n_grid_points:,} grid point{'s' * (spec.n_grid_points != 1)} x "
+            f"{spec.n_draws:,} draw{'s' * (spec.n_draws != 1)} x {n_controllers} "
+            f"controller{'s' * (n_controllers != 1)}")
+
+
+def _check_count(spec: SweepSpec) -> None:
+    """Refuse (SpecError) a sweep whose jobs and runs.csv table would not fit in memory: the
+    runs are counted (``SweepSpec.n_runs``), never enumerated, so that a spec of 10^9 runs is
+    refused at once instead of filling the memory."""
+    n = spec.n_runs
+    cells = 6 + 2 * len(spec.vary) + len(METRIC_COLUMNS)    # runs.csv's columns, with margin
+    need = n * (JOB_BYTES + AXIS_BYTES * len(spec.vary) + CELL_BYTES * cells)
+    avail = available_memory()
+    if avail is not None and need > MEMORY_SHARE * avail:
+        raise SpecError(f"the sweep has {n:,} runs ({_count_text(spec)}): their plan and table "
+                        f"need {size_text(need)}, more than {MEMORY_SHARE:.0%} of the "
+                        f"{size_text(avail)} available; lower samples or the grid")
+
+
+def check_limits(p: Plan, tables: int = 1, keep_dir: Path | None = None) -> None:
+    """Refuse (SpecError) before the first run a sweep whose every run is too large: its table
+    (rows x ``p.run_columns`` float64, ``tables`` of them in memory at once: one per worker)
+    beyond the memory, and with ``keep_dir`` (keep_runs) every run's result.csv beyond the
+    free space of that folder's file system."""
+    b = p.spec.base
+    rows = RunOptions(b["stop_time"], b["step_size"], b["algorithm"], b["clock"], b["engine"],
+                      b["isolation"]).n_rows
+    try:
+        check_table_fits(rows, p.run_columns, runs=tables)
+    except ConfigurationError as exc:
+        raise SpecError(f"every run of the sweep is too large: {exc}") from None
+    if keep_dir is None:
+        return
+    need = p.spec.n_runs * rows * p.run_columns * CSV_CELL_BYTES
+    where = Path(keep_dir).resolve()
+    while not where.exists() and where != where.parent:
+        where = where.parent
+    free = shutil.disk_usage(where).free
+    if need > free:
+        raise SpecError(f"keep_runs (--keep-runs) would write {p.spec.n_runs:,} result.csv files "
+                        f"of {rows:,} rows x {p.run_columns} columns: up to {size_text(need)}, "
+                        f"more than the {size_text(free)} free in {where}; drop it or shorten "
+                        f"the runs")

@@ -53,7 +53,7 @@ from ..engine.locking import folder_lock
 from ..engine.progress import count_bar
 from .executors import (EXECUTORS, METRIC_COLUMNS, RunContext, available_cores, execute,
                         run_parallel, run_serial)
-from .spec import Plan, SpecError, SweepSpec, load_spec, plan
+from .spec import Plan, SpecError, SweepSpec, check_limits, load_spec, plan
 
 __all__ = ["sweep", "SweepTable", "SweepInterrupted", "columns", "EXECUTORS"]
 
@@ -336,6 +336,10 @@ def sweep(spec: str | os.PathLike | Mapping | SweepSpec, out: str | os.PathLike 
                      isolation=b["isolation"], keep=keep_runs and out is not None,
                      fmu_dir=str(p.fmu_dir))
     out = None if out is None else Path(out)
+    # one table per worker in this machine's memory (a remote scheduler's are elsewhere)
+    tables = 1 if executor == "serial" or scheduler else min(workers or available_cores(),
+                                                              len(p.jobs))
+    check_limits(p, tables, out if keep_runs else None)
     cells, counts = [], {}
     with _stop_signals(), contextlib.ExitStack() as stack:
         try:
