@@ -313,7 +313,7 @@ def compare(case: int = 2, controllers: tuple = robot.CONTROLLER_CHOICES, stop_t
     if not controllers:
         raise ConfigurationError("compare needs at least one controller")
     fmu_dir = robot.default_fmu_dir(fmi) if fmu_dir is None else fmu_dir
-    per_controller, notes = robot.controller_overrides(controllers, overrides, fmu_dir)
+    per_controller, notes = robot.controller_overrides(controllers, overrides, fmu_dir, fmi)
     _warn(notes, quiet)
     systems = {c: robot.checked_default_system(case, c, fmu_dir, per_controller[c], fmi=fmi)
                for c in controllers}

@@ -40,20 +40,22 @@ from ..engine.system import (WILDCARD, CheckedSystem, Connection, Instance, Syst
 _BUILD_SCRIPT = Path(__file__).resolve().parents[2] / "build_fmus.py"
 
 
-def build_hint(fmu_dir: Path | str | None = None) -> str:
+def build_hint(fmu_dir: Path | str | None = None, fmi: int = 2) -> str:
     """How to make the FMUs: "run python build_fmus.py", then a command that works from any
     working directory (this Python and the repository's build_fmus.py by absolute path,
-    ``--dest`` the absolute ``fmu_dir`` where they are looked for); a generic text when the
-    package runs without its repository.
+    ``--dest`` the absolute ``fmu_dir`` where they are looked for, ``--fmi 3`` for FMI 3.0
+    FMUs); a generic text when the package runs without its repository.
     """
     dest = "DIR" if fmu_dir is None else shlex.quote(str(Path(fmu_dir).resolve()))
+    version = " --fmi 3" if fmi == 3 else ""
     tail = (", then pass --fmu-dir DIR (fmu_dir=DIR in the API)" if fmu_dir is None else
             "; or pass --fmu-dir / fmu_dir= with the folder of the built FMUs")
     if not _BUILD_SCRIPT.is_file():
-        return f"run python build_fmus.py --dest {dest} in the project's source " \
+        return f"run python build_fmus.py{version} --dest {dest} in the project's source " \
                f"repository{tail}"
-    return f"run python build_fmus.py, from any folder: {shlex.quote(sys.executable)} " \
-           f"{shlex.quote(str(_BUILD_SCRIPT))} --dest {dest}{tail}"
+    return f"run python build_fmus.py{version}, from any folder: " \
+           f"{shlex.quote(sys.executable)} {shlex.quote(str(_BUILD_SCRIPT))}{version} " \
+           f"--dest {dest}{tail}"
 
 
 #: How to make the FMUs, from any working directory (a MissingFmuError's hint).
@@ -139,16 +141,30 @@ def controller_name(controller: str | os.PathLike) -> str:
     return str(controller) if str(controller) in CONTROLLERS else Path(controller).stem
 
 
-def _fmu_infos(controller: str | os.PathLike, fmu_dir: Path) -> tuple:
-    """({instance: FMU path}, {instance: ModelInfo}) of the default system, instance order."""
+def _fmu_infos(controller: str | os.PathLike, fmu_dir: Path, fmi: int = 2) -> tuple:
+    """({instance: FMU path}, {instance: ModelInfo}) of the default system, instance order.
+
+    The FMUs of ``fmu_dir`` (the fixed instances and a built-in controller) must be of FMI
+    version ``fmi``: ConfigurationError naming the first that is not (an FMI 2.0 folder given
+    with fmi=3 would run FMI 2.0 FMUs and record fmi 3). A controller given as a path may be
+    of either version (a mixed system)."""
     paths = {name: fmu_dir / FMU_FILES[name] for name in DEFAULT_INSTANCES if name in FMU_FILES}
     paths[CONTROLLER] = resolve_controller(controller, fmu_dir)
     paths = {name: paths[name] for name in DEFAULT_INSTANCES}
     for name, path in paths.items():
         if not path.exists():
-            hint = build_hint(fmu_dir)
+            hint = build_hint(fmu_dir, fmi)
             raise MissingFmuError(f"{name} FMU not found: {path} ({hint})", hint)
-    return paths, {name: model_info(path) for name, path in paths.items()}
+    infos = {name: model_info(path) for name, path in paths.items()}
+    own = [n for n in DEFAULT_INSTANCES if n != CONTROLLER or str(controller) in CONTROLLERS]
+    for name in own:
+        if infos[name].fmi_version != f"{fmi}.0":
+            raise ConfigurationError(
+                f"{paths[name]} is an FMI {infos[name].fmi_version} FMU, not FMI {fmi}.0 "
+                f"(--fmi {fmi}): give --fmu-dir a folder of FMI {fmi}.0 FMUs (python "
+                f"build_fmus.py{' --fmi 3' if fmi == 3 else ''} builds them into "
+                f"{default_fmu_dir(fmi)})")
+    return paths, infos
 
 
 def _check_interface(infos: dict) -> None:
@@ -196,7 +212,7 @@ def checked_default_system(case: int = 2, controller: str | os.PathLike = "fnn-b
     """
     case = check_case_option(case)
     fmu_dir = Path(default_fmu_dir(fmi) if fmu_dir is None else fmu_dir)
-    paths, infos = _fmu_infos(controller, fmu_dir)
+    paths, infos = _fmu_infos(controller, fmu_dir, fmi)
     _check_interface(infos)
     for key in overrides or {}:
         if ":" in str(key).partition(".")[0]:
@@ -272,7 +288,7 @@ def scenario_disagreements(system: System) -> list:
 
 
 def controller_overrides(controllers, overrides: Mapping[str, Any] | None,
-                         fmu_dir: Path | str | None = None) -> tuple:
+                         fmu_dir: Path | str | None = None, fmi: int = 2) -> tuple:
     """Split a compare's ``overrides`` into one override dict per controller.
 
     ``controllers`` are compare's choices ('fnn-bsmc', 'bsmc', FMU paths or unzipped FMU
@@ -293,7 +309,7 @@ def controller_overrides(controllers, overrides: Mapping[str, Any] | None,
     """
     fmu_dir = Path(DEFAULT_FMU_DIR if fmu_dir is None else fmu_dir)
     choices = [str(c) for c in controllers]
-    infos = {c: _fmu_infos(c, fmu_dir)[1] for c in choices}
+    infos = {c: _fmu_infos(c, fmu_dir, fmi)[1] for c in choices}
     aliases = {c: {c, controller_name(c), Path(infos[c][CONTROLLER].path).stem}
                for c in choices}
     plain, named, notes = {c: {} for c in choices}, {c: {} for c in choices}, []
