@@ -175,16 +175,25 @@ def _write_files(result: Result, system: System, folder: OutputFolder, dest: Pat
             result.write_metrics(dest / "metrics.json")
         raise folder.fail(f"writing {dest / 'result.csv'}", exc,
                           " (result.csv there is incomplete, metrics.json is whole)") from None
+    # What matters first: the table and the metrics are whole before any plot is drawn, so
+    # that a full disk costs the figures, never the numbers.
+    try:
+        files.append(result.write_metrics(dest / "metrics.json"))
+    except OSError as exc:
+        raise folder.fail(f"writing {dest / 'metrics.json'}", exc,
+                          " (result.csv there is whole; metrics.json, the plots and "
+                          "report.html are missing)") from None
     try:
         figures = []
         if reporting.plots and len(result) >= 2:
             from .plots import write_run_plots
             figures = write_run_plots(result, dest, robot.obstacle_point(system))
         files += figures
-        files.append(result.write_metrics(dest / "metrics.json"))
         files.append(write_run_report(result, dest, figures, result.info.get("command")))
     except OSError as exc:
-        raise folder.fail(f"writing the files of {dest}", exc) from None
+        raise folder.fail(f"writing the plots and report.html of {dest}", exc,
+                          " (result.csv and metrics.json there are whole; the plots and "
+                          "report.html are missing or incomplete)") from None
     if long:
         sys.stderr.write(f"{label}: files written in {_time.perf_counter() - wall0:.1f} s\n")
     return files
@@ -361,8 +370,13 @@ def compare(case: int = 2, controllers: tuple = robot.CONTROLLER_CHOICES, stop_t
 def _write_compare(results: dict, case: int, folder: OutputFolder, systems: dict,
                    plots: bool, command: str | None) -> None:
     from .report import compare_table
-    try:
+    try:        # the table first (each run's files are whole already), then the figures
         (folder.staging / "compare.md").write_text(compare_table(results, case))
+    except OSError as exc:
+        raise folder.fail(f"writing {folder.staging / 'compare.md'}", exc,
+                          " (each controller's result.csv and metrics.json there are whole; "
+                          "compare.md, the plots and report.html are missing)") from None
+    try:
         figures = []
         if plots:
             from .plots import write_compare_plots
@@ -370,4 +384,7 @@ def _write_compare(results: dict, case: int, folder: OutputFolder, systems: dict
             figures = write_compare_plots(results, folder.staging, robot.obstacle_point(first))
         write_compare_report(results, folder.staging, figures, command, case)
     except OSError as exc:
-        raise folder.fail(f"writing the comparison in {folder.staging}", exc) from None
+        raise folder.fail(f"writing the comparison's plots and report.html in "
+                          f"{folder.staging}", exc, " (compare.md and each controller's "
+                          "result.csv and metrics.json there are whole; the overlay plots "
+                          "and report.html are missing or incomplete)") from None
