@@ -235,7 +235,7 @@ def run(case: int = 2, controller: str | Path = "fnn-bsmc", stop_time: float = 8
     options = RunOptions(stop_time, step_size, algorithm, clock, engine, isolation)
     system = robot.checked_default_system(case, controller, fmu_dir, overrides, fmi=fmi)
     metadata = _metadata(system.system, controller, overrides) | {"fmi": fmi}
-    _warn(metadata["warnings"], quiet)
+    _warn(metadata["warnings"], quiet, wrong=True)      # scenario disagreements only
     reporting = Reporting(quiet, f"case {case} {robot.controller_name(controller)}", plots,
                           command, None, metadata)
     return _run_and_write(system, options, reporting, out)
@@ -294,11 +294,13 @@ def run_ssp(path: str | Path, stop_time: float | None = None, step_size: float |
     return _run_and_write(system, options, reporting, out)
 
 
-def _warn(lines: list, quiet: bool) -> None:
-    """Warnings of a run: one line each on stderr (unless quiet; always in metrics.json)."""
+def _warn(lines: list, quiet: bool, wrong: bool = False) -> None:
+    """Warnings of a run: one line each on stderr (always in metrics.json). ``quiet`` silences
+    them unless they are ``wrong``: a warning that the result itself is wrong (the instances
+    disagree on a scenario parameter, e.g. t_grasp) is printed under --quiet too."""
     for line in lines:
         _log.warning("%s", line)
-        if not quiet:
+        if wrong or not quiet:
             sys.stderr.write(f"warning: {line}\n")
 
 
@@ -333,7 +335,7 @@ def compare(case: int = 2, controllers: tuple = robot.CONTROLLER_CHOICES, stop_t
     reportings = {}
     for c in controllers:
         metadata = _metadata(systems[c].system, c, per_controller[c], notes) | {"fmi": fmi}
-        _warn(metadata["warnings"][len(notes):], quiet)
+        _warn(metadata["warnings"][len(notes):], quiet, wrong=True)    # disagreements
         reportings[c] = Reporting(quiet, f"case {case} {robot.controller_name(c)}", plots,
                                   command, None, metadata)
     check_table_fits(options.n_rows, max(len(s.columns) for s in systems.values()),

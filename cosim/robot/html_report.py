@@ -18,7 +18,8 @@ import functools
 from pathlib import Path
 
 from ..engine.progress import speed_text
-from .report import PER_JOINT, SCALAR, compare_rows, controller_name, fmt, run_label, windows_note
+from .report import (PER_JOINT, SCALAR, compare_rows, controller_name, fmt, outcome, run_label,
+                     windows_note)
 
 #: The result files linked when they are next to the page.
 _FILES = ("result.csv", "metrics.json", "compare.md", "system.ssp")
@@ -40,8 +41,9 @@ def _table(header: list, rows: list) -> dict:
 
 
 def _status(result, name: str = "") -> dict:
-    return {"ok": result.ok, "name": name,
-            "text": "ok" if result.ok else f"failed: {result.status}"}
+    kind = outcome(result)      # an interrupted run's status says "interrupted at t=..."
+    return {"ok": result.ok, "name": name, "kind": kind,
+            "text": f"failed: {result.status}" if kind == "failed" else result.status}
 
 
 def _settings_rows(result, t_grasp=None) -> list:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..engine.errors import Interrupted
 from ..engine.progress import speed_text
 
 #: The run the compare ratios divide by, when it ran.
@@ -47,14 +48,27 @@ def controller_name(result, fallback: str = "") -> str:
     return Path(name).name if name.lower().endswith(".fmu") else name
 
 
+def outcome(result) -> str:
+    """"ok", "interrupted" (SIGINT or SIGTERM stopped the run: its error is an Interrupted,
+    its status "interrupted at t=... (SIGINT)") or "failed"."""
+    status = str(result.metrics.get("status", result.status))
+    if status == "ok":
+        return "ok"
+    if isinstance(getattr(result, "error", None), Interrupted) or \
+            status.startswith("interrupted "):
+        return "interrupted"
+    return "failed"
+
+
 def status_text(result) -> str:
-    """"ok", or "failed at t = 0.512 s" (where the run stopped)."""
-    if result.metrics.get("status", result.status) == "ok":
+    """"ok", or "failed at t = 0.512 s" / "interrupted at t = 0.512 s" (where it stopped)."""
+    kind = outcome(result)
+    if kind == "ok":
         return "ok"
     stopped = result.metrics.get("stopped_at_s")
     if stopped is None and len(result):
         stopped = float(result.time[-1])
-    return "failed" if stopped is None else f"failed at t = {stopped:.3f} s"
+    return kind if stopped is None else f"{kind} at t = {stopped:.3f} s"
 
 
 def run_label(runs: dict) -> str:
@@ -93,7 +107,7 @@ def summary_line(result, out) -> str:
     1.40 s wall, x5.7 real time" (a failed run: its status message first)."""
     m = result.metrics
     status = " ".join(str(m.get("status", result.status)).split())
-    parts = ["ok" if status == "ok" else f"failed: {status}"]
+    parts = [status if outcome(result) != "failed" else f"failed: {status}"]
     for key, label, unit in (("max_abs_error_carry", "carry max |e|", "rad"),
                              ("settling_time", "settling", "s"),
                              ("peak_torque", "peak |tau|", "N m")):
