@@ -36,6 +36,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2True)
 
 from .errors import ConfigurationError, CosimError
+from .foreign_modules import own_modules
 from .system import ModelInfo, coerce_value
 from .transform import converted, linear
 
@@ -213,7 +214,8 @@ class FmuInstance:
                              instanceName=self.name)
         _LIVE[self.name] = self
         try:
-            self.fmu.instantiate(callbacks=_callbacks(), loggingOn=True)
+            with own_modules(unzipdir):    # its bundled Python code, not the host's
+                self.fmu.instantiate(callbacks=_callbacks(), loggingOn=True)
         except Exception as exc:
             raise CosimError(self.name, "instantiate", start, self.reason(exc),
                              phase="initialization") from None

@@ -33,6 +33,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Slave, fmi3Boolean, fmi3Float64, fmi3True
 
 from .errors import CosimError
+from .foreign_modules import own_modules
 from .fmi2_instance import FmuInstance
 from .system import ModelInfo, coerce_value
 
@@ -126,7 +127,8 @@ class FmuInstance3(FmuInstance):
                              modelIdentifier=md.coSimulation.modelIdentifier,
                              instanceName=self.name)
         try:
-            self.fmu.instantiate(loggingOn=True, logMessage=self._on_log3)
+            with own_modules(unzipdir):    # its bundled Python code, not the host's
+                self.fmu.instantiate(loggingOn=True, logMessage=self._on_log3)
             if not self.fmu.component:
                 raise CosimError(self.name, "instantiate", start,
                                  self.last_message or "fmi3InstantiateCoSimulation returned "

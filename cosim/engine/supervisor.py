@@ -42,6 +42,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .errors import ConfigurationError, CosimError, Interrupted
+from .foreign_modules import keep_fmu_modules
 from .interrupts import StopRequest
 
 __all__ = ["Monitor", "SharedTable", "StopRequest", "run_in_child", "run_here",
@@ -122,6 +123,7 @@ def _child_main(work: Callable[[Monitor], object], monitor: Monitor, fd: int,
         signal.signal(signal.SIGTERM, lambda s, f: monitor.request_stop(s))
         signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
         _die_with(parent)
+        keep_fmu_modules()      # this process is the FMUs': their own modules stay
         try:
             outcome = ("ok", work(monitor))
         except CosimError as err:

@@ -1,0 +1,144 @@
+"""An FMU's own Python code: the modules its resources folder bundles, not the host's copies.
+
+A pythonfmu FMU imports its slave module, and what that imports, from its ``resources/``
+folder (pythonfmu puts the folder on ``sys.path``). Python finds a name it has imported
+before in ``sys.modules`` first, and the host's installed packages through its meta path
+finders (an editable install's finder answers for submodules too). So a user's controller
+FMU bundling its own package ``dualarm`` (a modified copy of our math) silently ran the host's
+``dualarm``: the package the host process (and the supervised child, forked from it) imported.
+
+``own_modules(unzipdir)`` is wrapped around each FMU's instantiation (where pythonfmu imports
+the slave module), by cosim.engine.fmi2_instance and fmi3_instance:
+
+- the top-level names the resources folder holds (a package folder, a ``.py`` file, an
+  extension module) are its ``shadowed`` names; the FMI glue libraries (pythonfmu,
+  pythonfmu3: every such FMU bundles its copy, and one copy per process is what their C side
+  works with) are left to the host;
+- the host's modules under those names (those not imported from an FMU's resources folder
+  handled here) are taken out of ``sys.modules``, and a finder placed first in
+  ``sys.meta_path`` resolves those names, and their submodules, from the FMU's folder;
+- in the supervised child (``keep_fmu_modules``, called once at the child's start: the process
+  is the FMU's and ends with the run) the FMU's modules and its finder stay, so that an import
+  the FMU's code makes later (inside a function, at a doStep) finds its own code too;
+- in the host's own process (``isolation='none'``) the FMU's modules under the shadowed names
+  leave ``sys.modules`` after the instantiation, the host's are put back and the finder
+  removed: the host's later imports get the host's code. The FMU keeps every module it
+  imported while instantiating (its names are bound); an import it makes only later, at a
+  doStep, then finds the host's module. That is the limit of running
+  foreign FMUs in-process; the supervised child (the default) has none.
+
+Nothing changes for an FMU that shadows none of the host's modules: our own FMUs bundle
+content-tagged names (``dualarm_<tag>``) that the host never imports. The modules taken out are kept referenced here (``_KEPT``):
+code bound to them keeps working and nothing of them is freed while an FMU may still call it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.machinery
+import os
+import sys
+from pathlib import Path
+from typing import Iterator
+
+__all__ = ["own_modules", "shadowed_names", "keep_fmu_modules"]
+
+#: Packages every pythonfmu FMU bundles a copy of, left to the host (module docstring).
+GLUE_PACKAGES = frozenset({"pythonfmu", "pythonfmu3"})
+#: The resources folders of the FMUs instantiated in this process: their modules are an
+#: FMU's own, never the host's.
+_FOLDERS: list = []
+#: Every module taken out of sys.modules (the host's, and in-process the FMU's): kept alive.
+_KEPT: list = []
+#: True in the supervised child: the FMU's modules and finders stay (``keep_fmu_modules``).
+_KEEP = [False]
+
+
+def keep_fmu_modules() -> None:
+    """Called in the supervised child: the FMUs' own modules stay for the whole run."""
+    _KEEP[0] = True
+
+
+def shadowed_names(resources: str | os.PathLike) -> set:
+    """The top-level module names the folder ``resources`` provides (a package folder, a
+    ``.py`` file, an extension module), without the FMI glue packages."""
+    names = set()
+    try:
+        entries = list(os.scandir(resources))
+    except OSError:
+        return names
+    suffixes = tuple(importlib.machinery.all_suffixes())
+    for entry in entries:
+        if entry.is_dir():
+            if entry.name.isidentifier() and (Path(entry.path) / "__init__.py").exists():
+                names.add(entry.name)
+        elif entry.name.endswith(suffixes):
+            stem = entry.name.split(".", 1)[0]
+            if stem.isidentifier():
+                names.add(stem)
+    return names - GLUE_PACKAGES
+
+
+class _FolderFinder:
+    """A meta path finder that resolves ``names`` and their submodules from ``folder``."""
+
+    def __init__(self, folder: str, names: set):
+        self.folder, self.names = folder, names
+
+    def find_spec(self, fullname, path=None, target=None):
+        top = fullname.partition(".")[0]
+        if top not in self.names:
+            return None
+        if fullname == top:
+            return importlib.machinery.PathFinder.find_spec(fullname, [self.folder])
+        parent = sys.modules.get(fullname.rpartition(".")[0])
+        search = list(getattr(parent, "__path__", None) or path or [])
+        return importlib.machinery.PathFinder.find_spec(fullname, search)
+
+
+def _inside(module, folders: list) -> bool:
+    path = getattr(module, "__file__", None) or next(iter(getattr(module, "__path__", []) or
+                                                          []), None)
+    if not path:
+        return False
+    path = os.path.realpath(path)
+    return any(path.startswith(f + os.sep) for f in folders)
+
+
+def _host_modules(names: set) -> dict:
+    """{name: module} of the host's modules under ``names`` (not from an FMU's folder)."""
+    return {n: m for n, m in list(sys.modules.items())
+            if n.partition(".")[0] in names and not _inside(m, _FOLDERS)}
+
+
+@contextlib.contextmanager
+def own_modules(unzipdir: str | os.PathLike) -> Iterator[set]:
+    """Around an FMU's instantiation: its bundled modules, not the host's (module docstring).
+    Yields the shadowed names (empty for an FMU without Python resources)."""
+    resources = os.path.realpath(os.path.join(unzipdir, "resources"))
+    names = shadowed_names(resources)
+    if not names:
+        yield names
+        return
+    if resources not in _FOLDERS:
+        _FOLDERS.append(resources)
+    host = _host_modules(names)
+    if not host:                # nothing of the host's is shadowed (our own FMUs)
+        yield names
+        return
+    for name in host:
+        del sys.modules[name]
+    _KEPT.extend(host.values())
+    finder = _FolderFinder(resources, names)
+    sys.meta_path.insert(0, finder)
+    try:
+        yield names
+    finally:
+        if not _KEEP[0]:
+            with contextlib.suppress(ValueError):
+                sys.meta_path.remove(finder)
+            # none of the FMU's modules stays (a next instantiation imports them again, as
+            # the first did), and the host's are back
+            own = [n for n in list(sys.modules) if n.partition(".")[0] in names]
+            _KEPT.extend(sys.modules.pop(n) for n in own)
+            sys.modules.update(host)
