@@ -96,9 +96,12 @@ H = 1e-3  # [s], the step of the drivers below
 
 
 def need(fmu_paths, *names):
+    """The FMUs ``names`` were built (build_all builds every FMU: one missing is a failure of
+    the build, never a reason to skip)."""
     missing = [n for n in names if n not in fmu_paths]
     if missing:
-        pytest.skip(f"not built yet (math module missing): {', '.join(missing)}")
+        pytest.fail(f"the build made no {', '.join(missing)} FMU (built: "
+                    f"{', '.join(fmu_paths)})")
 
 
 def open_loop_plant_run(inst: "FmuInstance", n_steps: int) -> list:

@@ -45,10 +45,13 @@ function does not have.
 from __future__ import annotations
 
 import re
+import shutil
 import subprocess
 from pathlib import Path, PurePosixPath
 
 import pytest
+
+from conftest import missing_tool
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -126,11 +129,15 @@ def dangling(files: dict, tracked: set) -> list:
 
 
 def _tracked_files() -> list:
-    try:
-        out = subprocess.run(["git", "-C", str(ROOT), "ls-files", "-z"], capture_output=True,
-                             check=True, timeout=60).stdout
-    except (OSError, subprocess.SubprocessError) as exc:
-        pytest.skip(f"not a git checkout, or git is missing ({exc})")
+    # Skips only for a missing tool (git) or a tree that is not a checkout; a slow git (a
+    # loaded machine) is waited for, and a git that fails otherwise fails the test.
+    git = shutil.which("git")
+    if git is None:
+        missing_tool("git is not on PATH: the tracked files cannot be listed")
+    if not (ROOT / ".git").exists():
+        pytest.skip(f"{ROOT} is not a git checkout (no .git): no tracked files to check")
+    out = subprocess.run([git, "-C", str(ROOT), "ls-files", "-z"], capture_output=True,
+                         check=True, timeout=600).stdout
     paths = [p for p in out.decode("utf-8", "surrogateescape").split("\0") if p]
     return [p for p in paths if not p.startswith(".venv/") and (ROOT / p).is_file()]
 

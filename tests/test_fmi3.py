@@ -103,11 +103,9 @@ def test_variables_are_arrays_of_the_interface(fmi3_paths, name):
         assert v.variability == "fixed"
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", [n for n in NAMES if by_model_identifier(n).parameters])
 def test_parameter_start_values_are_the_exact_defaults(fmi3_paths, name):
     d = by_model_identifier(name)
-    if d.parameters is None:
-        pytest.skip("no parameter set")
     with zipfile.ZipFile(fmi3_paths[name]) as zf:
         xml = zf.read("modelDescription.xml").decode()
     starts = {m.group(1): m.group(2) for m in

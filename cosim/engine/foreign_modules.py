@@ -14,8 +14,8 @@ the slave module), by cosim.engine.fmi2_instance and fmi3_instance:
   extension module) are its ``shadowed`` names; the FMI glue libraries (pythonfmu,
   pythonfmu3: every such FMU bundles its copy, and one copy per process is what their C side
   works with) are left to the host;
-- the host's modules under those names (those not imported from an FMU's resources folder
-  handled here) are taken out of ``sys.modules``, and a finder placed first in
+- the host's modules under those names (those not imported from an FMU's resources folder,
+  ours or another host's) are taken out of ``sys.modules``, and a finder placed first in
   ``sys.meta_path`` resolves those names, and their submodules, from the FMU's folder;
 - in the supervised child (``keep_fmu_modules``, called once at the child's start: the process
   is the FMU's and ends with the run) the FMU's modules and its finder stay, so that an import
@@ -96,19 +96,25 @@ class _FolderFinder:
         return importlib.machinery.PathFinder.find_spec(fullname, search)
 
 
-def _inside(module, folders: list) -> bool:
+def _from_an_fmu(module) -> bool:
+    """Whether ``module`` was imported from an FMU's resources folder: one handled here, or
+    any folder ``resources`` beside a modelDescription.xml (another host's extraction, such as
+    libcosim's in this process)."""
     path = getattr(module, "__file__", None) or next(iter(getattr(module, "__path__", []) or
                                                           []), None)
     if not path:
         return False
     path = os.path.realpath(path)
-    return any(path.startswith(f + os.sep) for f in folders)
+    if any(path.startswith(f + os.sep) for f in _FOLDERS):
+        return True
+    return any(p.name == "resources" and (p.parent / "modelDescription.xml").is_file()
+               for p in Path(path).parents)
 
 
 def _host_modules(names: set) -> dict:
-    """{name: module} of the host's modules under ``names`` (not from an FMU's folder)."""
+    """{name: module} of the host's own modules under ``names`` (none of an FMU's)."""
     return {n: m for n, m in list(sys.modules.items())
-            if n.partition(".")[0] in names and not _inside(m, _FOLDERS)}
+            if n.partition(".")[0] in names and not _from_an_fmu(m)}
 
 
 @contextlib.contextmanager
