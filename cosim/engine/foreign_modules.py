@@ -28,8 +28,9 @@ the slave module), by cosim.engine.fmi2_instance and fmi3_instance:
   foreign FMUs in-process; the supervised child (the default) has none.
 
 Nothing changes for an FMU that shadows none of the host's modules: our own FMUs bundle
-content-tagged names (``dualarm_<tag>``) that the host never imports. The modules taken out are kept referenced here (``_KEPT``):
-code bound to them keeps working and nothing of them is freed while an FMU may still call it.
+content-tagged names (``dualarm_<tag>``) that the host never imports. The modules taken out
+are kept referenced here (``_KEPT``): code bound to them keeps working and nothing of them is
+freed while an FMU may still call it.
 """
 
 from __future__ import annotations
