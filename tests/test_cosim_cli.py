@@ -171,7 +171,7 @@ USAGE_ERRORS = [
      "python -m cosim sweep: error: argument --workers: 'two' is not a whole number"),
     (["sweep"], "python -m cosim sweep: error: the sweep spec (SPEC.toml) is missing"),
     (["sweep", "--replot", "nowhere"],
-     "python -m cosim sweep: error: --replot: nowhere/runs.csv does not exist"),
+     "python -m cosim sweep: error: --replot: nowhere does not exist"),
     (["host-env", "--bogus"], "python -m cosim host-env: error: unrecognized arguments: --bogus"),
     (["host-env", "extra"], "python -m cosim host-env: error: unrecognized arguments: extra"),
     (["fly"], "python -m cosim: error: argument command: invalid choice: 'fly' (choose from "

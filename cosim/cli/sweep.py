@@ -102,6 +102,9 @@ def check_sweep_folder(folder: Path) -> None:
     """A folder a sweep wrote, or ConfigurationError in one line: its sweep.json (JSON with the
     list of ``columns``) and its runs.csv, whose header is those columns."""
     meta, runs = folder / "sweep.json", folder / "runs.csv"
+    if not folder.is_dir():
+        raise ConfigurationError(f"--replot: {folder} " + ("is not a folder" if folder.exists()
+                                                           else "does not exist"))
     for path in (meta, runs):
         if not path.is_file():
             raise ConfigurationError(f"--replot: {folder} is not a sweep's folder ({path.name} "
