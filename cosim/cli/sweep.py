@@ -8,8 +8,9 @@
 Exit status: 0 when every run has its row (failed runs are rows, not a failed sweep); 2 with
 one line for a bad spec or option (unknown variable or distribution, lo > hi, samples <= 0, a
 value the FMUs refuse, an unreachable scheduler, a folder holding another sweep, a sweep too
-large for the memory or the disk, a --replot folder that is not a sweep's) before any run; 1 when runs.csv cannot be written; 130 (SIGINT) or 143 (SIGTERM) after keeping every
-finished row, with the command that resumes. ``--out`` defaults to ``results/<spec stem>``
+large for the memory or the disk, a --replot folder that is not a sweep's) before any run; 1
+when runs.csv cannot be written; 130 (SIGINT) or 143 (SIGTERM) after keeping every finished
+row, with the command that resumes. ``--out`` defaults to ``results/<spec stem>``
 (as ``run`` writes to ``results/``).
 """
 
