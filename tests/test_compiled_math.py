@@ -170,16 +170,26 @@ def test_the_cache_key_follows_the_sources_and_the_types(tmp_path):
     assert len({key, changed, compile_math.cache_key(package)}) == 3
 
 
-def test_the_installed_package_is_compiled_unless_it_is_the_source_tree():
+def test_the_installed_package_is_compiled_unless_it_is_the_source_tree(tmp_path):
     """pip install . compiles (setup.py); an editable install imports the source tree, which
-    holds no extensions, and is pure."""
-    import dualarm
-    if Path(dualarm.__file__).resolve().parent == REPO / "fmu_sources" / "dualarm":
-        pytest.skip("an editable install: dualarm is the source tree (pure)")
+    holds no extensions, and is pure.
+
+    Asked of a fresh interpreter outside the repository: in this session ``dualarm`` may be
+    the source tree whatever is installed (build_fmus.py puts fmu_sources first on sys.path
+    to read the interface; whichever test module imports ``dualarm`` first decides), which
+    made this test skip as "an editable install" in a run of a non-editable one."""
     _require_compiler()
     if os.environ.get("DUALARM_PURE", "") not in ("", "0"):
         pytest.skip("DUALARM_PURE is set")
-    assert dualarm.math_path() == "compiled"
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    p = subprocess.run([sys.executable, "-c", "import dualarm, json; print(json.dumps("
+                        "[dualarm.__file__, dualarm.math_path()]))"], capture_output=True,
+                       text=True, timeout=600, cwd=tmp_path, env=env)
+    assert p.returncode == 0, p.stderr
+    origin, path = json.loads(p.stdout)
+    if Path(origin).resolve().parent == REPO / "fmu_sources" / "dualarm":
+        pytest.skip("an editable install: dualarm is the source tree (pure)")
+    assert path == "compiled", origin
 
 
 def test_a_failing_compile_falls_back_to_pure_and_says_why(tmp_path):
