@@ -52,6 +52,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .errors import ConfigurationError, CosimError, Interrupted, RunTimeout
+from .foreign_modules import keep_fmu_modules
 from .interrupts import StopRequest, die_with_parent
 
 __all__ = ["Monitor", "SharedTable", "StopRequest", "run_in_child", "run_here",
@@ -133,6 +134,7 @@ def _child_main(work: Callable[[Monitor], object], monitor: Monitor, fd: int,
         signal.signal(signal.SIGTERM, lambda s, f: monitor.request_stop(s))
         signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
         die_with_parent(parent)     # no orphan stepping on (kill -9, OOM of the parent)
+        keep_fmu_modules()      # this process is the FMUs': their own modules stay
         try:
             outcome = ("ok", work(monitor))
         except CosimError as err:

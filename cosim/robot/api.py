@@ -180,16 +180,25 @@ def _write_files(result: Result, system: System, folder: OutputFolder, dest: Pat
             result.write_metrics(dest / "metrics.json")
         raise folder.fail(f"writing {dest / 'result.csv'}", exc,
                           " (result.csv there is incomplete, metrics.json is whole)") from None
+    # What matters first: the table and the metrics are whole before any plot is drawn, so
+    # that a full disk costs the figures, never the numbers.
+    try:
+        files.append(result.write_metrics(dest / "metrics.json"))
+    except OSError as exc:
+        raise folder.fail(f"writing {dest / 'metrics.json'}", exc,
+                          " (result.csv there is whole; metrics.json, the plots and "
+                          "report.html are missing)") from None
     try:
         figures = []
         if reporting.plots and len(result) >= 2:
             from .plots import write_run_plots
             figures = write_run_plots(result, dest, robot.obstacle_point(system))
         files += figures
-        files.append(result.write_metrics(dest / "metrics.json"))
         files.append(write_run_report(result, dest, figures, result.info.get("command")))
     except OSError as exc:
-        raise folder.fail(f"writing the files of {dest}", exc) from None
+        raise folder.fail(f"writing the plots and report.html of {dest}", exc,
+                          " (result.csv and metrics.json there are whole; the plots and "
+                          "report.html are missing or incomplete)") from None
     if long:
         sys.stderr.write(f"{label}: files written in {_time.perf_counter() - wall0:.1f} s\n")
     return files
@@ -235,7 +244,7 @@ def run(case: int = 2, controller: str | Path = "fnn-bsmc", stop_time: float = 8
                          call_timeout=call_timeout, max_wall=max_wall)
     system = robot.checked_default_system(case, controller, fmu_dir, overrides, fmi=fmi)
     metadata = _metadata(system.system, controller, overrides) | {"fmi": fmi}
-    _warn(metadata["warnings"], quiet)
+    _warn(metadata["warnings"], quiet, wrong=True)      # scenario disagreements only
     reporting = Reporting(quiet, f"case {case} {robot.controller_name(controller)}", plots,
                           command, None, metadata)
     return _run_and_write(system, options, reporting, out)
@@ -297,11 +306,13 @@ def run_ssp(path: str | Path, stop_time: float | None = None, step_size: float |
     return _run_and_write(system, options, reporting, out)
 
 
-def _warn(lines: list, quiet: bool) -> None:
-    """Warnings of a run: one line each on stderr (unless quiet; always in metrics.json)."""
+def _warn(lines: list, quiet: bool, wrong: bool = False) -> None:
+    """Warnings of a run: one line each on stderr (always in metrics.json). ``quiet`` silences
+    them unless they are ``wrong``: a warning that the result itself is wrong (the instances
+    disagree on a scenario parameter, e.g. t_grasp) is printed under --quiet too."""
     for line in lines:
         _log.warning("%s", line)
-        if not quiet:
+        if wrong or not quiet:
             sys.stderr.write(f"warning: {line}\n")
 
 
@@ -328,7 +339,7 @@ def compare(case: int = 2, controllers: tuple = robot.CONTROLLER_CHOICES, stop_t
     if not controllers:
         raise ConfigurationError("compare needs at least one controller")
     fmu_dir = robot.default_fmu_dir(fmi) if fmu_dir is None else fmu_dir
-    per_controller, notes = robot.controller_overrides(controllers, overrides, fmu_dir)
+    per_controller, notes = robot.controller_overrides(controllers, overrides, fmu_dir, fmi)
     _warn(notes, quiet)
     systems = {c: robot.checked_default_system(case, c, fmu_dir, per_controller[c], fmi=fmi)
                for c in controllers}
@@ -339,7 +350,7 @@ def compare(case: int = 2, controllers: tuple = robot.CONTROLLER_CHOICES, stop_t
     reportings = {}
     for c in controllers:
         metadata = _metadata(systems[c].system, c, per_controller[c], notes) | {"fmi": fmi}
-        _warn(metadata["warnings"][len(notes):], quiet)
+        _warn(metadata["warnings"][len(notes):], quiet, wrong=True)    # disagreements
         reportings[c] = Reporting(quiet, f"case {case} {robot.controller_name(c)}", plots,
                                   command, None, metadata)
     check_table_fits(options.n_rows, max(len(s.columns) for s in systems.values()),
@@ -376,8 +387,13 @@ def compare(case: int = 2, controllers: tuple = robot.CONTROLLER_CHOICES, stop_t
 def _write_compare(results: dict, case: int, folder: OutputFolder, systems: dict,
                    plots: bool, command: str | None) -> None:
     from .report import compare_table
-    try:
+    try:        # the table first (each run's files are whole already), then the figures
         (folder.staging / "compare.md").write_text(compare_table(results, case))
+    except OSError as exc:
+        raise folder.fail(f"writing {folder.staging / 'compare.md'}", exc,
+                          " (each controller's result.csv and metrics.json there are whole; "
+                          "compare.md, the plots and report.html are missing)") from None
+    try:
         figures = []
         if plots:
             from .plots import write_compare_plots
@@ -385,4 +401,7 @@ def _write_compare(results: dict, case: int, folder: OutputFolder, systems: dict
             figures = write_compare_plots(results, folder.staging, robot.obstacle_point(first))
         write_compare_report(results, folder.staging, figures, command, case)
     except OSError as exc:
-        raise folder.fail(f"writing the comparison in {folder.staging}", exc) from None
+        raise folder.fail(f"writing the comparison's plots and report.html in "
+                          f"{folder.staging}", exc, " (compare.md and each controller's "
+                          "result.csv and metrics.json there are whole; the overlay plots "
+                          "and report.html are missing or incomplete)") from None
