@@ -270,7 +270,8 @@ def build_ssp(fmu_dir: Path, ssp_dest: Path | None = None) -> dict[str, Path]:
     fmu_dir = Path(fmu_dir).resolve()
     ssp_dest = fmu_dir.parent / "ssp" if ssp_dest is None else Path(ssp_dest)
     return {stem: write_ssp(default_system(case, controller, fmu_dir),
-                            ssp_dest / f"{stem}.ssp", SSP_STEP_SIZE, SSP_STOP_TIME)
+                            ssp_dest / f"{stem}.ssp", SSP_STEP_SIZE, SSP_STOP_TIME,
+                            declare_starts=True)
             for stem, (case, controller) in SSP_FILES.items()}
 
 

@@ -182,6 +182,35 @@ def test_ecos_runs_archives_of_both_builds_in_turn(archives):
     _alone_and_in_turn(_ECOS, items)
 
 
+_ECOS_SETS = textwrap.dedent(f"""
+    import json, sys
+    from ecospy import EcosSimulation
+    out = []
+    for parameter_set in (None, "parameters"):
+        sim = EcosSimulation(step_size=1e-3, ssp_path=sys.argv[1])
+        sim.init(parameter_set=parameter_set)
+        sim.step({round(STOP / 1e-3)})
+        out.append([sim.get_integer("disturbance::scenario")]
+                   + [sim.get_real(f"disturbance::tau_dist[{{i}}]") for i in range(1, 5)]
+                   + [sim.get_real(f"plant::q[{{i}}]") for i in range(1, 5)])
+        sim.terminate()
+        sim.free()
+    print(json.dumps(out))
+""")
+
+
+def test_ecos_without_the_parameter_set_runs_the_archives_case(archives):
+    """Issue 22.7: Ecos applies no binding unless told the set's name; case1-bsmc.ssp then ran
+    Case 2 (the disturbance's default). Its FMUs now declare the bindings as their starts, so
+    the run without the set is the run with it, bit for bit, and it is Case 1."""
+    if ctypes.util.find_library("tbb") is None:
+        missing_tool("libtbb.so.12 is missing (Debian: apt-get install -y libtbb12)")
+    pytest.importorskip("ecospy")
+    without, with_set = _run(_ECOS_SETS, archives["A:case1-bsmc"])
+    assert without == with_set
+    assert without[0] == 1 and without[1:5] == [0.0] * 4
+
+
 # --- what a host reads before it loads anything ------------------------------------------------
 
 
@@ -357,3 +386,112 @@ def test_fmutool_finds_the_model_descriptions_conformant(builds, version):
         log = p.stdout + p.stderr
         assert p.returncode == 0 and "No semantic error" in log, (name, log[-2000:])
         assert "seems to be compliant" in log and "ERROR" not in log, (name, log[-2000:])
+
+
+@pytest.mark.parametrize("version, starts, given", [
+    ("A2", {"m[1]": "1.3", "n_substeps": "2", "paper_literal": "true"},
+     {"m[1]": 1.3, "n_substeps": 2, "paper_literal": True}),
+    ("A3", {"m": "1.3 1.0 1.2 0.8", "n_substeps": "2", "paper_literal": "true"},
+     {"m": [1.3, 1.0, 1.2, 0.8], "n_substeps": 2, "paper_literal": True}),
+])
+def test_an_fmu_runs_with_the_starts_its_model_description_declares(builds, tmp_path,
+                                                                     version, starts, given):
+    """The plant with edited start values in its modelDescription.xml (as build_ssp writes
+    the bindings) runs as the unedited plant with those values set by the host. The host
+    extracts the whole FMU, as the SSP hosts do (fmpy's simulate_fmu extracts only resources/
+    and binaries/ from an archive; given a folder, it runs that)."""
+    src = builds[version]["DualArmRobot"]
+    edited = tmp_path / "DualArmRobot.fmu"
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(edited, "w") as zout:
+        for info in zin.infolist():
+            data = zin.read(info)
+            if info.filename == "modelDescription.xml":
+                root = ElementTree.fromstring(data)
+                for var in root.iter():
+                    if var.get("causality") == "parameter" and var.get("name") in starts:
+                        target = var if var.get("start") is not None else next(iter(var))
+                        target.set("start", starts[var.get("name")])
+                data = ElementTree.tostring(root, encoding="UTF-8", xml_declaration=True)
+            zout.writestr(info, data)
+    with zipfile.ZipFile(edited) as zf:
+        zf.extractall(tmp_path / "edited")
+    code = textwrap.dedent(f"""
+        import json, sys
+        from fmpy import simulate_fmu
+        given = json.loads(sys.argv[3])
+        torque = {{"tau[1]": 0.5}} if sys.argv[4] == "2" else {{"tau": [0.5, 0.0, 0.0, 0.0]}}
+        kw = dict(stop_time={STOP}, output_interval=1e-3, start_values=torque)
+        a = simulate_fmu(sys.argv[1], **kw)
+        b = simulate_fmu(sys.argv[2], **dict(kw, start_values=dict(kw["start_values"], **given)))
+        c = simulate_fmu(sys.argv[2], **kw)
+        def rows(r):
+            return [[float(v) for v in __import__("numpy").ravel(r[n])] for n in r.dtype.names]
+        print(json.dumps([rows(a) == rows(b), rows(a) == rows(c)]))
+    """)
+    same_as_set, same_as_default = _run(code, tmp_path / "edited", src, json.dumps(given),
+                                        version[1])
+    assert same_as_set and not same_as_default
+
+
+# --- the outputs a host reads in Initialization Mode (issue 22.7's cause) ----------------------
+
+_INIT_MODE = textwrap.dedent("""
+    import json, sys
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    path, when = sys.argv[1], sys.argv[2]
+    md = read_model_description(path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path),
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="d")
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=3.5)
+    if when == "before":
+        fmu.setInteger([vr["scenario"]], [1])
+    fmu.enterInitializationMode()
+    if when == "during":                    # as Ecos applies the bindings
+        fmu.setInteger([vr["scenario"]], [1])
+    tau = fmu.getReal([vr[f"tau_dist[{j}]"] for j in range(1, 5)])
+    fmu.exitInitializationMode()
+    fmu.terminate()
+    fmu.freeInstance()
+    print(json.dumps(tau))
+""")
+
+
+@pytest.mark.parametrize("when", ["none", "before", "during"])
+def test_outputs_in_initialization_mode_follow_the_parameters_and_the_start_time(fmu_paths,
+                                                                                 when):
+    """A host reads the calculated outputs in Initialization Mode and passes them on (cosim's
+    master and Ecos set the plant's inputs from them before exitInitializationMode). They were
+    the defaults' at t = 0 from instantiation: a Case 1 system's plant took its first qdd from
+    Case 2's disturbance torque (4.5 rad/s2 on joint 1 instead of 0). Oracle: the disturbance
+    model at the start time 3.5 s, Case 2 (the default) or Case 1 (scenario set before or in
+    Initialization Mode)."""
+    from dualarm.disturbance import DisturbanceSource
+    from dualarm.params import DisturbanceParams
+
+    tau = _run(_INIT_MODE, fmu_paths["DisturbanceSource"], when)
+    case = 2 if when == "none" else 1
+    expected, _ = DisturbanceSource(DisturbanceParams(scenario=case)).evaluate(3.5)
+    assert tau == [float(v) for v in expected]
+    if case == 2:
+        assert tau != [float(v) for v in DisturbanceSource(DisturbanceParams()).evaluate(0.0)[0]]
+    else:
+        assert tau == [0.0] * 4
+
+
+def test_case1_plant_starts_from_no_torque(fmu_dir):
+    """The master's Case 1 run: row 0's qdd is the plant's forward dynamics at q0, qd = 0 with
+    the torques of row 0, which are all zero in Case 1 (no disturbance; the controller has not
+    acted yet), so qdd = 0 (it was Case 2's disturbance response before the fix above)."""
+    from cosim.engine.master import simulate
+    from cosim.robot.system import default_system
+
+    r = simulate(default_system(1, "fnn-bsmc", fmu_dir), 0.002, 1e-3)
+    row = dict(zip(r.columns, r.data[0]))
+    torques = [row[f"controller.tau[{j}]"] for j in range(1, 5)] + \
+        [row[f"disturbance.tau_dist[{j}]"] for j in range(1, 5)]
+    assert torques == [0.0] * 8
+    assert [row[f"plant.qd[{j}]"] for j in range(1, 5)] == [0.0] * 4
+    assert [row[f"plant.qdd[{j}]"] for j in range(1, 5)] == [0.0] * 4

@@ -14,15 +14,15 @@ import pytest
 
 lxml_etree = pytest.importorskip("lxml.etree")
 
-from cosim.engine.ssp import (NS_OSP, NS_SSC, NS_SSD, NS_SSV, OSP_ANNOTATION, PARAMETER_SET,
-                       SSD_NAME, write_ssp)
+from cosim.engine.ssp import (NS_OMS, NS_OSP, NS_SSC, NS_SSD, NS_SSV, OMS_ANNOTATION,
+                              OSP_ANNOTATION, PARAMETER_SET, SSD_NAME, write_ssp)
 from cosim.engine.fmi2_instance import forget_vanished_modules
 from cosim.engine.system import ConfigurationError
 
 from cosim.robot.system import default_system
 
 SCHEMA_DIR = Path(__import__("fmpy").__file__).parent / "ssp" / "schema"
-NS = {"ssd": NS_SSD, "ssc": NS_SSC, "ssv": NS_SSV, "osp": NS_OSP}
+NS = {"ssd": NS_SSD, "ssc": NS_SSC, "ssv": NS_SSV, "osp": NS_OSP, "oms": NS_OMS}
 STEMS = {"case1": (1, "fnn-bsmc"), "case2": (2, "fnn-bsmc"), "case1-bsmc": (1, "bsmc"),
          "case2-bsmc": (2, "bsmc")}
 
@@ -63,7 +63,9 @@ def test_build_writes_the_four_archives(ssp_files, fmu_paths):
                                      ("DualArmRobot", "TrajectoryGenerator", controller,
                                       "DisturbanceSource")}
             assert names == expected
-            for n in expected - {SSD_NAME}:   # the FMUs themselves, byte for byte
+            for n in expected - {SSD_NAME, "resources/DisturbanceSource.fmu"}:
+                # the FMUs themselves, byte for byte; the disturbance declares the case
+                # (test_each_fmu_in_an_archive_declares_its_bindings)
                 assert zf.read(n) == fmu_paths[Path(n).stem].read_bytes()
 
 
@@ -115,6 +117,18 @@ def test_osp_annotation_holds_the_step(ssp_files):
     (algo,) = annotation.findall("osp:Algorithm/osp:FixedStepAlgorithm", NS)
     assert algo.get("baseStepSize") == "0.001"
     assert root.find("ssd:DefaultExperiment", NS).get("stopTime") == "8.0"
+
+
+def test_omsimulator_annotation_holds_the_same_step(ssp_files):
+    """OMSimulator's form (the SSD files it writes): a FixedStepMaster under the ssd:System's
+    org.openmodelica annotation, with the OSP annotation's step. Not run in OMSimulator (it
+    cannot be installed here; docs/other_tools.md)."""
+    root = _ssd(ssp_files["case2"])
+    (annotation,) = root.findall("ssd:System/ssd:Annotations/ssc:Annotation", NS)
+    assert annotation.get("type") == OMS_ANNOTATION
+    (master,) = annotation.findall(
+        "oms:Annotations/oms:SimulationInformation/oms:FixedStepMaster", NS)
+    assert dict(master.attrib) == {"description": "oms-ma", "stepSize": "0.001"}
 
 
 def test_overrides_are_bound_inline_exactly(fmu_dir, tmp_path):
@@ -213,3 +227,77 @@ def test_ssd_text_uses_the_literal_prefixes_and_escapes_names(fmu_dir, tmp_path)
     assert set(re.findall(r"</?(\w+):", text)) == set(NS)
     root = lxml_etree.fromstring(text.encode("utf-8"))
     assert root.get("name") == name and root.find("ssd:System", NS).get("name") == name
+
+
+# --- a host that ignores the bindings (issue 22.7) -------------------------------------------
+
+
+def test_each_fmu_in_an_archive_declares_its_bindings(ssp_files, fmu_paths):
+    """build_ssp writes each component's bindings into its FMU's start values (the glue runs
+    with its declared starts); an FMU without bindings is the built FMU byte for byte, and a
+    declaring FMU differs from it in modelDescription.xml only."""
+    from fmpy import read_model_description
+
+    for stem, path in ssp_files.items():
+        bound = _bindings(_ssd(path))
+        with zipfile.ZipFile(path) as zf:
+            for comp in _ssd(path).findall("ssd:System/ssd:Elements/ssd:Component", NS):
+                fmu = zf.read(comp.get("source"))
+                built = Path(fmu_paths[Path(comp.get("source")).stem]).read_bytes()
+                mine = {p: v for (c, p), v in bound.items() if c == comp.get("name")}
+                if not mine:
+                    assert fmu == built, (stem, comp.get("name"))
+                    continue
+                tmp = path.with_name(f"{stem}-{comp.get('name')}.fmu")
+                tmp.write_bytes(fmu)
+                md = read_model_description(str(tmp))
+                starts = {v.name: v.start for v in md.modelVariables}
+                for name, (kind, value) in mine.items():
+                    assert starts[name] == value, (stem, name)
+                with zipfile.ZipFile(tmp) as a, zipfile.ZipFile(Path(fmu_paths[
+                        Path(comp.get("source")).stem])) as b:
+                    assert a.namelist() == b.namelist()
+                    for n in a.namelist():
+                        if n != "modelDescription.xml":
+                            assert a.read(n) == b.read(n), (stem, n)
+
+
+@pytest.mark.parametrize("stem", sorted(STEMS))
+def test_a_host_that_ignores_the_bindings_runs_the_archives_case(ssp_files, stem):
+    """fmpy's simulate_ssp applies no inline binding: each archive still runs its own case.
+    Oracle: the disturbance model itself (Case 1: none; Case 2: DisturbanceSource.evaluate at
+    the end of each step, which is what simulate_ssp's rows hold under their start time)."""
+    from fmpy.ssp.simulation import simulate_ssp
+
+    from dualarm.disturbance import DisturbanceSource
+    from dualarm.params import DisturbanceParams
+
+    h = 1e-3
+    rows = simulate_ssp(str(ssp_files[stem]), stop_time=0.05, step_size=h)
+    tau = [rows[f"disturbance.tau_dist[{j}]"] for j in range(1, 5)]
+    case = STEMS[stem][0]
+    source = DisturbanceSource(DisturbanceParams(scenario=case))
+    for k, t in enumerate(rows["time"]):
+        expected, _ = source.evaluate(t + h)
+        assert [float(c[k]) for c in tau] == [float(v) for v in expected], (stem, t)
+    assert any(abs(c).max() > 0.1 for c in tau) == (case == 2)
+
+
+def test_declare_starts_refuses_what_it_cannot_write(fmu_dir, tmp_path):
+    """One FMU file shared by two instances with bindings, or a parameter the FMU lacks: one
+    line naming it, no archive."""
+    from cosim.engine.ssp import fmu_declaring
+
+    system = default_system(1, "fnn-bsmc", fmu_dir)
+    fmu = Path(fmu_dir, "DisturbanceSource.fmu").read_bytes()
+    with pytest.raises(ConfigurationError, match=r"disturbance: the FMU has no parameters "
+                                                 r"\['nope'\]"):
+        fmu_declaring(fmu, {"nope": "1"}, "disturbance")
+    from cosim.engine.system import Instance, System
+    extra = Instance("disturbance2", Path(fmu_dir, "DisturbanceSource.fmu"), {"scenario": 1})
+    shared = System(system.instances + (extra,), system.connections,
+                    system.step_order + ("disturbance2",))
+    with pytest.raises(ConfigurationError, match=r"instances \['disturbance', 'disturbance2'\]"
+                                                 r" share the FMU"):
+        write_ssp(shared, tmp_path / "x.ssp", 1e-3, declare_starts=True)
+    assert not (tmp_path / "x.ssp").exists()

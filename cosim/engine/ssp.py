@@ -37,6 +37,7 @@ a decimal, Boolean as ``true``/``false``.
 
 from __future__ import annotations
 
+import io
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
@@ -51,9 +52,13 @@ NS_SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 NS_SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 NS_SSM = "http://ssp-standard.org/SSP1/SystemStructureParameterMapping"
 NS_OSP = "http://opensimulationplatform.com/SSP/OSPAnnotations"
+#: OMSimulator's namespace and annotation type, as in the SSD files OMSimulator writes.
+NS_OMS = "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"
+OMS_ANNOTATION = "org.openmodelica"
 #: {prefix: namespace}, registered with ElementTree under these usual prefixes (libcosim
 #: matches them literally); a document declares the ones it uses.
-NAMESPACES = {"ssd": NS_SSD, "ssc": NS_SSC, "ssv": NS_SSV, "ssm": NS_SSM, "osp": NS_OSP}
+NAMESPACES = {"ssd": NS_SSD, "ssc": NS_SSC, "ssv": NS_SSV, "ssm": NS_SSM, "osp": NS_OSP,
+              "oms": NS_OMS}
 #: The annotation type libcosim reads the fixed step from.
 OSP_ANNOTATION = "com.opensimulationplatform"
 SSD_NAME = "SystemStructure.ssd"
@@ -144,6 +149,11 @@ def system_structure(system: System, step_size: float, stop_time: float | None =
     for c in system.connections:
         _element(connections, "ssd:Connection", startElement=c.src, startConnector=c.src_var,
                  endElement=c.dst, endConnector=c.dst_var)
+    # OMSimulator takes a system's master algorithm and step from this annotation of the
+    # ssd:System (its own exports write it; unverified here: OMSimulator is not installable).
+    _element(ssd_system, "ssd:Annotations/ssc:Annotation", type=OMS_ANNOTATION)
+    _element(ssd_system[-1][0], "oms:Annotations/oms:SimulationInformation/oms:FixedStepMaster",
+             description="oms-ma", stepSize=repr(float(step_size)))
     stop = {} if stop_time is None else {"stopTime": repr(float(stop_time))}
     experiment = _element(root, "ssd:DefaultExperiment", startTime="0.0", **stop)
     annotation = _element(experiment, "ssd:Annotations/ssc:Annotation", type=OSP_ANNOTATION)
@@ -154,8 +164,42 @@ def system_structure(system: System, step_size: float, stop_time: float | None =
             + ET.tostring(root, encoding="unicode") + "\n")
 
 
+def _start_texts(system: System, inst) -> dict:
+    """{parameter: start text} of the bindings of ``inst``, written as in the SSD."""
+    infos = check_system(system)
+    return {p: _value(infos[inst.name].variables[p], v, f"{inst.name}.{p}")
+            for p, v in inst.parameters.items()}
+
+
+def fmu_declaring(fmu: bytes, starts: dict, label: str) -> bytes:
+    """The FMI 2.0 FMU ``fmu`` (zip bytes) whose modelDescription.xml declares ``starts``
+    ({parameter: start text}) as the start values of those parameters; every other entry is
+    copied byte for byte. Raises ConfigurationError naming ``label`` for an FMI 3.0 FMU or a
+    parameter it does not have."""
+    source = zipfile.ZipFile(io.BytesIO(fmu))
+    root = ET.fromstring(source.read("modelDescription.xml"))
+    if root.get("fmiVersion") != "2.0":
+        raise ConfigurationError(f"{label}: declare_starts writes FMI 2.0 model descriptions "
+                                 f"only (this FMU is FMI {root.get('fmiVersion')})")
+    missing = dict(starts)
+    for var in root.iter("ScalarVariable"):
+        if var.get("name") in missing and var.get("causality") == "parameter":
+            next(iter(var)).set("start", missing.pop(var.get("name")))
+    if missing:
+        raise ConfigurationError(f"{label}: the FMU has no parameters {sorted(missing)}")
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zf:
+        for info in source.infolist():
+            data = source.read(info)
+            if info.filename == "modelDescription.xml":
+                data = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+            zf.writestr(info, data)
+    return out.getvalue()
+
+
 def write_ssp(system: System, path: str | Path, step_size: float,
-              stop_time: float | None = None, name: str | None = None) -> Path:
+              stop_time: float | None = None, name: str | None = None,
+              declare_starts: bool = False) -> Path:
     """Write ``system`` as an SSP 1.0 archive (SSD + FMUs under resources/); return the path.
 
     Parameters
@@ -165,22 +209,36 @@ def write_ssp(system: System, path: str | Path, step_size: float,
     step_size : the fixed step [s], written to the OSP annotation libcosim reads.
     stop_time : [s], written to DefaultExperiment when given.
     name : the system's name (default: the file's stem).
+    declare_starts : also write each component's bindings into the start values of its FMU
+        inside the archive (FMI 2.0 FMUs, each used by one component), so that a host which
+        ignores the bindings (fmpy's ``simulate_ssp``, Ecos without ``--parameterSet``) runs
+        the same system, provided the FMU runs with its declared start values (this project's
+        FMUs do; most FMUs keep their compiled defaults whatever the XML says). The SSD is
+        the same either way.
     """
     path = Path(path)
     ssd = system_structure(system, step_size, stop_time, name or path.stem)
     path.parent.mkdir(parents=True, exist_ok=True)
+    names = resource_names(system)
+    files: dict = {}        # archive name -> FMU bytes, checked before anything is written
+    for inst in system.instances:
+        arcname = names[inst.name]
+        sharing = [i for i in system.instances if names[i.name] == arcname]
+        if declare_starts and len(sharing) > 1 and any(i.parameters for i in sharing):
+            raise ConfigurationError(f"declare_starts: instances {[i.name for i in sharing]} "
+                                     f"share the FMU {arcname}; each needs its own file")
+        if arcname not in files:
+            data = Path(inst.fmu).read_bytes()
+            if declare_starts and inst.parameters:
+                data = fmu_declaring(data, _start_texts(system, inst), inst.name)
+            files[arcname] = data
     tmp = path.with_name(path.name + ".part")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
         zf.writestr(zipfile.ZipInfo(SSD_NAME, _ZIP_DATE), ssd,
                     compress_type=zipfile.ZIP_DEFLATED)
-        written = set()
-        for inst in system.instances:
-            arcname = resource_names(system)[inst.name]
-            if arcname in written:
-                continue
-            written.add(arcname)
-            info = zipfile.ZipInfo(arcname, _ZIP_DATE)
-            zf.writestr(info, Path(inst.fmu).read_bytes(), compress_type=zipfile.ZIP_STORED)
+        for arcname, data in files.items():
+            zf.writestr(zipfile.ZipInfo(arcname, _ZIP_DATE), data,
+                        compress_type=zipfile.ZIP_STORED)
     tmp.replace(path)   # never leave a half-written archive under the final name
     return path
 

@@ -69,6 +69,10 @@ SSD_NAME = "SystemStructure.ssd"
 FMU_TYPE = "application/x-fmu-sharedlibrary"
 PARAMETER_SET_TYPE = "application/x-ssp-parameter-set"
 OSP_ANNOTATION = "com.opensimulationplatform"
+#: OMSimulator's annotation type. cosim's writer repeats the OSP step there for OMSimulator;
+#: the reader takes the step from the OSP annotation only (an archive with no OSP step asks
+#: for --step-size), and skips this one without a warning.
+OMS_ANNOTATION = "org.openmodelica"
 #: Elements that only draw the system: skipped.
 GEOMETRY = {"ElementGeometry", "ConnectorGeometry", "ConnectionGeometry", "SystemGeometry",
             "GraphicalElements"}
@@ -264,7 +268,7 @@ class _Reader:
     def skip_annotations(self, xml: _Xml, el: ET.Element) -> None:
         for a in el:
             kind = a.get("type")
-            if kind != OSP_ANNOTATION:
+            if kind not in (OSP_ANNOTATION, OMS_ANNOTATION):
                 self.warnings.append(f"{xml.where(a)}: annotation of type {kind!r} skipped")
 
     def other_child(self, xml: _Xml, child: ET.Element, parent: str) -> None:

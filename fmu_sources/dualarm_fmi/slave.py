@@ -99,6 +99,7 @@ class DualArmSlave(SlaveCore, Fmi2Slave):
         # The defaults are checked at instantiation (a wrapper whose defaults fail cannot be
         # built), and a host that reads an output before initialisation gets the value at
         # t = 0 for them. The outputs are initial="calculated" (_register_port).
+        self.adopt_declared_starts(self.resources)
         self.build(dict(self.flat))
         self.start(0.0)
 
@@ -144,6 +145,7 @@ class DualArmSlave(SlaveCore, Fmi2Slave):
             raise FmiUsageError(f"parameter {name} is fixed: it cannot be set to {value!r} "
                                 "after initialization (use fmi2Reset)")
         self.flat[name] = value
+        self.parameter_changed()
 
     def _register_port(self, port: Port, group: str) -> None:
         """Register ``port`` as Real inputs (continuous) or outputs (continuous, calculated:
@@ -228,6 +230,8 @@ class DualArmSlave(SlaveCore, Fmi2Slave):
 
     @_fmi_entry
     def get_real(self, vrs):
+        if self.outputs_stale:
+            self.refresh_initial_outputs()
         plan = self._cached_plan(self._get_plans, vrs)
         if plan is None:
             return super().get_real(vrs)
@@ -277,6 +281,7 @@ class DualArmSlave(SlaveCore, Fmi2Slave):
     @_fmi_entry
     def enter_initialization_mode(self):
         super().enter_initialization_mode()
+        self.enter_initialization_now()
 
     @_fmi_entry
     def terminate(self):

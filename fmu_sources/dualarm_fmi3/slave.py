@@ -92,6 +92,7 @@ class DualArmSlave(SlaveCore, Fmi3Slave):
                 offsets[group] += port.length
         self.input_buffer = self._pack("inputs")
         self.output_buffer = self._pack("outputs")
+        self.adopt_declared_starts(self.resources)
         self.build(dict(self.flat))
         self.start(0.0)
 
@@ -202,6 +203,8 @@ class DualArmSlave(SlaveCore, Fmi3Slave):
 
     @_fmi_entry
     def get_float64(self, vrs):
+        if self.outputs_stale:
+            self.refresh_initial_outputs()
         plan = self._plan(vrs)
         if plan is not None:
             buffer, index = self._buffer(plan[0]), plan[1]
@@ -266,6 +269,7 @@ class DualArmSlave(SlaveCore, Fmi3Slave):
     @_fmi_entry
     def enter_initialization_mode(self):
         super().enter_initialization_mode()
+        self.enter_initialization_now()
 
     @_fmi_entry
     def exit_initialization_mode(self):

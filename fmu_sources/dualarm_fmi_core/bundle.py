@@ -121,6 +121,9 @@ def _register(tag: str, fmi: int) -> dict:
     glue_builtins = _builtins_for(names)
     _FINDER.packages.setdefault(names[GLUE2], glue_builtins)
     if _FINDER not in sys.meta_path:
+        # A host that dropped this module (cosim drops modules whose folder is gone) imports
+        # it again: the new finder replaces the old one of the same build.
+        sys.meta_path[:] = [f for f in sys.meta_path if type(f).__module__ != __name__]
         sys.meta_path.insert(0, _FINDER)
     return glue_builtins
 

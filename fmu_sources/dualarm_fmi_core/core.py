@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import copy
 import math
+from pathlib import Path
 from typing import Any
+from xml.etree import ElementTree
 
 import numpy as np
 
@@ -33,6 +35,32 @@ def xml_double(value) -> str:
     if value in (float("inf"), float("-inf")):
         return "INF" if value > 0 else "-INF"
     return repr(value)
+
+
+def declared_parameter_starts(resources: str | None) -> dict:
+    """{name: [start texts]} of the parameters declared in the modelDescription.xml of the FMU
+    whose resources folder is ``resources`` (FMI 2.0: the start of the type element; FMI 3.0:
+    the variable's, array elements separated by spaces); {} when there is none, as while the
+    FMU is built."""
+    path = Path(resources).parent / "modelDescription.xml" if resources else None
+    if path is None or not path.is_file():
+        return {}
+    starts = {}
+    for var in ElementTree.parse(path).getroot().iter():
+        if var.get("causality") != "parameter":
+            continue
+        start = var.get("start")
+        if var.tag == "ScalarVariable":            # FMI 2.0: <Real start=.../> inside
+            start = next((c.get("start") for c in var if c.get("start") is not None), None)
+        if start is not None:
+            starts[var.get("name")] = start.split()
+    return starts
+
+
+def _parsed(kind: type, text: str):
+    if kind is bool:
+        return text.lower() in ("true", "1")
+    return kind(text)
 
 
 class FmiUsageError(ValueError):
@@ -62,6 +90,18 @@ class SlaveCore:
     def set_object_state(self, state: Any) -> None:
         """Restore what :meth:`object_state` returned."""
 
+    def adopt_declared_starts(self, resources: str | None) -> None:
+        """Take the parameter values from the FMU's own modelDescription.xml: its declared
+        start values are then what the FMU runs with, also where a tool changed them (the
+        FMUs inside an SSP archive declare the archive's bindings; build_fmus.build_ssp). An
+        FMU as built declares the exact defaults (``repr``), so nothing changes there."""
+        for name, texts in declared_parameter_starts(resources).items():
+            names = [name] if name in self.flat else \
+                [f"{name}[{i}]" for i in range(1, len(texts) + 1)]
+            for flat_name, text in zip(names, texts):
+                if flat_name in self.flat:
+                    self.flat[flat_name] = _parsed(type(self.flat[flat_name]), text)
+
     def _pack(self, group: str) -> np.ndarray:
         """One flat array of the group's values; the per-name arrays become views of it."""
         arrays = getattr(self, group)
@@ -72,6 +112,40 @@ class SlaveCore:
             offset += a.size
         return flat
 
+    #: In Initialization Mode (between enterInitializationMode and exitInitializationMode).
+    in_initialization = False
+    #: A parameter was set in Initialization Mode since the outputs were last published.
+    outputs_stale = False
+
+    def enter_initialization_now(self) -> None:
+        """enterInitializationMode: publish the outputs at t0 with the parameters as set.
+
+        A host reads the calculated outputs in Initialization Mode and sets them as the inputs
+        of other FMUs before exitInitializationMode (the fmpy master, Ecos), so they must be
+        those of the parameters set so far and of the start time, not those of the defaults at
+        t = 0 published at instantiation (a Case 1 system's plant took its first ``qdd`` from
+        the disturbance's default Case 2 torque that way). A parameter set in Initialization
+        Mode marks them stale, and the next read publishes them again
+        (:meth:`refresh_initial_outputs`)."""
+        self.in_initialization = True
+        self.refresh_initial_outputs()
+
+    def refresh_initial_outputs(self) -> None:
+        """Publish the outputs at t0 with the parameters as set. Parameters that do not build
+        (a ValueError: ParameterError, UnreachableError) leave the outputs as they were:
+        exitInitializationMode builds again and fails with that error."""
+        self.outputs_stale = False
+        try:
+            self.build(dict(self.flat))
+        except ValueError:
+            return
+        self.start(self.t0)
+
+    def parameter_changed(self) -> None:
+        """A fixed parameter was set: in Initialization Mode the outputs are then stale."""
+        if self.in_initialization:
+            self.outputs_stale = True
+
     def initialize_now(self) -> None:
         """exitInitializationMode: build the object from the parameters, publish at t0."""
         self.build(dict(self.flat))
@@ -79,6 +153,7 @@ class SlaveCore:
         self.t_next = self.t0
         self.h_last = None
         self.initialized = True
+        self.in_initialization = self.outputs_stale = False
 
     def step_now(self, t: float, h: float) -> None:
         """doStep(t, h): check the communication point, advance, remember where it ends."""
@@ -111,6 +186,7 @@ class SlaveCore:
             raise FmiUsageError(f"parameter {name} is fixed: it cannot be set to {value!r} "
                                 "after initialization (use fmi3Reset)")
         self.flat[name] = value
+        self.parameter_changed()
 
     def state_now(self) -> dict:
         """The complete FMU state (a tree state_codec serialises exactly)."""
