@@ -198,6 +198,7 @@ def build_all(dest: Path, fmi: int = 2, me: bool = False, pure: bool = False,
     dest.mkdir(parents=True, exist_ok=True)
     tag = source_tag()
     built = {}
+    export = _fmi3_export_library(say) if fmi == 3 else None
     with tempfile.TemporaryDirectory(prefix="dualarm_fmus_") as staging:
         packages, scripts = _stage(Path(staging), tag, fmi, me)
         line = _compile_math(Path(staging) / f"{MATH}_{tag}", pure)
@@ -211,6 +212,8 @@ def build_all(dest: Path, fmi: int = 2, me: bool = False, pure: bool = False,
         try:
             for name, (script, wrapper) in scripts.items():
                 built[name] = build_fmu(name, script, dest, packages + [wrapper], fmi)
+                if export is not None:
+                    export(built[name])
                 _forget(tag)
         finally:
             sys.path.remove(staging)
@@ -236,6 +239,22 @@ def _compile_math(package: Path, pure: bool) -> str:
                     f" ({'from the cache' if cached else 'Cython ' + compile_math.CYTHON_VERSION})"
                     f", with the pure-Python fallback")
     return f"math: pure Python ({reason})"
+
+
+def _fmi3_export_library(say=None):
+    """``put(fmu)``, which puts pythonfmu3's binary rebuilt to pass the start time into an
+    FMI 3.0 FMU (pythonfmu3_export.py); None where it cannot be built (``say`` gets why)."""
+    path = REPO / "pythonfmu3_export.py"
+    if not path.is_file():
+        if say is not None:
+            say("FMI 3.0 binary: pythonfmu3's, start time 0 only (pythonfmu3_export.py is "
+                "missing)")
+        return None
+    spec = importlib.util.spec_from_file_location("pythonfmu3_export", path)
+    export = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(export)
+    lib = export.prepare(say)
+    return None if lib is None else (lambda fmu: export.put_into(fmu, lib))
 
 
 def _compile_math_module():

@@ -58,7 +58,7 @@ def _module_name(path: Path) -> str:
 def _code_files() -> list:
     found = sorted((REPO / "cosim").rglob("*.py")) + sorted(SOURCES.rglob("*.py"))
     found += sorted((REPO / "benchmarks").glob("*.py"))
-    found += [REPO / n for n in ("build_fmus.py", "compile_math.py", "setup.py")
+    found += [REPO / n for n in ("build_fmus.py", "compile_math.py", "pythonfmu3_export.py", "setup.py")
               if (REPO / n).exists()]
     return found
 

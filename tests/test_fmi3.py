@@ -394,3 +394,66 @@ def test_variable_table_covers_both_versions(fmu_paths, fmi3_paths):
     assert "| `tau` | Float64[4] | 0.0 0.0 0.0 0.0 | joint torque tau [N m] |" in fmi3
     for name in NAMES:
         assert f"## {name}.fmu\n" in fmi2 and f"## {name}.fmu (FMI 3.0)\n" in fmi3
+
+
+# --- a start time other than 0 (issue 22.4) --------------------------------------------------
+
+_FROM_T0 = textwrap.dedent("""
+    import json, sys
+    import numpy as np
+    from fmpy import simulate_fmu
+    kw = dict(start_time=float(sys.argv[3]), stop_time=float(sys.argv[3]) + 0.5,
+              output_interval=1e-3)
+    r2, r3 = simulate_fmu(sys.argv[1], **kw), simulate_fmu(sys.argv[2], **kw)
+    cols3 = {}
+    for n in r3.dtype.names:     # FMI 3.0 arrays as the FMI 2.0 scalar names
+        v = np.asarray(r3[n], float)
+        cols3.update({f"{n}[{i + 1}]": v[:, i] for i in range(v.shape[1])} if v.ndim == 2
+                     else {n: v})
+    print(json.dumps({n: [np.asarray(r2[n], float).tolist(), cols3[n].tolist()]
+                      for n in r2.dtype.names}))
+""")
+
+
+def _export_library_or_skip():
+    export = load_build_module()._fmi3_export_library()
+    if export is None:
+        from conftest import missing_tool
+        missing_tool("pythonfmu3's export library cannot be rebuilt here (cmake or a C++ "
+                     "compiler is missing): the FMI 3.0 FMUs start at t = 0 only")
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_fmpy_runs_each_fmu_from_start_time_1_as_fmi2(fmi3_paths, fmu_paths, name, tmp_path):
+    """fmpy's simulate_fmu from t0 = 1 s: every output of the FMI 3.0 FMU equals the FMI 2.0
+    FMU's on every row, bit for bit (the same math and the same calls; pythonfmu3's own binary
+    failed the first doStep). The disturbance's first row is the scenario at 1 s (its model,
+    DisturbanceSource.evaluate(1.0)), not at 0 s: the FMU learnt its start time."""
+    _export_library_or_skip()
+    p = subprocess.run([sys.executable, "-c", _FROM_T0, str(fmu_paths[name]),
+                        str(fmi3_paths[name]), "1.0"], cwd=tmp_path, capture_output=True,
+                       text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-3000:]
+    rows = json.loads(p.stdout.strip().splitlines()[-1])
+    assert rows["time"][0][0] == 1.0 and len(rows["time"][0]) == 501
+    for n, (two, three) in rows.items():
+        assert two == three, n
+    if name == "DisturbanceSource":
+        from dualarm.disturbance import DisturbanceSource
+        from dualarm.params import DisturbanceParams
+        source = DisturbanceSource(DisturbanceParams())        # the FMU's default, scenario 2
+        tau_1, _ = source.evaluate(1.0)
+        tau_0, _ = source.evaluate(0.0)
+        first = [rows[f"tau_dist[{j}]"][1][0] for j in range(1, 5)]
+        assert first == [float(v) for v in tau_1] and first != [float(v) for v in tau_0]
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_master_runs_an_fmi3_system_from_start_time_1_as_fmi2(fmu_dir, fmi3_dir, case):
+    """cosim's master from t0 = 1 s (simulate's start_time): the FMI 3.0 system equals the FMI
+    2.0 system bit for bit, its first row at 1 s."""
+    _export_library_or_skip()
+    runs = [simulate(default_system(case, "fnn-bsmc", d, fmi=v), 0.3, 1e-3, start_time=1.0)
+            for d, v in ((fmu_dir, 2), (fmi3_dir, 3))]
+    _assert_identical(*runs)
+    assert runs[0].data[0, 0] == 1.0

@@ -44,6 +44,7 @@ def builds(fmu_paths, tmp_path_factory) -> dict:
     shutil.copytree(REPO / "fmu_sources", src / "fmu_sources",
                     ignore=shutil.ignore_patterns("__pycache__", "*.so", "*.c"))
     shutil.copy(REPO / "build_fmus.py", src / "build_fmus.py")
+    shutil.copy(REPO / "pythonfmu3_export.py", src / "pythonfmu3_export.py")
     disturbance = src / "fmu_sources" / "dualarm" / "disturbance.py"
     old = "    return p.load_mass_initial\n"
     assert old in disturbance.read_text()

@@ -245,9 +245,7 @@ class DualArmSlave(SlaveCore, Fmi2Slave):
     @_fmi_entry
     def setup_experiment(self, start_time: float, stop_time: float | None = None,
                          tolerance: float | None = None) -> None:
-        if not math.isfinite(start_time):
-            raise FmiUsageError(f"start time {start_time!r} is not finite")
-        self.t0 = float(start_time)
+        self.set_start_time(start_time)
 
     @_fmi_entry
     def exit_initialization_mode(self) -> None:

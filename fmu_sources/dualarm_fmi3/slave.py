@@ -267,6 +267,13 @@ class DualArmSlave(SlaveCore, Fmi3Slave):
         super().set_boolean(vrs, values)
 
     @_fmi_entry
+    def setup_experiment(self, start_time: float) -> None:
+        """fmi3EnterInitializationMode's startTime: pythonfmu3's binary as this project builds
+        it (pythonfmu3_export.py) calls this first; pythonfmu3's own never does (t0 = 0)."""
+        self.set_start_time(start_time)
+        self.time = self.t0
+
+    @_fmi_entry
     def enter_initialization_mode(self):
         super().enter_initialization_mode()
         self.enter_initialization_now()

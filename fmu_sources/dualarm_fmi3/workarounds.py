@@ -20,8 +20,9 @@
   instantiation and over-releases its namespace; pythonfmu3 imports the script as a module
   once, and does not.
 - fmi3EnterInitializationMode of pythonfmu3 drops ``startTime`` (it never calls the slave's
-  ``setup_experiment``): these FMUs start at t = 0 (cosim refuses another start time for an
-  FMI 3.0 instance).
+  ``setup_experiment``). build_fmus.py replaces the binary by one rebuilt from pythonfmu3's
+  sources that calls it (pythonfmu3_export.py; the slave's ``setup_experiment``); with
+  pythonfmu3's own binary these FMUs start at t = 0 only.
 """
 
 from __future__ import annotations

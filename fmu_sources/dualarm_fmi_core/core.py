@@ -117,6 +117,12 @@ class SlaveCore:
     #: A parameter was set in Initialization Mode since the outputs were last published.
     outputs_stale = False
 
+    def set_start_time(self, start_time: float) -> None:
+        """setupExperiment (FMI 2.0; FMI 3.0: the startTime of enterInitializationMode)."""
+        if not math.isfinite(start_time):
+            raise FmiUsageError(f"start time {start_time!r} is not finite")
+        self.t0 = float(start_time)
+
     def enter_initialization_now(self) -> None:
         """enterInitializationMode: publish the outputs at t0 with the parameters as set.
 
