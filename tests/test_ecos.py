@@ -18,7 +18,7 @@ Oracles and tolerances:
   recorded must equal the master's to the CSV's rounding, ``CSV_TOL`` = 5e-7 (half a unit of
   the 6th decimal: Ecos' printing is the only difference), over the whole run, grasp at 2 s
   included (measured: 5.0e-7 on every column, 8 s runs of the four archives too). On the
-  master's step-count clock the FNN-BSMC runs drift apart by up to 9e-4 rad after 5 s (the
+  master's step-count clock the FNN-BSMC runs drift apart by up to 1.7e-3 rad after 5 s (the
   last bits of t, amplified by the sliding-mode loop; docs/other_tools.md), so that clock is no
   oracle here.
 - Each binding, left out of the master's system one at a time, moves q by at least ``FAR`` =
