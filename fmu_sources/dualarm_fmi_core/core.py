@@ -137,15 +137,16 @@ class SlaveCore:
         self.refresh_initial_outputs()
 
     def refresh_initial_outputs(self) -> None:
-        """Publish the outputs at t0 with the parameters as set. Parameters that do not build
-        (a ValueError: ParameterError, UnreachableError) leave the outputs as they were:
-        exitInitializationMode builds again and fails with that error."""
+        """Publish the outputs at t0 with the parameters as set. Parameters that do not build,
+        or inputs the start refuses (a ValueError: ParameterError, UnreachableError,
+        InputError), leave the outputs as they were: exitInitializationMode builds and starts
+        again and fails there with that error, as before."""
         self.outputs_stale = False
         try:
             self.build(dict(self.flat))
+            self.start(self.t0)
         except ValueError:
             return
-        self.start(self.t0)
 
     def parameter_changed(self) -> None:
         """A fixed parameter was set: in Initialization Mode the outputs are then stale."""
