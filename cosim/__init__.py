@@ -28,7 +28,7 @@ _EXPORTS = {
     "run": "cosim.robot.api", "compare": "cosim.robot.api", "run_system": "cosim.robot.api",
     "run_ssp": "cosim.robot.api",
     "default_system": "cosim.robot.system", "CONTROLLER_CHOICES": "cosim.robot.system",
-    "sweep": "cosim.sweeps.sweep",
+    "sweep": "cosim.sweeps.sweep", "tune": "cosim.sweeps.tune",
     "simulate": "cosim.engine.master",
     "System": "cosim.engine.system", "Instance": "cosim.engine.system",
     "Connection": "cosim.engine.system",

@@ -1,5 +1,5 @@
 """``python -m cosim``: one parser with the subcommands run, compare (cosim.cli.run), sweep
-(cosim.cli.sweep) and host-env (cosim.cli.host_env), and the one place that turns their errors
+(cosim.cli.sweep), tune (cosim.cli.tune) and host-env (cosim.cli.host_env), and the one place that turns their errors
 into exit statuses.
 
 A usage error (an unknown option, a bad value, a missing argument, an unknown or missing
@@ -19,7 +19,7 @@ import logging
 import sys
 
 from ..engine.errors import ConfigurationError, CosimError, Interrupted, OutputError, exit_status
-from . import host_env, run, ssp, sweep
+from . import host_env, run, ssp, sweep, tune
 from .common import PROG, Parser, UsageError, fail
 
 
@@ -35,6 +35,7 @@ def build_parser() -> Parser:
     verbosity.add_argument("--quiet", action="store_true", help="no progress or summary")
     run.add_parsers(sub, verbosity)
     sweep.add_parser(sub, verbosity)
+    tune.add_parser(sub, verbosity)         # issue 24 (docs/tuning.md)
     host_env.add_parser(sub)
     ssp.add_parser(sub, verbosity)
     parser.set_defaults(commands=sub.choices)

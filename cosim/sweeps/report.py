@@ -145,7 +145,19 @@ def summary_text(sweep: Sweep) -> str:
                   f"not finish them ok. Above, each controller's own ok runs favour one that "
                   f"fails on the hard samples; here all have the same samples.", ""] + \
             _metric_table(sweep, paired)
+    lines += _issue24_lines(sweep)
     return "\n".join(lines + _worst_runs(sweep) + _unfinished(sweep))
+
+
+def _issue24_lines(sweep: Sweep) -> list:
+    """Requirements, confidence intervals and Sobol' indices (cosim.sweeps.statistics and
+    .sensitivity, issue 24)."""
+    from .statistics import summary_lines
+    lines = summary_lines(sweep)
+    if sweep.spec.get("sensitivity") == "sobol":
+        from . import sensitivity
+        lines += sensitivity.summary_lines(sweep, sensitivity.analyse(sweep))
+    return lines
 
 
 def _metric_table(sweep: Sweep, runs: set | None = None) -> list:
@@ -399,4 +411,8 @@ def write_sweep_report(source: str | Path, out_dir: str | Path) -> list[Path]:
         paths = [summary, distributions_figure(sweep, out_dir / "sweep_distributions.png"),
                  *sensitivity_figures(sweep, out_dir),
                  heatmap_figure(sweep, out_dir / "sweep_heatmap.png")]
+        if sweep.spec.get("sensitivity") == "sobol":     # issue 24: the Sobol' indices' bars
+            from . import sensitivity
+            paths.append(sensitivity.figure(sweep, sensitivity.analyse(sweep),
+                                            out_dir / "sweep_sobol.png"))
     return [p for p in paths if p is not None]

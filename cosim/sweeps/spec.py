@@ -43,6 +43,7 @@ except ModuleNotFoundError:      # Python 3.10: tomli is the same parser, before
 from ..robot import system as robot
 from ..engine.errors import ConfigurationError
 from ..engine.options import RunOptions
+from .sampling import from_unit, unit_design
 from ..engine.system import (WILDCARD, coerce_value, model_info, parameter_holders, parameter_value,
                      variable)
 
@@ -173,6 +174,10 @@ class SweepSpec:
     set: Mapping[str, Any]
     vary: tuple
     root: Path = field(default_factory=Path.cwd)
+    # issue 24 (docs/sweeps.md): cosim.sweeps.requirements, .sampling, .sensitivity
+    requirements: tuple = ()
+    sampling: str = "random"
+    sensitivity: str | None = None
 
     @property
     def grid_axes(self) -> tuple:
@@ -184,6 +189,9 @@ class SweepSpec:
 
     @property
     def n_draws(self) -> int:
+        if self.sensitivity and self.random_axes:       # the Sobol' indices' design
+            from .sensitivity import n_runs
+            return n_runs(self.samples, len(self.random_axes))
         return self.samples if self.random_axes else 1
 
     def grid_points(self) -> list:
@@ -196,7 +204,20 @@ class SweepSpec:
         rand = bool(self.random_axes)
         return {"samples": self.samples if rand else None, "seed": self.seed if rand else None,
                 "base": {**self.base, "controller": list(self.base["controller"])},
-                "set": dict(sorted(self.set.items())), "vary": {a.name: a.text for a in self.vary}}
+                "set": dict(sorted(self.set.items())), "vary": {a.name: a.text for a in self.vary},
+                **self._issue24()}
+
+    def _issue24(self) -> dict:
+        """The requirements, sampling and sensitivity keys, only where not the defaults (the
+        hash of a spec without them is what it was before they existed)."""
+        out = {}
+        if self.requirements:
+            out["requirements"] = {r.metric: f"{r.op} {r.bound!r}" for r in self.requirements}
+        if self.sampling != "random":
+            out["sampling"] = self.sampling
+        if self.sensitivity:
+            out["sensitivity"] = self.sensitivity
+        return out
 
     @property
     def hash(self) -> str:
@@ -236,7 +257,8 @@ def load_spec(source: str | Path | Mapping, samples: int | None = None,
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             raise SpecError(f"{path}: not valid TOML ({exc})") from None
         root = path.resolve().parent
-    _known(data, ("samples", "seed", "base", "vary"), "the sweep spec")
+    _known(data, ("samples", "seed", "base", "vary", "requirements", "sampling", "sensitivity"),
+           "the sweep spec")
     samples = data.get("samples") if samples is None else samples
     seed = data.get("seed", 0) if seed is None else seed
     for key, value, low in (("samples", samples, 1), ("seed", seed, 0)):
@@ -276,8 +298,34 @@ def load_spec(source: str | Path | Mapping, samples: int | None = None,
     vary = tuple(Axis.parse(name, text) for name, text in _flatten(vary_in).items())
     if samples is None and any(a.random for a in vary):
         raise SpecError("samples is missing: the random axes need a number of draws")
+    extra = _issue24_keys(data, vary)
     return SweepSpec(samples=samples, seed=seed, base=base, set=_flatten(overrides),
-                     vary=vary, root=root)
+                     vary=vary, root=root, **extra)
+
+
+def _issue24_keys(data: Mapping, vary: tuple) -> dict:
+    """[requirements], sampling and sensitivity (docs/sweeps.md), checked."""
+    from .requirements import parse_requirements
+    from .sampling import SAMPLINGS
+    from .sensitivity import METHODS
+
+    try:
+        requirements = parse_requirements(data.get("requirements", {}))
+    except ConfigurationError as exc:
+        raise SpecError(str(exc)) from None
+    sampling, sensitivity = data.get("sampling", "random"), data.get("sensitivity")
+    if sampling not in SAMPLINGS:
+        raise SpecError(f"sampling = {sampling!r}: expected one of {', '.join(SAMPLINGS)}")
+    if sensitivity is not None:
+        if sensitivity not in METHODS:
+            raise SpecError(f"sensitivity = {sensitivity!r}: expected one of "
+                            f"{', '.join(METHODS)}")
+        if sampling != "random":
+            raise SpecError("sensitivity = \"sobol\" draws its own design: leave sampling out")
+        if any(not a.random for a in vary) or len(vary) < 2:
+            raise SpecError("sensitivity = \"sobol\" needs two random axes or more and no grid "
+                            "axis (the indices are over the random axes' joint distribution)")
+    return {"requirements": requirements, "sampling": sampling, "sensitivity": sensitivity}
 
 
 @dataclass(frozen=True)
@@ -372,6 +420,18 @@ def _value(axis: Axis, raw: Any, var: Any, base: Any, label: str) -> Any:
     return coerce_value(var, value if var.type == "Real" else round(value), label)
 
 
+def _unit_design(spec: SweepSpec, g: int):
+    """Grid point g's unit design (cosim.sweeps.sampling, .sensitivity), None for random."""
+    if not spec.random_axes:
+        return None
+    if spec.sensitivity:
+        from .sensitivity import unit_design as sobol_design
+        return sobol_design(spec.seed, spec.samples, len(spec.random_axes))
+    if spec.sampling != "random":
+        return unit_design(spec.sampling, spec.seed, g, spec.n_draws, len(spec.random_axes))
+    return None
+
+
 def plan(spec: SweepSpec, fmu_dir: Path | str | None = None) -> Plan:
     """Check ``spec`` against the FMUs in ``fmu_dir`` (default build/fmus) and expand it."""
     fmu_dir = Path(robot.DEFAULT_FMU_DIR if fmu_dir is None else fmu_dir).resolve()
@@ -403,11 +463,16 @@ def plan(spec: SweepSpec, fmu_dir: Path | str | None = None) -> Plan:
              for a in spec.vary if a.kind == "relative" for n, keys in targets[a.name].items()}
     jobs, grid_axes, random_axes = [], spec.grid_axes, spec.random_axes
     for g, point in enumerate(spec.grid_points()):
+        design = _unit_design(spec, g)      # None: numpy's generator per draw
         for d in range(spec.n_draws):
             run = g * spec.n_draws + d
             rng = np.random.default_rng([spec.seed, g, d])
             raw = dict(zip((a.name for a in grid_axes), point))
-            raw.update((a.name, a.draw(rng, a.name in ints)) for a in random_axes)
+            if design is None:
+                raw.update((a.name, a.draw(rng, a.name in ints)) for a in random_axes)
+            else:
+                raw.update((a.name, from_unit(a, u, a.name in ints))
+                           for a, u in zip(random_axes, design[d]))
             for name, ref in refs.items():
                 values, overrides = {}, dict(per_base[ref])
                 for axis in (a for a in spec.vary if name in targets[a.name]):

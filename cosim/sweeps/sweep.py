@@ -53,18 +53,20 @@ from ..engine.locking import folder_lock
 from ..engine.progress import count_bar
 from .executors import (EXECUTORS, METRIC_COLUMNS, RunContext, available_cores, execute,
                         run_parallel, run_serial)
+from .requirements import check as check_requirements
 from .spec import Plan, SpecError, SweepSpec, load_spec, plan
 
 __all__ = ["sweep", "SweepTable", "SweepInterrupted", "columns", "EXECUTORS"]
 
-STRING_COLUMNS = ("controller", "status", "message", "warnings")
+STRING_COLUMNS = ("controller", "status", "message", "warnings", "pass", "failed")
 _INT = re.compile(r"^-?\d+$")
 
 
 def columns(p: Plan) -> tuple:
     """The header of runs.csv for plan ``p`` (module docstring)."""
     return ("run", "controller", *p.columns, "status", "message", "warnings",
-            *METRIC_COLUMNS, "wall_time_s")
+            *METRIC_COLUMNS, "wall_time_s",
+            *(("pass", "failed") if p.spec.requirements else ()))    # issue 24
 
 
 def _cell(value: Any) -> str:
@@ -351,6 +353,8 @@ def sweep(spec: str | os.PathLike | Mapping | SweepSpec, out: str | os.PathLike 
             bar = stack.enter_context(count_bar(len(todo), "run", "sweep", quiet or not todo))
 
             def on_row(row: dict) -> None:
+                if spec.requirements:          # issue 24: cosim.sweeps.requirements
+                    row.update(check_requirements(spec.requirements, row))
                 cells.append(folder.append(row) if folder is not None else
                              [_cell(row.get(c)) for c in header])
                 counts[row["status"]] = counts.get(row["status"], 0) + 1
