@@ -266,8 +266,11 @@ def load_tune_spec(source: str | os.PathLike | Mapping, trials: int | None = Non
     if not isinstance(names, list) or not names or len(set(map(str, names))) < len(names):
         raise SpecError("[objectives] minimize must list one metric or more, each once, e.g. "
                         "minimize = [\"settling_time\"]")
-    objectives = tuple(Metric(str(n), *parse_metric(n, "[objectives] minimize"))
-                       for n in names)
+    try:
+        objectives = tuple(Metric(str(n), *parse_metric(n, "[objectives] minimize"))
+                           for n in names)
+    except ConfigurationError as exc:
+        raise SpecError(str(exc)) from None
     metrics = list(objectives)
     for r in requirements:
         if r.metric in {m.text for m in objectives}:
@@ -637,10 +640,28 @@ def _open(out: Path, spec: TuneSpec, directions: list, run_header: tuple):
     return study, _Runs(out / "runs.csv", run_header, done)
 
 
+def _key(values: Mapping) -> str:
+    return json.dumps(sorted(values.items()), default=repr)
+
+
 def _run_batch(spec, study, batch, ctx, executor, workers, scheduler, fmu_dir, runs) -> None:
     """Run every job of the trials in ``batch`` [(number, values)] on the executor and tell
     the study each trial's outcome, in trial order."""
     import optuna
+    seen = {_key(t.params): t for t in study.get_trials(deepcopy=False)
+            if t.state == optuna.trial.TrialState.COMPLETE and "row" in t.user_attrs}
+    repeats = [(n, seen[_key(v)]) for n, v in batch if _key(v) in seen]
+    for n, earlier in repeats:          # the same values give the same runs, bit for bit
+        trial = optuna.trial.Trial(study, study.get_trials(deepcopy=False)[n]._trial_id)
+        trial.set_user_attr("row", {**earlier.user_attrs["row"],
+                                    "message": f"same values as trial {earlier.number}: its "
+                                               f"runs, not run again"})
+        for text in (r.text for r in spec.requirements):
+            trial.set_constraint(text, earlier.constraints[text])
+        study.tell(trial, list(earlier.values))
+    batch = [(n, v) for n, v in batch if n not in {m for m, _ in repeats}]
+    if not batch:
+        return
     plans = {n: plan(spec.candidate(values), fmu_dir) for n, values in batch}
     jobs, owner = [], {}
     for n, _ in batch:

@@ -116,7 +116,8 @@ def _history(path: Path, spec, rows) -> Path:
             ax.step(t, np.minimum.accumulate(v), where="post", color="tab:red", lw=1.2,
                     label="best feasible so far")
         ax.set(xlabel="trial", ylabel=m.text)
-        ax.legend(loc="upper right", fontsize=7)
+        if feas or infe:
+            ax.legend(loc="upper right", fontsize=7)
     fig.suptitle(f"Objective history · {path.parent.name}")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
