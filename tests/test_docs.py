@@ -37,7 +37,7 @@ What is not checked:
 On failure the message lists every name that does not resolve, as ``file:line: name``.
 
 The second part of this file holds docs/interface.md to the Python API: every parameter of
-``cosim.run``, ``cosim.compare``, ``cosim.sweep`` and ``cosim.run_system`` stands in the call
+``cosim.run``, ``cosim.compare``, ``cosim.sweep``, ``cosim.tune`` and ``cosim.run_system`` stands in the call
 that the page writes out for it, with the same default, and the page names no parameter the
 function does not have.
 """
@@ -242,7 +242,7 @@ def _documented_call(text: str, name: str) -> dict:
 
 
 @pytest.mark.parametrize("call", ["cosim.run", "cosim.compare", "cosim.sweep", "run_system",
-                                  "cosim.run_ssp"])
+                                  "cosim.run_ssp", "cosim.tune"])
 def test_every_public_keyword_is_documented(call):
     import inspect
 

@@ -193,3 +193,30 @@ def test_the_command_line_refuses_a_bad_spec_with_exit_2(tmp_path, toy_dir):
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "nope" in lines[0], proc.stderr
+
+
+def test_a_trial_left_running_by_a_kill_is_run_again_with_its_values(tuned, toy_dir, tmp_path):
+    import optuna
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    from cosim.sweeps.tune import _sampler
+
+    out, _ = tuned
+    folder = tmp_path / "k"
+    tune(SPEC, out=folder, executor="serial", fmu_dir=toy_dir, trials=2)
+    # what a kill during trial 2 leaves: the trial asked (RUNNING in the journal) and one of
+    # its two runs appended to runs.csv
+    spec = load_tune_spec(SPEC)
+    study = optuna.load_study(study_name="tune", storage=JournalStorage(
+        JournalFileBackend(str(folder / "study.journal"))))
+    study.sampler = _sampler(spec, 2)
+    asked = study.ask({p.name: p.distribution() for p in spec.params})
+    runs = folder / "runs.csv"
+    lines = runs.read_text().splitlines()
+    runs.write_text("\n".join(lines + ["2," + lines[1].split(",", 1)[1]]) + "\n")
+    result = tune(SPEC, out=folder, executor="serial", fmu_dir=toy_dir, trials=4)
+    assert result.trials[2]["controller.kp"] == asked.params["controller.kp"]
+    assert (folder / "trials.csv").read_bytes() == (out / "trials.csv").read_bytes()
+    keys = [(r["trial"], r["run"]) for r in _csv(runs)]
+    assert len(keys) == len(set(keys)) == 8

@@ -320,6 +320,10 @@ def _issue24_keys(data: Mapping, vary: tuple) -> dict:
         if sensitivity not in METHODS:
             raise SpecError(f"sensitivity = {sensitivity!r}: expected one of "
                             f"{', '.join(METHODS)}")
+        import importlib.util
+        if importlib.util.find_spec("SALib") is None:
+            raise SpecError("sensitivity = \"sobol\" needs the SALib package: pip install "
+                            "'dualarm-fnn-bsmc[tune]'")
         if sampling != "random":
             raise SpecError("sensitivity = \"sobol\" draws its own design: leave sampling out")
         if any(not a.random for a in vary) or len(vary) < 2:

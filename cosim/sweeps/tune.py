@@ -529,6 +529,9 @@ def tune(spec: str | os.PathLike | Mapping | TuneSpec, out: str | os.PathLike | 
     tune). ``report`` writes summary.md and the plots. Raises SpecError for a bad spec or
     option before any run, Interrupted on SIGINT/SIGTERM (the finished trials are kept: the
     same call resumes), OutputError when the files cannot be written."""
+    import importlib.util
+    if importlib.util.find_spec("optuna") is None:
+        raise SpecError("tune needs the optuna package: pip install 'dualarm-fnn-bsmc[tune]'")
     import optuna
 
     if executor not in EXECUTORS:
