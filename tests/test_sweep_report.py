@@ -158,7 +158,9 @@ def test_every_table_is_a_well_formed_markdown_table(report):
             end = next(j for j in range(k, len(lines)) if not lines[j].startswith("|"))
             assert all(len(_cells(row)) == width for row in lines[k:end]), lines[k:end]
             assert lines[end] == "", lines[end]
-    assert n_tables == 6        # runs, key metrics, paired, two worst-runs tables, unfinished
+    # runs, key metrics, paired, the confidence intervals and the paired comparison
+    # (cosim.sweeps.statistics), two worst-runs tables, unfinished
+    assert n_tables == 8
 
 
 def test_run_counts(report):

@@ -152,11 +152,11 @@ def summary_text(sweep: Sweep) -> str:
 def _issue24_lines(sweep: Sweep) -> list:
     """Requirements, confidence intervals and Sobol' indices (cosim.sweeps.statistics and
     .sensitivity, issue 24)."""
-    from .statistics import summary_lines
-    lines = summary_lines(sweep)
+    from . import sensitivity, statistics
+    lines = statistics.summary_lines(sweep, KEY_METRICS, _table)
     if sweep.spec.get("sensitivity") == "sobol":
-        from . import sensitivity
-        lines += sensitivity.summary_lines(sweep, sensitivity.analyse(sweep))
+        lines += sensitivity.summary_lines(sweep, sensitivity.analyse(sweep, KEY_METRICS),
+                                           _LABEL, _table)
     return lines
 
 
@@ -413,6 +413,6 @@ def write_sweep_report(source: str | Path, out_dir: str | Path) -> list[Path]:
                  heatmap_figure(sweep, out_dir / "sweep_heatmap.png")]
         if sweep.spec.get("sensitivity") == "sobol":     # issue 24: the Sobol' indices' bars
             from . import sensitivity
-            paths.append(sensitivity.figure(sweep, sensitivity.analyse(sweep),
-                                            out_dir / "sweep_sobol.png"))
+            paths.append(sensitivity.figure(sweep, sensitivity.analyse(sweep, KEY_METRICS),
+                                            out_dir / "sweep_sobol.png", _LABEL))
     return [p for p in paths if p is not None]

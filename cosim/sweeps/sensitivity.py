@@ -65,11 +65,11 @@ def indices(y, d: int, seed: int = 0, resamples: int = 200) -> dict:
 
 
 # --- summary.md's section and the bar chart (cosim.sweeps.report calls them) -----------------
-def analyse(sweep) -> dict:
+def analyse(sweep, key_metrics) -> dict:
     """{(controller, metric): indices or a str saying why not} of a cosim.sweeps.report.Sweep
-    whose spec has ``sensitivity = "sobol"``: the key metrics (maxima over the joints) of the
+    whose spec has ``sensitivity = "sobol"``: the key metrics (``key_metrics``, the report's
+    (name, label, unit) triples) (maxima over the joints) of the
     runs in run order; every run of the design must be ok with a finite value."""
-    from .report import KEY_METRICS
     spec = sweep.spec
     d = len(sweep.varied)
     n = n_runs(int(spec.get("samples") or 0), d)
@@ -77,7 +77,7 @@ def analyse(sweep) -> dict:
     for c in sweep.controllers:
         rows = sorted((r for r in sweep.rows if r.get("controller", "") == c),
                       key=lambda r: int(r["run"]))
-        for m, _, _ in KEY_METRICS:
+        for m, _, _ in key_metrics:
             if m not in sweep.metrics:
                 continue
             y = [sweep.worst[id(r)][m] if r.get("status") == "ok" else None for r in rows]
@@ -90,15 +90,15 @@ def analyse(sweep) -> dict:
     return out
 
 
-def summary_lines(sweep, results: dict) -> list:
-    from .report import _LABEL, _table
+def summary_lines(sweep, results: dict, labels: dict, _table) -> list:
+    """summary.md's section; ``labels`` {metric: label} and ``_table`` the report's."""
     lines = ["## Sensitivity: Sobol' indices (SALib)", "",
              f"First-order S1 and total-order ST indices of each key metric (maximum over the "
              f"joints) over the {len(sweep.varied)} random axes, with 95 % bootstrap "
              f"half-widths; {sweep.spec.get('samples')} base points. S1: the share of the "
              f"metric's variance that the axis explains alone; ST - S1: its interactions.", ""]
     for (c, m), r in results.items():
-        lines += [f"### {c}: {_LABEL[m]}", ""]
+        lines += [f"### {c}: {labels[m]}", ""]
         if isinstance(r, str):
             lines += [r + ".", ""]
             continue
@@ -108,11 +108,10 @@ def summary_lines(sweep, results: dict) -> list:
     return lines
 
 
-def figure(sweep, results: dict, path):
+def figure(sweep, results: dict, path, labels: dict):
     """Bar charts of S1 and ST (with their 95 % half-widths), one panel per (controller,
     metric) that has indices; None when none has."""
     from matplotlib.figure import Figure
-    from .report import _LABEL
     done = [(k, r) for k, r in results.items() if not isinstance(r, str)]
     if not done:
         return None
@@ -122,7 +121,7 @@ def figure(sweep, results: dict, path):
     for ax, ((c, m), r) in zip(axes, done):
         ax.bar(x - 0.2, r["S1"], 0.4, yerr=r["S1_conf"], label="first order S1", capsize=2)
         ax.bar(x + 0.2, r["ST"], 0.4, yerr=r["ST_conf"], label="total order ST", capsize=2)
-        ax.set_title(f"{c}: {_LABEL[m]}")
+        ax.set_title(f"{c}: {labels[m]}")
         ax.set_xticks(x, sweep.varied if ax is axes[-1] else [""] * len(x), rotation=35,
                       ha="right")
         ax.set_ylabel("index")

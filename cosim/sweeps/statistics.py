@@ -71,9 +71,10 @@ def _interval(values, q) -> str:
     return f"{_show(quantile(values, q))} [{_show(lo)}, {_show(hi)}]" if len(values) else "—"
 
 
-def summary_lines(sweep) -> list:
-    """summary.md's sections (module docstring) of a cosim.sweeps.report.Sweep."""
-    from .report import KEY_METRICS, _table
+def summary_lines(sweep, key_metrics, _table) -> list:
+    """summary.md's sections (module docstring) of a cosim.sweeps.report.Sweep;
+    ``key_metrics`` its (name, label, unit) triples and ``_table`` its Markdown table maker
+    (given by the report, which imports this module)."""
     lines = []
     if "pass" in sweep.columns:
         rows, missed = [], {}
@@ -95,7 +96,7 @@ def summary_lines(sweep) -> list:
             lines += _table(["controller", "requirement missed", "runs"],
                             [[c, t, n] for (c, t), n in sorted(missed.items(),
                                                                 key=lambda i: -i[1])])
-    metrics = [(m, label, unit) for m, label, unit in KEY_METRICS if m in sweep.metrics]
+    metrics = [(m, label, unit) for m, label, unit in key_metrics if m in sweep.metrics]
     rows = []
     for c in sweep.controllers:
         for m, label, unit in metrics:
