@@ -576,28 +576,24 @@ def tune(spec: str | os.PathLike | Mapping | TuneSpec, out: str | os.PathLike | 
             sys.stderr.write(f"resuming {out}: {finished} of {spec.trials} trials done\n")
         bar = stack.enter_context(count_bar(max(spec.trials - finished, 0), "trial", "tune",
                                             quiet))
-        try:
-            while True:
-                n_done = sum(t.state != optuna.trial.TrialState.RUNNING
-                             for t in study.get_trials(deepcopy=False))
-                batch = [(t.number, dict(t.params)) for t in pending]
-                pending = []
-                while len(batch) < spec.batch and n_done + len(batch) < spec.trials:
-                    number = len(study.get_trials(deepcopy=False))
-                    study.sampler = _sampler(spec, number)
-                    with warnings.catch_warnings():
-                        warnings.simplefilter("ignore")
-                        trial = study.ask({p.name: p.distribution() for p in spec.params})
-                    batch.append((trial.number, dict(trial.params)))
-                if not batch:
-                    break
-                _run_batch(spec, study, batch, ctx, executor, workers, scheduler, fmu_dir,
-                           runs)
-                bar.update(len(batch))
-                if out is not None:
-                    _write_csv(out / "trials.csv", header, _rows_of(study, spec))
-        except Interrupted:
-            raise
+        while True:         # SIGINT/SIGTERM: Interrupted; the finished trials are kept
+            n_done = sum(t.state != optuna.trial.TrialState.RUNNING
+                         for t in study.get_trials(deepcopy=False))
+            batch = [(t.number, dict(t.params)) for t in pending]
+            pending = []
+            while len(batch) < spec.batch and n_done + len(batch) < spec.trials:
+                number = len(study.get_trials(deepcopy=False))
+                study.sampler = _sampler(spec, number)
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    trial = study.ask({p.name: p.distribution() for p in spec.params})
+                batch.append((trial.number, dict(trial.params)))
+            if not batch:
+                break
+            _run_batch(spec, study, batch, ctx, executor, workers, scheduler, fmu_dir, runs)
+            bar.update(len(batch))
+            if out is not None:
+                _write_csv(out / "trials.csv", header, _rows_of(study, spec))
     rows = _rows_of(study, spec)
     front = pareto_front(rows, spec)
     best = choose(front, spec)
