@@ -115,6 +115,7 @@ def test_best_toml_reruns_the_chosen_trial(tuned):
                         "controller.kd": best["controller.kd"]}
     assert spec.base["stop_time"] == 1.0 and spec.base["controller"] == ("fnn-bsmc",)
     assert [r.text for r in spec.requirements] == ["peak_torque <= 300.0"]
+    assert [a.text for a in spec.vary] == ["grid([1, 2])"]      # the tune's cases
 
 
 def test_pareto_front_and_knee_by_hand():
