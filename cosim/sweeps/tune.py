@@ -579,8 +579,8 @@ def tune(spec: str | os.PathLike | Mapping | TuneSpec, out: str | os.PathLike | 
         finished = len(study.get_trials(deepcopy=False)) - len(pending)
         if finished and not quiet:
             sys.stderr.write(f"resuming {out}: {finished} of {spec.trials} trials done\n")
-        bar = stack.enter_context(count_bar(max(spec.trials - finished, 0), "trial", "tune",
-                                            quiet))
+        todo = max(spec.trials - finished, 0)
+        bar = stack.enter_context(count_bar(todo, "trial", "tune", quiet or not todo))
         while True:         # SIGINT/SIGTERM: Interrupted; the finished trials are kept
             n_done = sum(t.state != optuna.trial.TrialState.RUNNING
                          for t in study.get_trials(deepcopy=False))
