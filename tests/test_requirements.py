@@ -5,6 +5,7 @@ formula, the bootstrap interval's behaviour, and a sweep whose rows carry pass a
 from __future__ import annotations
 
 import math
+import re
 import subprocess
 import sys
 import textwrap
@@ -172,6 +173,14 @@ def test_a_sweep_with_requirements_writes_pass_and_failed_and_the_summary(toy_di
     text = (tmp_path / "out" / "summary.md").read_text()
     assert "## Requirements" in text and "95 % CI (Wilson)" in text
     assert "## Confidence intervals" in text and "## Paired comparison" in text
+    # the paired comparison: in toy_dir both controllers are the same PD double and kp goes to
+    # both, so every sample is a tie: 0 wins, 4 ties, every ratio exactly 1
+    paired = [ln for ln in text.split("## Paired comparison")[1].splitlines()
+              if ln.startswith("| fnn-bsmc vs bsmc") and "peak \\|tau\\|" in ln]
+    cells = [c.strip() for c in re.split(r"(?<!\\)\|", paired[0].strip().strip("|"))]
+    assert cells[2:5] == ["4", "0 of 4", "4"]
+    quantiles = cells[5].split(" (")[0].split(", ")
+    assert len(quantiles) == 3 and all(float(x) == 1.0 for x in quantiles)
     passed = sum(r["pass"] == "true" for r in table.rows if r["controller"] == "fnn-bsmc")
     lo, hi = pass_rate_ci(passed, 4)
     assert f"[{100 * lo:.1f} %, {100 * hi:.1f} %]" in text
