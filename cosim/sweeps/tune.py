@@ -546,6 +546,13 @@ def tune(spec: str | os.PathLike | Mapping | TuneSpec, out: str | os.PathLike | 
         raise SpecError(f"workers = {workers!r}: must be a whole number > 0")
     if scheduler is not None and executor != "dask":
         raise SpecError("a scheduler is for the dask executor (give --executor dask)")
+    if executor == "dask":          # as cosim.sweep checks it
+        if importlib.util.find_spec("distributed") is None:
+            raise SpecError("the dask executor needs the distributed package: pip install "
+                            "'dualarm-fnn-bsmc[dask]'")
+        if scheduler is not None:
+            from .dask_executor import check_scheduler
+            check_scheduler(scheduler)
     if isinstance(spec, TuneSpec):
         if trials is not None or seed is not None:
             spec = replace(spec, trials=spec.trials if trials is None else trials,
