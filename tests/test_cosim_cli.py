@@ -172,16 +172,19 @@ USAGE_ERRORS = [
     (["sweep"], "python -m cosim sweep: error: the sweep spec (SPEC.toml) is missing"),
     (["sweep", "--replot", "nowhere"],
      "python -m cosim sweep: error: --replot: nowhere/runs.csv does not exist"),
+    (["tune"], "python -m cosim tune: error: the following arguments are required: spec"),
+    (["tune", "t.toml", "--trials", "0"],
+     "python -m cosim tune: error: argument --trials: '0' must be > 0"),
     (["host-env", "--bogus"], "python -m cosim host-env: error: unrecognized arguments: --bogus"),
     (["host-env", "extra"], "python -m cosim host-env: error: unrecognized arguments: extra"),
     (["fly"], "python -m cosim: error: argument command: invalid choice: 'fly' (choose from "
-              "'run', 'compare', 'sweep', 'host-env', 'ssp')"),
+              "'run', 'compare', 'sweep', 'tune', 'host-env', 'ssp')"),
     (["ssp"], "python -m cosim ssp: error: choose an action: export"),
     (["ssp", "export"], "python -m cosim ssp: error: the following arguments are required: "
                         "OUT.ssp"),
     (["run", "--ssp", "x.ssp", "--case", "1"],
      "python -m cosim: error: --ssp runs the archive's system: --case does not apply to it"),
-    ([], "python -m cosim: error: choose a subcommand: run, compare, sweep, host-env, ssp "
+    ([], "python -m cosim: error: choose a subcommand: run, compare, sweep, tune, host-env, ssp "
          "(python -m cosim SUBCOMMAND --help)"),
 ]
 
