@@ -498,23 +498,27 @@ def _toml_value(value: Any) -> str:
 
 
 def best_toml(spec: TuneSpec, trial: Mapping, out: Path | None) -> str:
-    """A sweep spec reproducing ``trial``: ``[base]`` with the trial's values in ``set``, the
-    cases as a ``disturbance.scenario`` grid, and the ``[requirements]``."""
+    """A sweep spec that reruns ``trial``'s very runs: ``[base]`` with the trial's values in
+    ``set``, the cases as a ``disturbance.scenario`` grid, the ``[vary]`` axes with the tune's
+    ``samples`` and ``seed`` (the same draws), and the ``[requirements]``."""
     b = spec.sweep.base
     keys = ("case", "stop_time", "step_size", "algorithm", "clock", "engine", "isolation")
     lines = [f"# The chosen trial {trial['trial']} of the tune"
              + (f" in {out}" if out is not None else "") + " (cosim.sweeps.tune):",
              "# " + ", ".join(f"{m.text} = {_num(trial.get(m.text))}" for m in spec.metrics),
-             "# python -m cosim sweep on this file reruns it; add [vary] axes for a robustness "
-             "check.",
-             "", "[base]", f"controller = {_toml_value(b['controller'][0])}"]
+             "# python -m cosim sweep on this file reruns its runs; change [vary] (or seed) for "
+             "a robustness check.",
+             ""]
+    if spec.sweep.random_axes:
+        lines += [f"samples = {spec.sweep.samples}", f"seed = {spec.sweep.seed}", ""]
+    lines += ["[base]", f"controller = {_toml_value(b['controller'][0])}"]
     lines += [f"{k} = {_toml_value(b[k])}" for k in keys if b.get(k) is not None]
     values = {**spec.sweep.set, **{p.name: trial[p.name] for p in spec.params}}
     lines.append("set = { " + ", ".join(f"{json.dumps(k)} = {_toml_value(v)}"
                                         for k, v in values.items()) + " }")
-    if spec.cases:
-        lines += ["", "[vary]  # the tune's cases", f"{json.dumps(SCENARIO)} = "
-                  f"\"grid({list(spec.cases)!r})\""]
+    if spec.sweep.vary:         # the tune's cases and samples: the trial's very runs
+        lines += ["", "[vary]  # the tune's cases and [vary]"]
+        lines += [f"{json.dumps(a.name)} = {json.dumps(a.text)}" for a in spec.sweep.vary]
     if spec.requirements:
         lines += ["", "[requirements]"] + [f"{json.dumps(r.metric)} = \"{r.op} {r.bound!r}\""
                                            for r in spec.requirements]
