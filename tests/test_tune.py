@@ -221,3 +221,19 @@ def test_a_trial_left_running_by_a_kill_is_run_again_with_its_values(tuned, toy_
     assert (folder / "trials.csv").read_bytes() == (out / "trials.csv").read_bytes()
     keys = [(r["trial"], r["run"]) for r in _csv(runs)]
     assert len(keys) == len(set(keys)) == 8
+
+
+def test_a_robust_tunes_best_toml_plans_the_trials_very_runs(toy_dir):
+    import tomllib
+
+    from cosim.sweeps.spec import plan
+    from cosim.sweeps.tune import best_toml
+
+    spec = load_tune_spec({**SPEC, "vary": {"plant.m[1]": "relative(0.2)"},
+                           "robust": {"samples": 3, "aggregate": "quantile(0.9)"}})
+    trial = {"trial": 7, "controller.kp": 61.25, "controller.kd": 9.5, "rmse[1]": 0.1,
+             "peak_torque": 3.0}
+    again = load_spec(tomllib.loads(best_toml(spec, trial, None)))
+    mine = plan(spec.candidate({"controller.kp": 61.25, "controller.kd": 9.5}), toy_dir).jobs
+    theirs = plan(again, toy_dir).jobs
+    assert len(mine) == 6 and [j.overrides for j in theirs] == [j.overrides for j in mine]
