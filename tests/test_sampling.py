@@ -112,7 +112,7 @@ def test_sobol_indices_of_the_ishigami_function():
     u = sensitivity.unit_design(0, n, 3)
     assert u.shape == (sensitivity.n_runs(n, 3), 3) == (n * 5, 3)
     out = sensitivity.indices(ishigami(u * 2 * pi - pi), 3, seed=0)
-    # tolerance 0.04: the estimator's 95 % half-widths at N = 4096 are 0.01-0.04 (its own
+    # tolerance 0.04: the estimator's 95 % half-widths at N = 4096 are 0.015-0.044 (its own
     # S1_conf/ST_conf), and the check must hold for this fixed seed, not on average
     assert np.allclose(out["S1"], s1, atol=0.04), (out["S1"], s1)
     assert np.allclose(out["ST"], st, atol=0.04), (out["ST"], st)
