@@ -329,16 +329,16 @@ def test_same_runs_with_every_executor_and_number_of_workers(toy_dir, tmp_path):
 def test_runs_csv_cells_read_back_bit_for_bit(tmp_path):
     # Doubles over the whole range (numpy's float64 and Python's float), written and read as
     # runs.csv is, come back with the same bits; booleans are TOML's true and false.
-    from cosim.sweeps.sweep import _cell
+    from cosim.sweeps.sweep import csv_cell
     rng = np.random.default_rng(5)
     x = rng.standard_normal(500) * 10.0 ** rng.integers(-300, 300, 500)
     x = np.r_[x, 5e-324, 1.7976931348623157e308, -0.0, 0.1, 1 / 3]
-    assert [_cell(v) for v in x] == [_cell(float(v)) for v in x]
-    assert [_cell(v) for v in (True, np.bool_(False), None, 3)] == ["true", "false", "", "3"]
+    assert [csv_cell(v) for v in x] == [csv_cell(float(v)) for v in x]
+    assert [csv_cell(v) for v in (True, np.bool_(False), None, 3)] == ["true", "false", "", "3"]
     with open(tmp_path / "runs.csv", "w", newline="") as f:
         writer = csv.writer(f, lineterminator="\n")
         writer.writerow(["run", "controller", "x", "message"])
-        writer.writerows([i, "c", _cell(v), 'a "quoted", comma'] for i, v in enumerate(x))
+        writer.writerows([i, "c", csv_cell(v), 'a "quoted", comma'] for i, v in enumerate(x))
     table = SweepTable.read_csv(tmp_path / "runs.csv")
     assert np.array_equal(table["x"].view(np.int64), x.view(np.int64))
     assert set(table["message"]) == {'a "quoted", comma'}

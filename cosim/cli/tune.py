@@ -2,7 +2,7 @@
 
     python -m cosim tune SPEC.toml [--out DIR] [--executor serial|processes|dask]
         [--workers N] [--scheduler tcp://HOST:PORT] [--trials N] [--seed S]
-        [--fmu-dir DIR] [--no-report] [--quiet] [--debug]
+        [--fmu-dir DIR] [--no-report] [--call-timeout S] [--max-wall S] [--quiet] [--debug]
 
 Exit status: 0 when every trial has its row (a trial whose run failed is an infeasible row,
 not a failed tune); 2 with one line for a bad spec or option before any run; 1 when the files
@@ -17,6 +17,7 @@ from pathlib import Path
 from ..robot.system import DEFAULT_FMU_DIR
 from ..sweeps.executors import EXECUTORS
 from .common import Parser, command_line, positive_int, seed
+from .run import add_timeouts
 
 
 def add_parser(sub, verbosity: Parser) -> None:
@@ -45,6 +46,7 @@ def add_parser(sub, verbosity: Parser) -> None:
                    help=f"folder of the built FMUs (default {DEFAULT_FMU_DIR})")
     p.add_argument("--no-report", action="store_true",
                    help="skip summary.md and the plots at the end")
+    add_timeouts(p)
     p.set_defaults(execute=_execute, interrupted=_resume)
 
 
@@ -63,7 +65,8 @@ def _execute(args) -> int:
         args.out = Path("results") / args.spec.stem
     result = tune(args.spec, out=args.out, executor=args.executor, workers=args.workers,
                   scheduler=args.scheduler, trials=args.trials, seed=args.seed,
-                  fmu_dir=args.fmu_dir, quiet=args.quiet, report=not args.no_report)
+                  fmu_dir=args.fmu_dir, quiet=args.quiet, report=not args.no_report,
+                  call_timeout=args.call_timeout, max_wall=args.max_wall)
     if not args.quiet:
         n_feasible = sum(r.get("feasible") is True for r in result.trials)
         best = "none feasible" if result.best is None else \

@@ -84,7 +84,7 @@ class _TomlBooleans(ast.NodeTransformer):
         return ast.Constant(_BOOLEANS[node.id]) if node.id in _BOOLEANS else node
 
 
-def _literal(node: ast.expr) -> Any:
+def literal_value(node: ast.expr) -> Any:
     """The value of one argument of a distribution's call: ``ast.literal_eval`` of it, with
     true and false read as TOML's booleans; ValueError naming the argument otherwise."""
     shown = ast.unparse(node)                   # as written: the visit replaces true, false
@@ -139,7 +139,7 @@ class Axis:
             raise SpecError(f"{where} = {text!r}: {kind} takes its arguments in order, "
                             f"without names (got {ast.unparse(call.keywords[0])})")
         try:
-            args = [_literal(a) for a in call.args]
+            args = [literal_value(a) for a in call.args]
         except ValueError as exc:
             raise SpecError(f"{where} = {text!r}: cannot read the arguments ({exc})") from None
         if len(args) != DISTRIBUTIONS[kind]:
@@ -256,11 +256,11 @@ class SweepSpec:
         return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
 
 
-def _flatten(table: Mapping, prefix: str = "") -> dict:
+def flatten_table(table: Mapping, prefix: str = "") -> dict:
     """Nested TOML tables (``plant.m = 1`` written unquoted) as dotted keys."""
     out = {}
     for key, value in table.items():
-        out.update(_flatten(value, f"{prefix}{key}.") if isinstance(value, Mapping)
+        out.update(flatten_table(value, f"{prefix}{key}.") if isinstance(value, Mapping)
                    else {f"{prefix}{key}": value})
     return out
 
@@ -325,11 +325,11 @@ def load_spec(source: str | Path | Mapping, samples: int | None = None,
     overrides = base_in.get("set", {})
     if not isinstance(overrides, Mapping):
         raise SpecError("[base] set must be a table, e.g. set = { \"plant.m[1]\" = 1.2 }")
-    vary = tuple(Axis.parse(name, text) for name, text in _flatten(vary_in).items())
+    vary = tuple(Axis.parse(name, text) for name, text in flatten_table(vary_in).items())
     if samples is None and any(a.random for a in vary):
         raise SpecError("samples is missing: the random axes need a number of draws")
     extra = _issue24_keys(data, vary)
-    return SweepSpec(samples=samples, seed=seed, base=base, set=_flatten(overrides),
+    return SweepSpec(samples=samples, seed=seed, base=base, set=flatten_table(overrides),
                      vary=vary, root=root, **extra)
 
 

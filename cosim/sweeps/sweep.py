@@ -70,7 +70,7 @@ def columns(p: Plan) -> tuple:
             *(("pass", "failed") if p.spec.requirements else ()))    # issue 24
 
 
-def _cell(value: Any) -> str:
+def csv_cell(value: Any) -> str:
     """A runs.csv cell: empty for None, true/false, a float (numpy's too) by Python's repr (the
     shortest text that reads back to the same double), anything else by str."""
     if value is None:
@@ -95,7 +95,7 @@ class SweepTable:
 
     @classmethod
     def from_rows(cls, columns: tuple, rows: list) -> "SweepTable":
-        return cls(columns, [[_cell(r.get(c)) for c in columns] for r in rows])
+        return cls(columns, [[csv_cell(r.get(c)) for c in columns] for r in rows])
 
     @classmethod
     def read_csv(cls, path: str | Path) -> "SweepTable":
@@ -244,13 +244,13 @@ class _Folder:
                     (dest / name).write_bytes(data)
             except OSError as exc:
                 raise OutputError(f"writing {dest} failed ({exc.strerror or exc})") from None
-        cells = [_cell(row.get(c)) for c in self.header]
+        cells = [csv_cell(row.get(c)) for c in self.header]
         self._write(cells)
         return cells
 
 
 @contextlib.contextmanager
-def _stop_signals():
+def stop_signals():
     """SIGINT/SIGTERM raise Interrupted in the main thread (a run's own handlers take over
     while it runs in this process)."""
     if threading.current_thread() is not threading.main_thread():
@@ -293,6 +293,27 @@ def _preflight(p: Plan, ctx: RunContext) -> None:
             raise Interrupted(row["_interrupted"], None)
 
 
+def check_executor(executor: str, workers: int | None, scheduler: str | None) -> None:
+    """SpecError unless ``executor`` is known, ``workers`` a whole number > 0 (or None) and a
+    ``scheduler`` given only to the dask executor and answering as a Dask scheduler; the dask
+    executor needs the distributed package. Shared by cosim.sweep and cosim.tune."""
+    if executor not in EXECUTORS:
+        raise SpecError(f"executor {executor!r} is not one of {', '.join(EXECUTORS)}")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or workers <= 0):
+        raise SpecError(f"workers = {workers!r}: must be a whole number > 0")
+    if scheduler is not None and executor != "dask":
+        raise SpecError("a scheduler is for the dask executor (give --executor dask)")
+    if executor == "dask":
+        import importlib.util
+        if importlib.util.find_spec("distributed") is None:
+            raise SpecError("the dask executor needs the distributed package: pip install "
+                            "'dualarm-fnn-bsmc[dask]'")
+        if scheduler is not None:
+            from .dask_executor import check_scheduler
+            check_scheduler(scheduler)
+
+
 def sweep(spec: str | os.PathLike | Mapping | SweepSpec, out: str | os.PathLike | None = None,
           executor: str = "processes", workers: int | None = None,
           scheduler: str | None = None, samples: int | None = None, seed: int | None = None,
@@ -314,21 +335,7 @@ def sweep(spec: str | os.PathLike | Mapping | SweepSpec, out: str | os.PathLike 
     spec or option before any run, SweepInterrupted on SIGINT/SIGTERM (the finished rows are
     kept), OutputError when runs.csv cannot be written.
     """
-    if executor not in EXECUTORS:
-        raise SpecError(f"executor {executor!r} is not one of {', '.join(EXECUTORS)}")
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
-                                or workers <= 0):
-        raise SpecError(f"workers = {workers!r}: must be a whole number > 0")
-    if scheduler is not None and executor != "dask":
-        raise SpecError("a scheduler is for the dask executor (give --executor dask)")
-    if executor == "dask":
-        import importlib.util
-        if importlib.util.find_spec("distributed") is None:
-            raise SpecError("the dask executor needs the distributed package: pip install "
-                            "'dualarm-fnn-bsmc[dask]'")
-        if scheduler is not None:
-            from .dask_executor import check_scheduler
-            check_scheduler(scheduler)
+    check_executor(executor, workers, scheduler)
     if isinstance(spec, SweepSpec):
         spec = replace(spec, samples=spec.samples if samples is None else samples,
                        seed=spec.seed if seed is None else seed)
@@ -349,7 +356,7 @@ def sweep(spec: str | os.PathLike | Mapping | SweepSpec, out: str | os.PathLike 
                                                               len(p.jobs))
     check_limits(p, tables, out if keep_runs else None)
     cells, counts = [], {}
-    with _stop_signals(), contextlib.ExitStack() as stack:
+    with stop_signals(), contextlib.ExitStack() as stack:
         try:
             _preflight(p, ctx)
             folder = None if out is None else stack.enter_context(
@@ -366,7 +373,7 @@ def sweep(spec: str | os.PathLike | Mapping | SweepSpec, out: str | os.PathLike 
                 if spec.requirements:          # issue 24: cosim.sweeps.requirements
                     row.update(check_requirements(spec.requirements, row))
                 cells.append(folder.append(row) if folder is not None else
-                             [_cell(row.get(c)) for c in header])
+                             [csv_cell(row.get(c)) for c in header])
                 counts[row["status"]] = counts.get(row["status"], 0) + 1
                 if row["status"] != "ok":
                     bar.set_postfix_str(", ".join(f"{n} {s}" for s, n in counts.items()

@@ -64,13 +64,14 @@ except ModuleNotFoundError:      # Python 3.10
     import tomli as tomllib
 
 from ..engine.errors import ConfigurationError, Interrupted, OutputError
+from ..engine.options import CALL_TIMEOUT_S, check_timeout
 from ..engine.locking import folder_lock
 from ..engine.progress import count_bar
-from .executors import EXECUTORS, RunContext, available_cores
+from .executors import RunContext, available_cores
 from .requirements import check as check_requirements, metric_value, parse_metric, \
     parse_requirements
-from .spec import SpecError, SweepSpec, _flatten, _literal, load_spec, plan
-from .sweep import _cell, _stop_signals, columns as sweep_columns, run_jobs
+from .spec import SpecError, SweepSpec, flatten_table, literal_value, load_spec, plan
+from .sweep import check_executor, csv_cell, stop_signals, columns as sweep_columns, run_jobs
 
 __all__ = ["tune", "TuneSpec", "TuneResult", "Param", "load_tune_spec", "trial_columns"]
 
@@ -120,7 +121,7 @@ class Param:
             raise SpecError(f"{where}: unknown range {kind!r} (expected one of "
                             f"{', '.join(PARAM_KINDS)})")
         try:
-            args = [_literal(a) for a in call.args]
+            args = [literal_value(a) for a in call.args]
         except ValueError as exc:
             raise SpecError(f"{where} = {text!r}: cannot read the arguments ({exc})") from None
         if len(args) != PARAM_KINDS[kind]:
@@ -250,7 +251,7 @@ def load_tune_spec(source: str | os.PathLike | Mapping, trials: int | None = Non
     tables = {k: data.get(k, {}) for k in ("tune", "objectives", "scenarios", "vary", "robust")}
     if bad := [k for k, t in tables.items() if not isinstance(t, Mapping)]:
         raise SpecError(f"{bad[0]} must be a table ([{bad[0]}])")
-    params = tuple(Param.parse(n, t) for n, t in _flatten(tables["tune"]).items())
+    params = tuple(Param.parse(n, t) for n, t in flatten_table(tables["tune"]).items())
     if not params:
         raise SpecError("[tune] is missing or empty: name the variables to tune, e.g. "
                         "\"controller.c1_nominal\" = \"uniform(2, 20)\"")
@@ -294,7 +295,7 @@ def load_tune_spec(source: str | os.PathLike | Mapping, trials: int | None = Non
     robust = tables["robust"]
     if unknown := sorted(set(robust) - {"samples", "aggregate"}):
         raise SpecError(f"unknown key {unknown[0]!r} in [robust] (expected samples, aggregate)")
-    vary = _flatten(tables["vary"])
+    vary = flatten_table(tables["vary"])
     if vary and "samples" not in robust:
         raise SpecError("[robust] samples is missing: [vary] needs a number of draws per "
                         "candidate")
@@ -377,7 +378,7 @@ def _write_csv(path: Path, header, rows) -> None:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
-    w.writerows([_cell(r.get(c)) for c in header] for r in rows)
+    w.writerows([csv_cell(r.get(c)) for c in header] for r in rows)
     tmp = path.with_name(path.name + ".tmp")
     try:
         tmp.write_text(buf.getvalue(), encoding="utf-8")
@@ -418,7 +419,7 @@ class _Runs:
             raise OutputError(f"writing {self.path} failed ({exc.strerror or exc})") from None
 
     def append(self, row: Mapping) -> None:
-        self._write([_cell(row.get(c)) for c in self.header])
+        self._write([csv_cell(row.get(c)) for c in self.header])
 
     def close(self) -> None:
         os.close(self.fd)
@@ -530,12 +531,14 @@ def tune(spec: str | os.PathLike | Mapping | TuneSpec, out: str | os.PathLike | 
          executor: str = "processes", workers: int | None = None,
          scheduler: str | None = None, trials: int | None = None, seed: int | None = None,
          fmu_dir: str | os.PathLike | None = None, quiet: bool = True,
-         report: bool = True) -> TuneResult:
+         report: bool = True, call_timeout: float | None = CALL_TIMEOUT_S,
+         max_wall: float | None = None) -> TuneResult:
     """Tune the controller of ``spec`` (a TOML file, its dict, or a TuneSpec) and return the
     trials (module docstring). ``out``: the folder of trials.csv and the rest (None: no files,
     no resume); ``executor``, ``workers``, ``scheduler``, ``fmu_dir``, ``quiet`` as
     cosim.sweep's; ``trials``/``seed`` replace the spec's (more trials continue a finished
-    tune). ``report`` writes summary.md and the plots. Raises SpecError for a bad spec or
+    tune). ``report`` writes summary.md and the plots. ``call_timeout``/``max_wall`` [s]
+    bound each run as in cosim.run (a run past them makes its trial infeasible). Raises SpecError for a bad spec or
     option before any run, Interrupted on SIGINT/SIGTERM (the finished trials are kept: the
     same call resumes), OutputError when the files cannot be written."""
     import importlib.util
@@ -543,20 +546,7 @@ def tune(spec: str | os.PathLike | Mapping | TuneSpec, out: str | os.PathLike | 
         raise SpecError("tune needs the optuna package: pip install 'dualarm-fnn-bsmc[tune]'")
     import optuna
 
-    if executor not in EXECUTORS:
-        raise SpecError(f"executor {executor!r} is not one of {', '.join(EXECUTORS)}")
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
-                                or workers <= 0):
-        raise SpecError(f"workers = {workers!r}: must be a whole number > 0")
-    if scheduler is not None and executor != "dask":
-        raise SpecError("a scheduler is for the dask executor (give --executor dask)")
-    if executor == "dask":          # as cosim.sweep checks it
-        if importlib.util.find_spec("distributed") is None:
-            raise SpecError("the dask executor needs the distributed package: pip install "
-                            "'dualarm-fnn-bsmc[dask]'")
-        if scheduler is not None:
-            from .dask_executor import check_scheduler
-            check_scheduler(scheduler)
+    check_executor(executor, workers, scheduler)
     if isinstance(spec, TuneSpec):
         if trials is not None or seed is not None:
             spec = replace(spec, trials=spec.trials if trials is None else trials,
@@ -568,14 +558,16 @@ def tune(spec: str | os.PathLike | Mapping | TuneSpec, out: str | os.PathLike | 
     b = spec.sweep.base
     ctx = RunContext(case=b["case"], stop_time=b["stop_time"], step_size=b["step_size"],
                      algorithm=b["algorithm"], clock=b["clock"], engine=b["engine"],
-                     isolation=b["isolation"], keep=False, fmu_dir=str(probe.fmu_dir))
+                     isolation=b["isolation"], keep=False, fmu_dir=str(probe.fmu_dir),
+                     call_timeout=check_timeout("call_timeout", call_timeout),
+                     max_wall=check_timeout("max_wall", max_wall))
     run_header = ("trial", *sweep_columns(replace(probe, spec=replace(
         probe.spec, requirements=spec.requirements))))
     header = trial_columns(spec)
     out = None if out is None else Path(out)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     directions = ["minimize"] * len(spec.objectives)
-    with _stop_signals(), contextlib.ExitStack() as stack:
+    with stop_signals(), contextlib.ExitStack() as stack:
         if out is None:
             study, runs = optuna.create_study(directions=directions), None
         else:
