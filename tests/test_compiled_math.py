@@ -170,14 +170,22 @@ def test_the_cache_key_follows_the_sources_and_the_types(tmp_path):
     assert len({key, changed, compile_math.cache_key(package)}) == 3
 
 
-def test_the_installed_package_is_pure_python():
+def test_the_installed_package_is_pure_python(tmp_path):
     """One compile per install: pip install . compiles nothing (the FMUs, which run the hot
     path, carry the compiled modules that build_fmus.py builds): the installed dualarm holds no
-    extension module and imports its .py files."""
-    import dualarm
-    folder = Path(dualarm.__file__).resolve().parent
-    assert not sorted(folder.glob(f"*{compile_math.EXT_SUFFIX}"))
-    assert dualarm.math_path() == "pure"
+    extension module and imports its .py files.
+
+    Asked of a fresh interpreter outside the repository, without DUALARM_PURE: in this session
+    ``dualarm`` may be the source tree whatever is installed (build_fmus.py puts fmu_sources
+    first on sys.path to read the interface)."""
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "DUALARM_PURE")}
+    p = subprocess.run([sys.executable, "-c", "import dualarm, json; print(json.dumps("
+                        "[dualarm.__file__, dualarm.math_path()]))"], capture_output=True,
+                       text=True, timeout=600, cwd=tmp_path, env=env)
+    assert p.returncode == 0, p.stderr
+    origin, path = json.loads(p.stdout)
+    assert not sorted(Path(origin).parent.glob(f"*{compile_math.EXT_SUFFIX}")), origin
+    assert path == "pure", origin
 
 
 def test_a_failing_compile_falls_back_to_pure_and_says_why(tmp_path):

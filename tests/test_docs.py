@@ -37,7 +37,7 @@ What is not checked:
 On failure the message lists every name that does not resolve, as ``file:line: name``.
 
 The second part of this file holds docs/interface.md to the Python API: every parameter of
-``cosim.run``, ``cosim.compare``, ``cosim.sweep`` and ``cosim.run_system`` stands in the call
+``cosim.run``, ``cosim.compare``, ``cosim.sweep``, ``cosim.tune`` and ``cosim.run_system`` stands in the call
 that the page writes out for it, with the same default, and the page names no parameter the
 function does not have.
 """
@@ -45,10 +45,13 @@ function does not have.
 from __future__ import annotations
 
 import re
+import shutil
 import subprocess
 from pathlib import Path, PurePosixPath
 
 import pytest
+
+from conftest import missing_tool
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -126,11 +129,15 @@ def dangling(files: dict, tracked: set) -> list:
 
 
 def _tracked_files() -> list:
-    try:
-        out = subprocess.run(["git", "-C", str(ROOT), "ls-files", "-z"], capture_output=True,
-                             check=True, timeout=60).stdout
-    except (OSError, subprocess.SubprocessError) as exc:
-        pytest.skip(f"not a git checkout, or git is missing ({exc})")
+    # Skips only for a missing tool (git) or a tree that is not a checkout; a slow git (a
+    # loaded machine) is waited for, and a git that fails otherwise fails the test.
+    git = shutil.which("git")
+    if git is None:
+        missing_tool("git is not on PATH: the tracked files cannot be listed")
+    if not (ROOT / ".git").exists():
+        pytest.skip(f"{ROOT} is not a git checkout (no .git): no tracked files to check")
+    out = subprocess.run([git, "-C", str(ROOT), "ls-files", "-z"], capture_output=True,
+                         check=True, timeout=600).stdout
     paths = [p for p in out.decode("utf-8", "surrogateescape").split("\0") if p]
     return [p for p in paths if not p.startswith(".venv/") and (ROOT / p).is_file()]
 
@@ -242,7 +249,7 @@ def _documented_call(text: str, name: str) -> dict:
 
 
 @pytest.mark.parametrize("call", ["cosim.run", "cosim.compare", "cosim.sweep", "run_system",
-                                  "cosim.run_ssp"])
+                                  "cosim.run_ssp", "cosim.tune"])
 def test_every_public_keyword_is_documented(call):
     import inspect
 

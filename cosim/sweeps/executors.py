@@ -6,7 +6,9 @@ the FMUs in a forked child), and its outcome is a plain row (a dict; ``row_for``
 - ``ok``; ``failed`` (a CosimError during the run: divergence, an infeasible grasp, an FMU
   error, or any other exception, named); ``rejected`` (a value the FMUs refuse before the
   first step, phase parameter or initialization); ``crashed`` (the simulation process died:
-  it is run once more, and only a second death is ``crashed``).
+  it is run once more, and only a second death is ``crashed``); ``timeout`` (an FMI call did
+  not return within the call timeout, or the run outlasted ``max_wall``: the message names
+  the call and the time; not retried, the sweep goes on).
 - The metrics are metrics.json's, flattened: a per-joint list ``rmse`` becomes ``rmse[1]`` ..
   ``rmse[4]`` (``METRIC_COLUMNS``: derived from dualarm.metrics, plus ``stopped_at_s``; the
   wall-time figures are left out but for ``wall_time_s``, the row's whole wall time [s]).
@@ -19,8 +21,12 @@ for each finished row, in completion order):
   flight per worker (cosim.sweeps.sweep's default: one per core of ``available_cores``). A
   worker that dies fails only its own run (pebble's ProcessExpired) and pebble starts another
   worker; that run is retried once, alone, so a run that kills its worker again is ``crashed``
-  and the others complete. Workers ignore SIGINT; on a stop the pool sends them SIGTERM,
-  which a run in flight takes as its stop request (cosim.engine.interrupts).
+  and the others complete. Workers ignore SIGINT (a Ctrl-C reaches the whole process group:
+  the sweep decides) and die with the sweep's process (PR_SET_PDEATHSIG, also after kill -9).
+  On a stop every worker gets SIGTERM at once, which a run in flight takes as its stop
+  request: it ends at its next step (a child stuck in a call is killed after the
+  supervisor's GRACE_S) and is not a row (a resume runs it again); pebble's stop then ends
+  the workers (SIGKILL after 3 s). A second signal meanwhile ends the sweep at once.
 - ``dask``: cosim.sweeps.dask_executor (the FMUs travel to the workers as bytes).
 """
 
@@ -38,10 +44,15 @@ from typing import Mapping
 import numpy as np
 from dualarm.metrics import tracking_metrics
 
-from ..engine.errors import ConfigurationError, CosimError, Interrupted
+from ..engine.errors import ConfigurationError, CosimError, Interrupted, RunTimeout
+from ..engine.interrupts import die_with_parent, exit_on_signal
+from ..engine.options import CALL_TIMEOUT_S
 
 EXECUTORS = ("serial", "processes", "dask")
-STATUSES = ("ok", "failed", "rejected", "crashed")
+STATUSES = ("ok", "failed", "rejected", "crashed", "timeout")
+#: The line of a second signal while a sweep stops (cosim.engine.interrupts.exit_on_signal).
+SECOND_SIGNAL = ("sweep stopped at once by a second {signal}: the runs in flight were killed; "
+                 "every finished row is in runs.csv, the same command resumes")
 
 
 def _metric_columns() -> tuple:
@@ -70,6 +81,8 @@ class RunContext:
     fmu_dir: str
     keep: bool = False
     controller_files: Mapping[str, str] | None = None
+    call_timeout: float | None = CALL_TIMEOUT_S
+    max_wall: float | None = None
 
 
 def _flat_metrics(metrics: Mapping) -> dict:
@@ -111,13 +124,16 @@ def execute(job, ctx: RunContext) -> dict:
     options = dict(case=ctx.case, controller=controller, stop_time=ctx.stop_time,
                    step_size=ctx.step_size, algorithm=ctx.algorithm, clock=ctx.clock,
                    engine=ctx.engine, isolation=ctx.isolation, overrides=dict(job.overrides),
-                   fmu_dir=ctx.fmu_dir, quiet=True, plots=False)
+                   fmu_dir=ctx.fmu_dir, quiet=True, plots=False,
+                   call_timeout=ctx.call_timeout, max_wall=ctx.max_wall)
     wall0 = _time.perf_counter()
     result, first = None, None
     for attempt in (1, 2):
         try:
             result = run(**options)
             status, message = "ok", ""
+        except RunTimeout as err:
+            result, status, message = err.result, "timeout", str(err)
         except CosimError as err:
             result = err.result
             if err.crashed and attempt == 1:
@@ -166,11 +182,12 @@ def run_serial(jobs, ctx, on_row) -> None:
 
 def _pool(workers: int):
     """A pebble ProcessPool of ``workers`` spawned processes (the caller may run threads; a
-    pebble worker ignores SIGINT between runs, and SIGTERM ends it there)."""
+    pebble worker ignores SIGINT, and SIGTERM ends it between runs) that die with this one."""
     import multiprocessing
 
     from pebble import ProcessPool
-    return ProcessPool(max_workers=workers, context=multiprocessing.get_context("spawn"))
+    return ProcessPool(max_workers=workers, context=multiprocessing.get_context("spawn"),
+                       initializer=die_with_parent, initargs=(os.getpid(),))
 
 
 def run_parallel(jobs, ctx, workers: int, on_row) -> None:
@@ -221,6 +238,19 @@ def run_parallel(jobs, ctx, workers: int, on_row) -> None:
     pool.join()
 
 
+def _workers(pool) -> list:
+    """The pool's worker processes (multiprocessing Process objects, which pebble keeps in its
+    worker manager; a pebble without it: none, and its own stop signals them one by one)."""
+    manager = getattr(getattr(pool, "_pool_manager", None), "worker_manager", None)
+    return [w for w in list(getattr(manager, "workers", {}).values())
+            if getattr(w, "pid", None) and hasattr(w, "join")]
+
+
+def _suppress_lookup():
+    import contextlib
+    return contextlib.suppress(ProcessLookupError, PermissionError)
+
+
 def _death(exc: BaseException) -> str:
     """How a worker died: its signal or exit status (pebble's ProcessExpired.exitcode)."""
     code = getattr(exc, "exitcode", None)
@@ -233,11 +263,20 @@ def _death(exc: BaseException) -> str:
 
 
 def _stop_pool(pool, inflight: dict, on_row) -> None:
-    """Stop the pool: pebble sends each worker SIGTERM, which a run in flight takes as its stop
-    request (it ends at its next step; its row is not written, a resume runs it again). The
-    rows of the runs that finished meanwhile are kept."""
-    pool.stop()
-    pool.join()
+    """Stop the pool (module docstring): pebble is told to stop first (so that it starts no
+    worker in place of one that exits now: a worker spawned while the pool goes away fails
+    with a traceback), then every worker gets SIGTERM at once, which a run in flight takes as
+    its stop request (it ends at its next step; its row is not written, a resume runs it
+    again); then pebble's own stop (SIGTERM, and SIGKILL after 3 s) ends the workers. The
+    rows of the runs that had finished are kept."""
+    exit_on_signal(SECOND_SIGNAL)
+    pool.stop()             # first: pebble starts no worker in place of one that leaves now
+    workers = _workers(pool)
+    for worker in workers:
+        with _suppress_lookup():
+            os.kill(worker.pid, signal.SIGTERM)
+    pool.join()             # pebble: SIGTERM again (a worker between runs leaves at once,
+    #                         a run still stopping is cut), SIGKILL after its term_timeout
     for future in inflight:
         if future.done() and not future.cancelled() and future.exception() is None \
                 and "_interrupted" not in future.result():

@@ -35,7 +35,7 @@ KEY_METRICS = (("max_abs_error_carry", "carry max |e|", "rad"),
                ("peak_torque", "peak |tau|", "N m"))
 #: The metrics of the sensitivity figures; the first orders the variables.
 FIGURE_METRICS = ("max_abs_error_carry", "settling_time", "peak_torque")
-STATUSES = ("ok", "failed", "rejected", "crashed")      # cosim.sweeps.executors's
+STATUSES = ("ok", "failed", "rejected", "crashed", "timeout")  # cosim.sweeps.executors's
 VARS_PER_FIGURE, N_WORST, N_UNFINISHED = 6, 5, 20
 _COLOURS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:brown", "tab:orange") * 9
 _DPI = 110
@@ -145,7 +145,19 @@ def summary_text(sweep: Sweep) -> str:
                   f"not finish them ok. Above, each controller's own ok runs favour one that "
                   f"fails on the hard samples; here all have the same samples.", ""] + \
             _metric_table(sweep, paired)
+    lines += _issue24_lines(sweep)
     return "\n".join(lines + _worst_runs(sweep) + _unfinished(sweep))
+
+
+def _issue24_lines(sweep: Sweep) -> list:
+    """Requirements, confidence intervals and Sobol' indices (cosim.sweeps.statistics and
+    .sensitivity, issue 24)."""
+    from . import sensitivity, statistics
+    lines = statistics.summary_lines(sweep, KEY_METRICS, _table)
+    if sweep.spec.get("sensitivity") == "sobol":
+        lines += sensitivity.summary_lines(sweep, sensitivity.analyse(sweep, KEY_METRICS),
+                                           _LABEL, _table)
+    return lines
 
 
 def _metric_table(sweep: Sweep, runs: set | None = None) -> list:
@@ -172,7 +184,11 @@ def _worst_runs(sweep: Sweep) -> list:
         ranked = [r for r in sweep.ok(c) if key in sweep.metrics
                   and sweep.worst[id(r)][key] is not None]
         ranked = sorted(ranked, key=lambda r: -sweep.worst[id(r)][key])[:N_WORST]
-        lines += [f"### {c}", ""] + ([] if ranked else ["No ok run.", ""])
+        n_ok = len(sweep.ok(c))
+        lines += [f"### {c}", ""] + ([] if ranked else ["No ok run." if not n_ok else
+                                                        f"None of the {n_ok} ok runs has carry "
+                                                        f"metrics (every run ended before the "
+                                                        f"grasp, where the carry begins).", ""])
         rows = [[_LABEL[key] + " (joint)"] + [
             f"{fmt(sweep.worst[id(r)][key], 3)} "
             f"(joint {sweep.joint[id(r)][key].index(sweep.worst[id(r)][key]) + 1})"
@@ -249,7 +265,11 @@ def distributions_figure(sweep: Sweep, path: Path) -> Path:
         _maybe_log(ax, "x", every if name != "settling_time" else [])
         ax.set(ylim=(0, 1.02), xlabel=_LABEL[name].replace("[", "(max over joints) ["),
                ylabel="fraction of ok runs")
-        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, frameon=False)
+        if ax.get_legend_handles_labels()[0]:   # no curve (no finite value): no legend
+            ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, frameon=False)
+        else:
+            ax.text(0.5, 0.5, "no finite value", transform=ax.transAxes, ha="center",
+                    color="0.35")
     return _save(fig, path, right=0.93, bottom=0.22, wspace=0.28)
 
 
@@ -399,4 +419,8 @@ def write_sweep_report(source: str | Path, out_dir: str | Path) -> list[Path]:
         paths = [summary, distributions_figure(sweep, out_dir / "sweep_distributions.png"),
                  *sensitivity_figures(sweep, out_dir),
                  heatmap_figure(sweep, out_dir / "sweep_heatmap.png")]
+        if sweep.spec.get("sensitivity") == "sobol":     # issue 24: the Sobol' indices' bars
+            from . import sensitivity
+            paths.append(sensitivity.figure(sweep, sensitivity.analyse(sweep, KEY_METRICS),
+                                            out_dir / "sweep_sobol.png", _LABEL))
     return [p for p in paths if p is not None]

@@ -29,6 +29,8 @@ import hashlib
 import itertools
 import json
 import math
+import shutil
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -43,11 +45,14 @@ except ModuleNotFoundError:      # Python 3.10: tomli is the same parser, before
 from ..robot import system as robot
 from ..engine.errors import ConfigurationError
 from ..engine.options import RunOptions
+from ..engine.results import MEMORY_SHARE, available_memory, check_table_fits, size_text
+from .executors import METRIC_COLUMNS
+from .sampling import from_unit, unit_design
 from ..engine.system import (WILDCARD, coerce_value, model_info, parameter_holders, parameter_value,
                      variable)
 
 __all__ = ["SpecError", "Axis", "SweepSpec", "Job", "Plan", "load_spec", "plan",
-           "DISTRIBUTIONS", "BASE_DEFAULTS"]
+           "check_limits", "DISTRIBUTIONS", "BASE_DEFAULTS"]
 
 #: name -> number of arguments (a list for choice and grid).
 DISTRIBUTIONS = {"relative": 1, "uniform": 2, "normal": 2, "choice": 1, "grid": 1}
@@ -55,6 +60,15 @@ DISTRIBUTIONS = {"relative": 1, "uniform": 2, "normal": 2, "choice": 1, "grid": 
 BASE_DEFAULTS = {"case": 2, "controller": "fnn-bsmc", "stop_time": 8.0, "step_size": 1e-3,
                  "algorithm": None, "clock": "step-count", "engine": "fmpy",
                  "isolation": "process", "set": {}}
+#: Bytes one run of a sweep holds in the sweeping process until its end, for the limit of
+#: ``check_limits``: its Job (a base plus one value per varied variable) and its row of
+#: runs.csv as text cells, then in the SweepTable. Measured with tracemalloc on plans of 4000
+#: runs (1 to 4 axes, 1 or 2 controllers: 394..612 B per Job, 76..78 B per cell), rounded up
+#: so that the limit errs on the side of refusing.
+JOB_BYTES, AXIS_BYTES, CELL_BYTES = 700, 100, 100
+#: Bytes of one value in a kept run's result.csv: a float's repr (at most 24 characters,
+#: e.g. -1.2345678901234567e-100) and its comma.
+CSV_CELL_BYTES = 25
 #: The booleans a choice or grid may list in TOML's spelling (Python's are read too).
 _BOOLEANS = {"true": True, "false": False}
 
@@ -70,7 +84,7 @@ class _TomlBooleans(ast.NodeTransformer):
         return ast.Constant(_BOOLEANS[node.id]) if node.id in _BOOLEANS else node
 
 
-def _literal(node: ast.expr) -> Any:
+def literal_value(node: ast.expr) -> Any:
     """The value of one argument of a distribution's call: ``ast.literal_eval`` of it, with
     true and false read as TOML's booleans; ValueError naming the argument otherwise."""
     shown = ast.unparse(node)                   # as written: the visit replaces true, false
@@ -125,7 +139,7 @@ class Axis:
             raise SpecError(f"{where} = {text!r}: {kind} takes its arguments in order, "
                             f"without names (got {ast.unparse(call.keywords[0])})")
         try:
-            args = [_literal(a) for a in call.args]
+            args = [literal_value(a) for a in call.args]
         except ValueError as exc:
             raise SpecError(f"{where} = {text!r}: cannot read the arguments ({exc})") from None
         if len(args) != DISTRIBUTIONS[kind]:
@@ -146,6 +160,13 @@ class Axis:
             raise SpecError(f"{where}: uniform(lo, hi) has lo > hi ({nums[0]!r} > {nums[1]!r})")
         if kind == "normal" and nums[1] < 0:
             raise SpecError(f"{where}: normal(mu, sigma) needs sigma >= 0, got {nums[1]!r}")
+        # The range a draw spans must be a finite float (numpy's uniform raises OverflowError
+        # for hi - lo = inf; a normal draw beyond mu +- 8 sigma has a chance below 1e-15).
+        span = {"relative": lambda r: 2 * r, "uniform": lambda lo, hi: hi - lo,
+                "normal": lambda mu, sigma: abs(mu) + 8 * sigma}[kind](*nums)
+        if not math.isfinite(span):
+            raise SpecError(f"{where} = {text.strip()!r}: the range of its draws overflows "
+                            f"(it exceeds the largest float, {sys.float_info.max:.3g})")
         return cls(name, kind, nums)
 
     def draw(self, rng: np.random.Generator, integer: bool = False) -> Any:
@@ -173,6 +194,10 @@ class SweepSpec:
     set: Mapping[str, Any]
     vary: tuple
     root: Path = field(default_factory=Path.cwd)
+    # issue 24 (docs/sweeps.md): cosim.sweeps.requirements, .sampling, .sensitivity
+    requirements: tuple = ()
+    sampling: str = "random"
+    sensitivity: str | None = None
 
     @property
     def grid_axes(self) -> tuple:
@@ -184,7 +209,20 @@ class SweepSpec:
 
     @property
     def n_draws(self) -> int:
+        if self.sensitivity and self.random_axes:       # the Sobol' indices' design
+            from .sensitivity import n_runs
+            return n_runs(self.samples, len(self.random_axes))
         return self.samples if self.random_axes else 1
+
+    @property
+    def n_grid_points(self) -> int:
+        """Grid points (1 without grid axes), counted, not enumerated."""
+        return math.prod(len(a.args[0]) for a in self.grid_axes)
+
+    @property
+    def n_runs(self) -> int:
+        """Runs of the sweep: grid points x draws x controllers, counted, not enumerated."""
+        return self.n_grid_points * self.n_draws * len(self.base["controller"])
 
     def grid_points(self) -> list:
         """Every grid point as a tuple of values (one per grid axis), in run order."""
@@ -196,7 +234,20 @@ class SweepSpec:
         rand = bool(self.random_axes)
         return {"samples": self.samples if rand else None, "seed": self.seed if rand else None,
                 "base": {**self.base, "controller": list(self.base["controller"])},
-                "set": dict(sorted(self.set.items())), "vary": {a.name: a.text for a in self.vary}}
+                "set": dict(sorted(self.set.items())), "vary": {a.name: a.text for a in self.vary},
+                **self._issue24()}
+
+    def _issue24(self) -> dict:
+        """The requirements, sampling and sensitivity keys, only where not the defaults (the
+        hash of a spec without them is what it was before they existed)."""
+        out = {}
+        if self.requirements:
+            out["requirements"] = {r.metric: f"{r.op} {r.bound!r}" for r in self.requirements}
+        if self.sampling != "random":
+            out["sampling"] = self.sampling
+        if self.sensitivity:
+            out["sensitivity"] = self.sensitivity
+        return out
 
     @property
     def hash(self) -> str:
@@ -205,11 +256,11 @@ class SweepSpec:
         return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
 
 
-def _flatten(table: Mapping, prefix: str = "") -> dict:
+def flatten_table(table: Mapping, prefix: str = "") -> dict:
     """Nested TOML tables (``plant.m = 1`` written unquoted) as dotted keys."""
     out = {}
     for key, value in table.items():
-        out.update(_flatten(value, f"{prefix}{key}.") if isinstance(value, Mapping)
+        out.update(flatten_table(value, f"{prefix}{key}.") if isinstance(value, Mapping)
                    else {f"{prefix}{key}": value})
     return out
 
@@ -236,7 +287,8 @@ def load_spec(source: str | Path | Mapping, samples: int | None = None,
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             raise SpecError(f"{path}: not valid TOML ({exc})") from None
         root = path.resolve().parent
-    _known(data, ("samples", "seed", "base", "vary"), "the sweep spec")
+    _known(data, ("samples", "seed", "base", "vary", "requirements", "sampling", "sensitivity"),
+           "the sweep spec")
     samples = data.get("samples") if samples is None else samples
     seed = data.get("seed", 0) if seed is None else seed
     for key, value, low in (("samples", samples, 1), ("seed", seed, 0)):
@@ -273,11 +325,41 @@ def load_spec(source: str | Path | Mapping, samples: int | None = None,
     overrides = base_in.get("set", {})
     if not isinstance(overrides, Mapping):
         raise SpecError("[base] set must be a table, e.g. set = { \"plant.m[1]\" = 1.2 }")
-    vary = tuple(Axis.parse(name, text) for name, text in _flatten(vary_in).items())
+    vary = tuple(Axis.parse(name, text) for name, text in flatten_table(vary_in).items())
     if samples is None and any(a.random for a in vary):
         raise SpecError("samples is missing: the random axes need a number of draws")
-    return SweepSpec(samples=samples, seed=seed, base=base, set=_flatten(overrides),
-                     vary=vary, root=root)
+    extra = _issue24_keys(data, vary)
+    return SweepSpec(samples=samples, seed=seed, base=base, set=flatten_table(overrides),
+                     vary=vary, root=root, **extra)
+
+
+def _issue24_keys(data: Mapping, vary: tuple) -> dict:
+    """[requirements], sampling and sensitivity (docs/sweeps.md), checked."""
+    from .requirements import parse_requirements
+    from .sampling import SAMPLINGS
+    from .sensitivity import METHODS
+
+    try:
+        requirements = parse_requirements(data.get("requirements", {}))
+    except ConfigurationError as exc:
+        raise SpecError(str(exc)) from None
+    sampling, sensitivity = data.get("sampling", "random"), data.get("sensitivity")
+    if sampling not in SAMPLINGS:
+        raise SpecError(f"sampling = {sampling!r}: expected one of {', '.join(SAMPLINGS)}")
+    if sensitivity is not None:
+        if sensitivity not in METHODS:
+            raise SpecError(f"sensitivity = {sensitivity!r}: expected one of "
+                            f"{', '.join(METHODS)}")
+        import importlib.util
+        if importlib.util.find_spec("SALib") is None:
+            raise SpecError("sensitivity = \"sobol\" needs the SALib package: pip install "
+                            "'dualarm-fnn-bsmc[tune]'")
+        if sampling != "random":
+            raise SpecError("sensitivity = \"sobol\" draws its own design: leave sampling out")
+        if any(not a.random for a in vary) or len(vary) < 2:
+            raise SpecError("sensitivity = \"sobol\" needs two random axes or more and no grid "
+                            "axis (the indices are over the random axes' joint distribution)")
+    return {"requirements": requirements, "sampling": sampling, "sensitivity": sensitivity}
 
 
 @dataclass(frozen=True)
@@ -309,6 +391,7 @@ class Plan:
     controllers: Mapping[str, str]
     fmu_files: Mapping[str, Path]
     fmu_dir: Path
+    run_columns: int = 0        # columns of the widest run's table (its systems' outputs)
 
 
 def _bundle_names(paths, fmu_dir: Path) -> dict:
@@ -372,6 +455,18 @@ def _value(axis: Axis, raw: Any, var: Any, base: Any, label: str) -> Any:
     return coerce_value(var, value if var.type == "Real" else round(value), label)
 
 
+def _unit_design(spec: SweepSpec, g: int):
+    """Grid point g's unit design (cosim.sweeps.sampling, .sensitivity), None for random."""
+    if not spec.random_axes:
+        return None
+    if spec.sensitivity:
+        from .sensitivity import unit_design as sobol_design
+        return sobol_design(spec.seed, spec.samples, len(spec.random_axes))
+    if spec.sampling != "random":
+        return unit_design(spec.sampling, spec.seed, g, spec.n_draws, len(spec.random_axes))
+    return None
+
+
 def plan(spec: SweepSpec, fmu_dir: Path | str | None = None) -> Plan:
     """Check ``spec`` against the FMUs in ``fmu_dir`` (default build/fmus) and expand it."""
     fmu_dir = Path(robot.DEFAULT_FMU_DIR if fmu_dir is None else fmu_dir).resolve()
@@ -379,12 +474,15 @@ def plan(spec: SweepSpec, fmu_dir: Path | str | None = None) -> Plan:
             for c in spec.base["controller"]}
     try:
         per_base, _ = robot.controller_overrides(list(refs.values()), spec.set, fmu_dir)
-        systems = {n: robot.default_system(spec.base["case"], r, fmu_dir, per_base[r])
-                   for n, r in refs.items()}
+        checked_systems = {n: robot.checked_default_system(spec.base["case"], r, fmu_dir,
+                                                           per_base[r])
+                           for n, r in refs.items()}
     except ConfigurationError as exc:       # the set's, unless the FMUs fail without it too
         for ref in refs.values():
             robot.default_system(spec.base["case"], ref, fmu_dir)
         raise SpecError(f"[base] set: {exc}") from None
+    systems = {n: c.system for n, c in checked_systems.items()}
+    _check_count(spec)
     infos = {n: {i.name: model_info(i.fmu) for i in s.instances} for n, s in systems.items()}
     aliases = {n: {r, n, Path(infos[n][robot.CONTROLLER].path).stem} for n, r in refs.items()}
     targets, claimed = {a.name: _targets(a, refs, infos, aliases) for a in spec.vary}, {}
@@ -399,15 +497,24 @@ def plan(spec: SweepSpec, fmu_dir: Path | str | None = None) -> Plan:
         variables[a.name, n].type in ("Integer", "Enumeration") for n in targets[a.name])}
     if bad := [a for a in spec.random_axes if a.name in ints and math.ceil(a.args[0]) > a.args[1]]:
         raise SpecError(f"[vary] {bad[0].name}: {bad[0].text} holds no whole number")
+    if bad := [a for a in spec.random_axes if a.name in ints and not
+               -2 ** 63 <= math.ceil(a.args[0]) <= math.floor(a.args[1]) < 2 ** 63 - 1]:
+        raise SpecError(f"[vary] {bad[0].name}: {bad[0].text} reaches beyond the 64-bit "
+                        f"integers (-2**63 .. 2**63 - 2) its whole numbers are drawn from")
     bases = {(a.name, n): parameter_value(systems[n], *keys[0].split(".", 1))
              for a in spec.vary if a.kind == "relative" for n, keys in targets[a.name].items()}
     jobs, grid_axes, random_axes = [], spec.grid_axes, spec.random_axes
     for g, point in enumerate(spec.grid_points()):
+        design = _unit_design(spec, g)      # None: numpy's generator per draw
         for d in range(spec.n_draws):
             run = g * spec.n_draws + d
             rng = np.random.default_rng([spec.seed, g, d])
             raw = dict(zip((a.name for a in grid_axes), point))
-            raw.update((a.name, a.draw(rng, a.name in ints)) for a in random_axes)
+            if design is None:
+                raw.update((a.name, a.draw(rng, a.name in ints)) for a in random_axes)
+            else:
+                raw.update((a.name, from_unit(a, u, a.name in ints))
+                           for a, u in zip(random_axes, design[d]))
             for name, ref in refs.items():
                 values, overrides = {}, dict(per_base[ref])
                 for axis in (a for a in spec.vary if name in targets[a.name]):
@@ -421,4 +528,52 @@ def plan(spec: SweepSpec, fmu_dir: Path | str | None = None) -> Plan:
                     overrides.update((k, value) for k in targets[axis.name][name])
                 jobs.append(Job(run, name, ref, values, overrides))
     files = _bundle_names((i.fmu for s in systems.values() for i in s.instances), fmu_dir)
-    return Plan(spec, tuple(jobs), tuple(a.name for a in spec.vary), refs, files, fmu_dir)
+    return Plan(spec, tuple(jobs), tuple(a.name for a in spec.vary), refs, files, fmu_dir,
+                max(len(c.columns) for c in checked_systems.values()))
+
+
+def _count_text(spec: SweepSpec) -> str:
+    n_controllers = len(spec.base["controller"])
+    return (f"{spec.n_grid_points:,} grid point{'s' * (spec.n_grid_points != 1)} x "
+            f"{spec.n_draws:,} draw{'s' * (spec.n_draws != 1)} x {n_controllers} "
+            f"controller{'s' * (n_controllers != 1)}")
+
+
+def _check_count(spec: SweepSpec) -> None:
+    """Refuse (SpecError) a sweep whose jobs and runs.csv table would not fit in memory: the
+    runs are counted (``SweepSpec.n_runs``), never enumerated, so that a spec of 10^9 runs is
+    refused at once instead of filling the memory."""
+    n = spec.n_runs
+    cells = 6 + 2 * len(spec.vary) + len(METRIC_COLUMNS)    # runs.csv's columns, with margin
+    need = n * (JOB_BYTES + AXIS_BYTES * len(spec.vary) + CELL_BYTES * cells)
+    avail = available_memory()
+    if avail is not None and need > MEMORY_SHARE * avail:
+        raise SpecError(f"the sweep has {n:,} runs ({_count_text(spec)}): their plan and table "
+                        f"need {size_text(need)}, more than {MEMORY_SHARE:.0%} of the "
+                        f"{size_text(avail)} available; lower samples or the grid")
+
+
+def check_limits(p: Plan, tables: int = 1, keep_dir: Path | None = None) -> None:
+    """Refuse (SpecError) before the first run a sweep whose every run is too large: its table
+    (rows x ``p.run_columns`` float64, ``tables`` of them in memory at once: one per worker)
+    beyond the memory, and with ``keep_dir`` (keep_runs) every run's result.csv beyond the
+    free space of that folder's file system."""
+    b = p.spec.base
+    rows = RunOptions(b["stop_time"], b["step_size"], b["algorithm"], b["clock"], b["engine"],
+                      b["isolation"]).n_rows
+    try:
+        check_table_fits(rows, p.run_columns, runs=tables)
+    except ConfigurationError as exc:
+        raise SpecError(f"every run of the sweep is too large: {exc}") from None
+    if keep_dir is None:
+        return
+    need = p.spec.n_runs * rows * p.run_columns * CSV_CELL_BYTES
+    where = Path(keep_dir).resolve()
+    while not where.exists() and where != where.parent:
+        where = where.parent
+    free = shutil.disk_usage(where).free
+    if need > free:
+        raise SpecError(f"keep_runs (--keep-runs) would write {p.spec.n_runs:,} result.csv files "
+                        f"of {rows:,} rows x {p.run_columns} columns: up to {size_text(need)}, "
+                        f"more than the {size_text(free)} free in {where}; drop it or shorten "
+                        f"the runs")

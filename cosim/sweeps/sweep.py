@@ -50,24 +50,27 @@ import numpy as np
 
 from ..engine.errors import ConfigurationError, Interrupted, OutputError
 from ..engine.locking import folder_lock
+from ..engine.options import CALL_TIMEOUT_S, check_timeout
 from ..engine.progress import count_bar
 from .executors import (EXECUTORS, METRIC_COLUMNS, RunContext, available_cores, execute,
                         run_parallel, run_serial)
-from .spec import Plan, SpecError, SweepSpec, load_spec, plan
+from .requirements import check as check_requirements
+from .spec import Plan, SpecError, SweepSpec, check_limits, load_spec, plan
 
 __all__ = ["sweep", "SweepTable", "SweepInterrupted", "columns", "EXECUTORS"]
 
-STRING_COLUMNS = ("controller", "status", "message", "warnings")
+STRING_COLUMNS = ("controller", "status", "message", "warnings", "pass", "failed")
 _INT = re.compile(r"^-?\d+$")
 
 
 def columns(p: Plan) -> tuple:
     """The header of runs.csv for plan ``p`` (module docstring)."""
     return ("run", "controller", *p.columns, "status", "message", "warnings",
-            *METRIC_COLUMNS, "wall_time_s")
+            *METRIC_COLUMNS, "wall_time_s",
+            *(("pass", "failed") if p.spec.requirements else ()))    # issue 24
 
 
-def _cell(value: Any) -> str:
+def csv_cell(value: Any) -> str:
     """A runs.csv cell: empty for None, true/false, a float (numpy's too) by Python's repr (the
     shortest text that reads back to the same double), anything else by str."""
     if value is None:
@@ -92,7 +95,7 @@ class SweepTable:
 
     @classmethod
     def from_rows(cls, columns: tuple, rows: list) -> "SweepTable":
-        return cls(columns, [[_cell(r.get(c)) for c in columns] for r in rows])
+        return cls(columns, [[csv_cell(r.get(c)) for c in columns] for r in rows])
 
     @classmethod
     def read_csv(cls, path: str | Path) -> "SweepTable":
@@ -241,13 +244,13 @@ class _Folder:
                     (dest / name).write_bytes(data)
             except OSError as exc:
                 raise OutputError(f"writing {dest} failed ({exc.strerror or exc})") from None
-        cells = [_cell(row.get(c)) for c in self.header]
+        cells = [csv_cell(row.get(c)) for c in self.header]
         self._write(cells)
         return cells
 
 
 @contextlib.contextmanager
-def _stop_signals():
+def stop_signals():
     """SIGINT/SIGTERM raise Interrupted in the main thread (a run's own handlers take over
     while it runs in this process)."""
     if threading.current_thread() is not threading.main_thread():
@@ -290,24 +293,10 @@ def _preflight(p: Plan, ctx: RunContext) -> None:
             raise Interrupted(row["_interrupted"], None)
 
 
-def sweep(spec: str | os.PathLike | Mapping | SweepSpec, out: str | os.PathLike | None = None,
-          executor: str = "processes", workers: int | None = None,
-          scheduler: str | None = None, samples: int | None = None, seed: int | None = None,
-          keep_runs: bool = False, fmu_dir: str | os.PathLike | None = None,
-          quiet: bool = True, report: bool = True) -> SweepTable:
-    """Run the sweep ``spec`` (a TOML file, its dict, or a SweepSpec) and return its table.
-
-    ``out``: folder of runs.csv and sweep.json (None: no files, no resume). ``executor``
-    'serial', 'processes' (``workers``, default one per core this process may use: its CPU
-    affinity) or 'dask' (a LocalCluster of as many processes, or the scheduler at
-    ``scheduler``, 'tcp://HOST:PORT').
-    ``samples``/``seed`` replace the spec's. ``keep_runs`` keeps each run's result.csv and
-    metrics.json in ``out/runs/<run>-<controller>/``. ``quiet=False`` shows a progress bar on
-    stderr. ``report`` writes cosim.sweeps.report's summary.md and plots into ``out`` at the
-    end (when that module is installed). Raises SpecError (a ConfigurationError) for a bad
-    spec or option before any run, SweepInterrupted on SIGINT/SIGTERM (the finished rows are
-    kept), OutputError when runs.csv cannot be written.
-    """
+def check_executor(executor: str, workers: int | None, scheduler: str | None) -> None:
+    """SpecError unless ``executor`` is known, ``workers`` a whole number > 0 (or None) and a
+    ``scheduler`` given only to the dask executor and answering as a Dask scheduler; the dask
+    executor needs the distributed package. Shared by cosim.sweep and cosim.tune."""
     if executor not in EXECUTORS:
         raise SpecError(f"executor {executor!r} is not one of {', '.join(EXECUTORS)}")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
@@ -323,6 +312,30 @@ def sweep(spec: str | os.PathLike | Mapping | SweepSpec, out: str | os.PathLike 
         if scheduler is not None:
             from .dask_executor import check_scheduler
             check_scheduler(scheduler)
+
+
+def sweep(spec: str | os.PathLike | Mapping | SweepSpec, out: str | os.PathLike | None = None,
+          executor: str = "processes", workers: int | None = None,
+          scheduler: str | None = None, samples: int | None = None, seed: int | None = None,
+          keep_runs: bool = False, fmu_dir: str | os.PathLike | None = None,
+          quiet: bool = True, report: bool = True,
+          call_timeout: float | None = CALL_TIMEOUT_S,
+          max_wall: float | None = None) -> SweepTable:
+    """Run the sweep ``spec`` (a TOML file, its dict, or a SweepSpec) and return its table.
+
+    ``out``: folder of runs.csv and sweep.json (None: no files, no resume). ``executor``
+    'serial', 'processes' (``workers``, default one per core this process may use: its CPU
+    affinity) or 'dask' (a LocalCluster of as many processes, or the scheduler at
+    ``scheduler``, 'tcp://HOST:PORT').
+    ``samples``/``seed`` replace the spec's. ``keep_runs`` keeps each run's result.csv and
+    metrics.json in ``out/runs/<run>-<controller>/``. ``quiet=False`` shows a progress bar on
+    stderr. ``report`` writes cosim.sweeps.report's summary.md and plots into ``out`` at the
+    end (when that module is installed). ``call_timeout``/``max_wall`` [s] bound each run as
+    in cosim.run (a run past them is a ``timeout`` row). Raises SpecError (a ConfigurationError) for a bad
+    spec or option before any run, SweepInterrupted on SIGINT/SIGTERM (the finished rows are
+    kept), OutputError when runs.csv cannot be written.
+    """
+    check_executor(executor, workers, scheduler)
     if isinstance(spec, SweepSpec):
         spec = replace(spec, samples=spec.samples if samples is None else samples,
                        seed=spec.seed if seed is None else seed)
@@ -334,10 +347,16 @@ def sweep(spec: str | os.PathLike | Mapping | SweepSpec, out: str | os.PathLike 
     ctx = RunContext(case=b["case"], stop_time=b["stop_time"], step_size=b["step_size"],
                      algorithm=b["algorithm"], clock=b["clock"], engine=b["engine"],
                      isolation=b["isolation"], keep=keep_runs and out is not None,
-                     fmu_dir=str(p.fmu_dir))
+                     fmu_dir=str(p.fmu_dir),
+                     call_timeout=check_timeout("call_timeout", call_timeout),
+                     max_wall=check_timeout("max_wall", max_wall))
     out = None if out is None else Path(out)
+    # one table per worker in this machine's memory (a remote scheduler's are elsewhere)
+    tables = 1 if executor == "serial" or scheduler else min(workers or available_cores(),
+                                                              len(p.jobs))
+    check_limits(p, tables, out if keep_runs else None)
     cells, counts = [], {}
-    with _stop_signals(), contextlib.ExitStack() as stack:
+    with stop_signals(), contextlib.ExitStack() as stack:
         try:
             _preflight(p, ctx)
             folder = None if out is None else stack.enter_context(
@@ -351,8 +370,10 @@ def sweep(spec: str | os.PathLike | Mapping | SweepSpec, out: str | os.PathLike 
             bar = stack.enter_context(count_bar(len(todo), "run", "sweep", quiet or not todo))
 
             def on_row(row: dict) -> None:
+                if spec.requirements:          # issue 24: cosim.sweeps.requirements
+                    row.update(check_requirements(spec.requirements, row))
                 cells.append(folder.append(row) if folder is not None else
-                             [_cell(row.get(c)) for c in header])
+                             [csv_cell(row.get(c)) for c in header])
                 counts[row["status"]] = counts.get(row["status"], 0) + 1
                 if row["status"] != "ok":
                     bar.set_postfix_str(", ".join(f"{n} {s}" for s, n in counts.items()

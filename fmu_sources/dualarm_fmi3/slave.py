@@ -92,6 +92,7 @@ class DualArmSlave(SlaveCore, Fmi3Slave):
                 offsets[group] += port.length
         self.input_buffer = self._pack("inputs")
         self.output_buffer = self._pack("outputs")
+        self.adopt_declared_starts(self.resources)
         self.build(dict(self.flat))
         self.start(0.0)
 
@@ -202,6 +203,8 @@ class DualArmSlave(SlaveCore, Fmi3Slave):
 
     @_fmi_entry
     def get_float64(self, vrs):
+        if self.outputs_stale:
+            self.refresh_initial_outputs()
         plan = self._plan(vrs)
         if plan is not None:
             buffer, index = self._buffer(plan[0]), plan[1]
@@ -264,8 +267,16 @@ class DualArmSlave(SlaveCore, Fmi3Slave):
         super().set_boolean(vrs, values)
 
     @_fmi_entry
+    def setup_experiment(self, start_time: float) -> None:
+        """fmi3EnterInitializationMode's startTime: pythonfmu3's binary as this project builds
+        it (pythonfmu3_export.py) calls this first; pythonfmu3's own never does (t0 = 0)."""
+        self.set_start_time(start_time)
+        self.time = self.t0
+
+    @_fmi_entry
     def enter_initialization_mode(self):
         super().enter_initialization_mode()
+        self.enter_initialization_now()
 
     @_fmi_entry
     def exit_initialization_mode(self):
