@@ -3,11 +3,12 @@
 The ``.py`` files in ``fmu_sources/dualarm/`` stay the one definition of the math: readable,
 tested, and the fallback. Cython compiles the hot modules (``COMPILED``) from those very files
 into extension modules; a ``.pxd`` beside a module (dynamics, grasp, plant, kinematics,
-trajectory, fuzzy, sliding_mode) types its hot functions and their locals as C doubles and
-changes nothing else. An extension module sits beside its ``.py`` and the import system
-prefers it (extension loaders come before source loaders); an extension built for another interpreter has another ABI tag in its file name, so
-such a host imports the ``.py`` instead. ``DUALARM_PURE=1`` in the environment makes the
-package import its ``.py`` files even where extensions exist (``dualarm/__init__.py``).
+trajectory, disturbance, fuzzy, sliding_mode) types its hot functions and their locals as C
+doubles and changes nothing else. An extension module sits beside its ``.py`` and the import
+system prefers it (extension loaders come before source loaders); an extension built for
+another interpreter has another ABI tag in its file name, so such a host imports the ``.py``
+instead. ``DUALARM_PURE=1`` in the environment makes the package import its ``.py`` files even
+where extensions exist (``dualarm/__init__.py``).
 
 Its user is ``build_fmus.py``: ``compile_package`` on the FMUs' renamed copy ``dualarm_<tag>``,
 with a cache keyed by content, so that a rebuild of unchanged sources compiles nothing. This is
