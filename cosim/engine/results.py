@@ -41,8 +41,8 @@ def available_memory() -> int | None:
         avail = None
     for limit_file, used_file in _cgroup_files():
         try:
-            limit = open(limit_file).read().strip()
-            used = int(open(used_file).read())
+            limit = Path(limit_file).read_text().strip()
+            used = int(Path(used_file).read_text())
             if limit != "max" and int(limit) < 1 << 60:   # v1 writes a huge number for none
                 room = int(limit) - used
                 avail = room if avail is None else min(avail, room)
@@ -56,7 +56,7 @@ def _cgroup_files() -> list:
     with the root of each hierarchy as a fallback (a container sees its own as the root)."""
     pairs = []
     try:
-        lines = open("/proc/self/cgroup").read().splitlines()
+        lines = Path("/proc/self/cgroup").read_text().splitlines()
     except OSError:
         lines = []
     for line in lines:
