@@ -49,6 +49,27 @@ def test_the_fmu_bundles_a_package_the_host_has_imported(own_fmu):
     assert "dualarm" in sys.modules and not hasattr(dualarm, "OWN_COPY")   # the host's
 
 
+def test_after_an_in_process_run_the_host_and_its_children_import_their_own_dualarm(
+        fmu_dir, own_fmu):
+    """pythonfmu leaves the FMU's resources folder first on sys.path; a process the host
+    spawns (a Dask worker, a spawned pool) inherits that path. After the in-process run the
+    host's ``dualarm`` must be found first, here and in such a child (found in CI: a sweep's
+    workers after this file's in-process run imported the user's dualarm and failed)."""
+    import json
+    import subprocess
+    result = run(controller=own_fmu, fmu_dir=fmu_dir, stop_time=0.01, isolation="none")
+    assert result.ok, result.status
+    import dualarm.metrics                              # a module the user's copy lacks
+    assert not hasattr(sys.modules["dualarm"], "OWN_COPY")
+    code = ("import json, sys; sys.path[:] = json.loads(sys.argv[1]); import dualarm.metrics;"
+            " print(json.dumps([dualarm.__file__, hasattr(dualarm, 'OWN_COPY')]))")
+    p = subprocess.run([sys.executable, "-c", code, json.dumps(sys.path)], capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 0, p.stderr[-2000:]
+    where, own_copy = json.loads(p.stdout.strip().splitlines()[-1])
+    assert not own_copy and "resources" not in Path(where).parts, where
+
+
 @pytest.mark.parametrize("isolation", ["process", "none"])
 def test_a_foreign_fmu_runs_its_own_dualarm(fmu_dir, own_fmu, isolation):
     host_modules = {n: m for n, m in sys.modules.items() if n.partition(".")[0] == "dualarm"}

@@ -103,6 +103,11 @@ def _from_an_fmu(module) -> bool:
     libcosim's in this process)."""
     path = getattr(module, "__file__", None) or next(iter(getattr(module, "__path__", []) or
                                                           []), None)
+    return _in_an_fmu(path)
+
+
+def _in_an_fmu(path: str | None) -> bool:
+    """Whether the file or folder ``path`` lies in an FMU's resources folder."""
     if not path:
         return False
     path = os.path.realpath(path)
@@ -130,8 +135,12 @@ def own_modules(unzipdir: str | os.PathLike) -> Iterator[set]:
     if resources not in _FOLDERS:
         _FOLDERS.append(resources)
     host = _host_modules(names)
-    if not host:                # nothing of the host's is shadowed (our own FMUs)
-        yield names
+    if not host:                # nothing the host imported is shadowed (our own FMUs)
+        try:
+            yield names
+        finally:
+            if not _KEEP[0]:
+                _leave_to_the_host(resources, names, {})
         return
     for name in host:
         del sys.modules[name]
@@ -149,3 +158,46 @@ def own_modules(unzipdir: str | os.PathLike) -> Iterator[set]:
             own = [n for n in list(sys.modules) if n.partition(".")[0] in names]
             _KEPT.extend(sys.modules.pop(n) for n in own)
             sys.modules.update(host)
+            _leave_to_the_host(resources, names, host)
+
+
+def _host_can_find(name: str) -> bool:
+    """Whether the host finds a module ``name`` outside every FMU's resources folder: on its
+    path, or through one of its meta path finders (an editable install's)."""
+    path = [p for p in sys.path if not _in_an_fmu(os.path.join(p or os.curdir, "x"))]
+    for finder in sys.meta_path:
+        if isinstance(finder, _FolderFinder):
+            continue
+        find = getattr(finder, "find_spec", None)
+        if find is None:
+            continue
+        try:
+            found = find(name, path) if finder is importlib.machinery.PathFinder \
+                else find(name, None)
+        except (ImportError, ValueError, TypeError):
+            continue
+        if found is not None and not _in_an_fmu(found.origin or next(
+                iter(found.submodule_search_locations or []), None)):
+            return True
+    return False
+
+
+def _leave_to_the_host(resources: str, names: set, host: dict) -> None:
+    """In the host's own process, after an instantiation: the names the host can import
+    itself are the host's again. pythonfmu put the FMU's ``resources`` first on
+    ``sys.path`` and imported the FMU's modules; left so, the host's next import of such a
+    name (``import dualarm.metrics`` in the host, or in a process it spawns, which inherits
+    its ``sys.path``) got the FMU's copy. Those of the FMU's modules leave ``sys.modules``
+    (kept alive in ``_KEPT``) and its folder moves to the end of ``sys.path``, where its
+    other modules are still found. Nothing changes for an FMU whose names the host cannot
+    import (ours: ``dualarm_<tag>``)."""
+    theirs = {n for n in names if n in host or _host_can_find(n)}
+    if not theirs:
+        return
+    for name in [n for n in list(sys.modules) if n.partition(".")[0] in theirs
+                 and n not in host]:
+        if _from_an_fmu(sys.modules[name]):
+            _KEPT.append(sys.modules.pop(name))
+    entries = [p for p in sys.path if os.path.realpath(p or os.curdir) == resources]
+    if entries:
+        sys.path[:] = [p for p in sys.path if p not in entries] + entries
