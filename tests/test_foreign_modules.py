@@ -91,6 +91,9 @@ def test_the_host_code_would_give_other_torques(fmu_dir, own_fmu, monkeypatch):
     import contextlib
     from cosim.engine import fmi2_instance
     monkeypatch.setattr(fmi2_instance, "own_modules", lambda unzipdir: contextlib.nullcontext())
+    # without the hook pythonfmu leaves the FMU's folder first on sys.path: the later tests of
+    # this session (and the processes they spawn) get the host's path back
+    monkeypatch.setattr(sys, "path", list(sys.path))
     result = run(controller=own_fmu, fmu_dir=fmu_dir, stop_time=0.01, isolation="none")
     tau = np.column_stack([result[f"controller.tau[{j}]"] for j in (1, 2, 3, 4)])
     assert not (tau[1:] == np.array(_marker())).any()
