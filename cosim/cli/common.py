@@ -7,6 +7,7 @@ import argparse
 import math
 import shlex
 import sys
+from pathlib import Path
 
 #: The command, as the head of every error line and of the commands printed again.
 PROG = "python -m cosim"
@@ -97,3 +98,19 @@ def fail(code: int, line: str, debug: bool, prog: str = PROG) -> int:
         traceback.print_exc()
     sys.stderr.write(f"{prog}: " + " ".join(line.split()) + "\n")
     return code
+
+
+def add_executor_options(parser) -> None:
+    """--out, --executor, --workers and --scheduler (sweep, tune)."""
+    from ..sweeps.executors import EXECUTORS
+    parser.add_argument("--out", type=Path, default=None,
+                        help="output folder; the same folder and spec resume (default "
+                             "results/<spec stem>)")
+    parser.add_argument("--executor", choices=EXECUTORS, default="processes",
+                        help="serial (this process), processes (default: a local pool) or "
+                             "dask")
+    parser.add_argument("--workers", type=positive_int, default=None,
+                        help="worker processes (default: one per core)")
+    parser.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                        help="a running dask scheduler (default with --executor dask: a local "
+                             "cluster)")

@@ -22,8 +22,7 @@ from pathlib import Path
 
 from ..engine.errors import ConfigurationError
 from ..robot.system import DEFAULT_FMU_DIR
-from ..sweeps.executors import EXECUTORS
-from .common import Parser, UsageError, command_line, positive_int, seed
+from .common import Parser, UsageError, add_executor_options, command_line, positive_int, seed
 from .run import add_timeouts
 
 
@@ -35,16 +34,7 @@ def add_parser(sub, verbosity: Parser) -> None:
                                    "controller, one row per run in DIR/runs.csv "
                                    "(docs/sweeps.md).")
     p.add_argument("spec", nargs="?", type=Path, help="the sweep spec (TOML)")
-    p.add_argument("--out", type=Path, default=None,
-                   help="output folder; the same folder and spec resume (default "
-                        "results/<spec stem>)")
-    p.add_argument("--executor", choices=EXECUTORS, default="processes",
-                   help="serial (this process), processes (default: a local pool) or dask")
-    p.add_argument("--workers", type=positive_int, default=None,
-                   help="worker processes (default: one per core)")
-    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
-                   help="a running dask scheduler (default with --executor dask: a local "
-                        "cluster)")
+    add_executor_options(p)
     p.add_argument("--samples", type=positive_int, default=None,
                    help="random draws per grid point (replaces the spec's)")
     p.add_argument("--seed", type=seed, default=None, help="replaces the spec's seed")

@@ -15,8 +15,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..robot.system import DEFAULT_FMU_DIR
-from ..sweeps.executors import EXECUTORS
-from .common import Parser, command_line, positive_int, seed
+from .common import Parser, add_executor_options, command_line, positive_int, seed
 from .run import add_timeouts
 
 
@@ -29,16 +28,7 @@ def add_parser(sub, verbosity: Parser) -> None:
                                    "[objectives]; one row per trial in DIR/trials.csv "
                                    "(docs/tuning.md).")
     p.add_argument("spec", type=Path, help="the tune spec (TOML)")
-    p.add_argument("--out", type=Path, default=None,
-                   help="output folder; the same folder and spec resume (default "
-                        "results/<spec stem>)")
-    p.add_argument("--executor", choices=EXECUTORS, default="processes",
-                   help="serial (this process), processes (default: a local pool) or dask")
-    p.add_argument("--workers", type=positive_int, default=None,
-                   help="worker processes (default: one per core)")
-    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
-                   help="a running dask scheduler (default with --executor dask: a local "
-                        "cluster)")
+    add_executor_options(p)
     p.add_argument("--trials", type=positive_int, default=None,
                    help="number of trials (replaces the spec's; more continue a finished tune)")
     p.add_argument("--seed", type=seed, default=None, help="replaces the spec's seed")

@@ -29,6 +29,7 @@ import hashlib
 import itertools
 import json
 import math
+import os
 import shutil
 import sys
 from dataclasses import dataclass, field
@@ -270,23 +271,27 @@ def _known(table: Mapping, keys: tuple, where: str) -> None:
         raise SpecError(f"unknown key {unknown[0]!r} in {where} (expected {', '.join(keys)})")
 
 
+def read_toml(source: str | os.PathLike | Mapping, what: str) -> tuple[dict, Path]:
+    """(the spec's tables, the folder its relative paths start from): a TOML file's (its
+    folder) or a dict's (the working folder). SpecError naming ``what`` ('the sweep spec')
+    for a file that cannot be read or is no TOML."""
+    if isinstance(source, Mapping):
+        return dict(source), Path.cwd()
+    path = Path(source)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise SpecError(f"cannot read {what} {str(path)!r}: {exc.strerror or exc}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise SpecError(f"{path}: not valid TOML ({exc})") from None
+    return data, path.resolve().parent
+
+
 def load_spec(source: str | Path | Mapping, samples: int | None = None,
               seed: int | None = None) -> SweepSpec:
     """Parse a spec: a TOML file's path, or the dict of one; ``samples``/``seed`` replace the
     file's (the command line's --samples and --seed)."""
-    root = Path.cwd()
-    if isinstance(source, Mapping):
-        data = dict(source)
-    else:
-        path = Path(source)
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except OSError as exc:
-            raise SpecError(f"cannot read the sweep spec {str(path)!r}: "
-                            f"{exc.strerror or exc}") from None
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            raise SpecError(f"{path}: not valid TOML ({exc})") from None
-        root = path.resolve().parent
+    data, root = read_toml(source, "the sweep spec")
     _known(data, ("samples", "seed", "base", "vary", "requirements", "sampling", "sensitivity"),
            "the sweep spec")
     samples = data.get("samples") if samples is None else samples

@@ -58,11 +58,6 @@ from typing import Any, Mapping
 
 import numpy as np
 
-try:
-    import tomllib
-except ModuleNotFoundError:      # Python 3.10
-    import tomli as tomllib
-
 from ..engine.errors import ConfigurationError, Interrupted, OutputError
 from ..engine.options import CALL_TIMEOUT_S, check_timeout
 from ..engine.locking import folder_lock
@@ -70,7 +65,7 @@ from ..engine.progress import count_bar
 from .executors import RunContext, available_cores
 from .requirements import check as check_requirements, metric_value, parse_metric, \
     parse_requirements
-from .spec import SpecError, SweepSpec, flatten_table, literal_value, load_spec, plan
+from .spec import SpecError, SweepSpec, flatten_table, literal_value, load_spec, plan, read_toml
 from .sweep import check_executor, csv_cell, stop_signals, columns as sweep_columns, run_jobs
 
 __all__ = ["tune", "TuneSpec", "TuneResult", "Param", "load_tune_spec", "trial_columns"]
@@ -226,19 +221,7 @@ def load_tune_spec(source: str | os.PathLike | Mapping, trials: int | None = Non
                    seed: int | None = None) -> TuneSpec:
     """Parse a tune spec (a TOML file or its dict); ``trials``/``seed`` replace the file's.
     Every problem is a SpecError with one line naming it."""
-    root = Path.cwd()
-    if isinstance(source, Mapping):
-        data = dict(source)
-    else:
-        path = Path(source)
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except OSError as exc:
-            raise SpecError(f"cannot read the tune spec {str(path)!r}: "
-                            f"{exc.strerror or exc}") from None
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            raise SpecError(f"{path}: not valid TOML ({exc})") from None
-        root = path.resolve().parent
+    data, root = read_toml(source, "the tune spec")
     if unknown := sorted(set(data) - set(KEYS)):
         raise SpecError(f"unknown key {unknown[0]!r} in the tune spec (expected "
                         f"{', '.join(KEYS)})")
