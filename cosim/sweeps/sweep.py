@@ -200,14 +200,7 @@ class _Folder:
                 raise SpecError(f"{self.runs} exists without sweep.json: give another --out")
             meta.write_text(json.dumps(doc, indent=2, default=str) + "\n")
             return []
-        try:
-            old = json.loads(meta.read_text())
-        except (OSError, ValueError) as exc:
-            raise SpecError(f"cannot read {meta}: {exc}") from None
-        if old.get("hash") != spec.hash:
-            raise SpecError(f"{self.out} holds another sweep (spec hash "
-                            f"{str(old.get('hash'))[:12]}, this spec {spec.hash[:12]}): give "
-                            f"another --out, or delete {self.out} to start again")
+        old = folder_record(meta, spec.hash, "sweep")
         if old.get("fmus") != fmus and not self.quiet:
             sys.stderr.write(f"warning: the FMUs differ from those the sweep in {self.out} "
                              f"started with (sweep.json)\n")
@@ -291,6 +284,21 @@ def _preflight(p: Plan, ctx: RunContext) -> None:
                             f"{row['message']}")
         if "_interrupted" in row:
             raise Interrupted(row["_interrupted"], None)
+
+
+def folder_record(meta: Path, spec_hash: str, what: str) -> dict:
+    """The record ``meta`` (sweep.json, tune.json) of the folder a sweep or tune resumes in;
+    SpecError when it cannot be read or belongs to another spec (``what``: 'sweep', 'tune')."""
+    try:
+        old = json.loads(meta.read_text())
+    except (OSError, ValueError) as exc:
+        raise SpecError(f"cannot read {meta}: {exc}") from None
+    if old.get("hash") != spec_hash:
+        out = meta.parent
+        raise SpecError(f"{out} holds another {what} (spec hash {str(old.get('hash'))[:12]}, "
+                        f"this spec {spec_hash[:12]}): give another --out, or delete {out} "
+                        f"to start again")
+    return old
 
 
 def check_executor(executor: str, workers: int | None, scheduler: str | None) -> None:

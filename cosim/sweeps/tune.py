@@ -66,7 +66,8 @@ from .executors import RunContext, available_cores
 from .requirements import check as check_requirements, metric_value, parse_metric, \
     parse_requirements
 from .spec import SpecError, SweepSpec, flatten_table, literal_value, load_spec, plan, read_toml
-from .sweep import check_executor, csv_cell, stop_signals, columns as sweep_columns, run_jobs
+from .sweep import (check_executor, csv_cell, folder_record, stop_signals,
+                    columns as sweep_columns, run_jobs)
 
 __all__ = ["tune", "TuneSpec", "TuneResult", "Param", "load_tune_spec", "trial_columns"]
 
@@ -611,14 +612,7 @@ def _open(out: Path, spec: TuneSpec, directions: list, run_header: tuple):
     meta = out / "tune.json"
     doc = {"hash": spec.hash, "spec": spec.canonical()}
     if meta.exists():
-        try:
-            old = json.loads(meta.read_text())
-        except (OSError, ValueError) as exc:
-            raise SpecError(f"cannot read {meta}: {exc}") from None
-        if old.get("hash") != spec.hash:
-            raise SpecError(f"{out} holds another tune (spec hash {str(old.get('hash'))[:12]}, "
-                            f"this spec {spec.hash[:12]}): give another --out, or delete {out} "
-                            f"to start again")
+        folder_record(meta, spec.hash, "tune")
     elif any((out / n).exists() for n in ("study.journal", "trials.csv", "runs.csv")):
         raise SpecError(f"{out} holds files of a tune without tune.json: give another --out")
     meta.write_text(json.dumps(doc, indent=2, default=str) + "\n")
