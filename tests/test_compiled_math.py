@@ -258,6 +258,23 @@ _RANDOM_CALLS = """
                    None if rng.integers(2) else Mdot, kind, float(rng.choice([0.05, 0.0])), 1.0)
     record(sliding_mode.sliding_mode_law, [1e200] * 4, [1e200] * 4, [0.0] * 4, [0.0] * 4,
            [0.0] * 4, [0.0] * 4, 1.0, 1.0, [1.0] * 4, 1e-3, [1.0] * 6, [1.0] * 6, "sign", 0.01)
+    # The network's kernels (C loops on the buffers when compiled): activations far from and
+    # at the centres (down to the underflow of exp), the output W' H and the weight update,
+    # for 1, 2, 25 and 60 neurons; the FNN-BSMC step chains them (the runs above).
+    rbf = importlib.import_module(name + ".rbf")
+    for l in (1, 2, 25, 60):
+        centres = rbf.buffer(rbf.rbf_centres(l))
+        z_c, z_s = (rbf.buffer(v) for v in rbf.input_normalisation(fp.z_centre, fp.z_scale))
+        W = rbf.buffer(rng.normal(0, 3, 4 * l))
+        for _ in range(300):
+            H, z_bar = rbf.buffer(np.zeros(l)), rbf.buffer(np.zeros(12))
+            Z = (rng.normal(0, 1, 12) * rng.choice([0.1, 1.0, 30.0])).tolist()
+            rbf.activations_into(H, z_bar, Z, centres, z_c, z_s, float(rng.uniform(0.3, 4)))
+            record(list, H)
+            record(rbf.network_output, H, W)
+            rbf.adapt_into(W, H, rng.normal(0, 2, 4).tolist(), float(rng.uniform(0, 1)),
+                           float(rng.uniform(0, 0.1)))
+            record(list, W)
     # The reference (typed hands' path and joint values): approach, carry and hold, with the
     # paper's constant carry speed and the quintic time scaling.
     import dataclasses
@@ -284,7 +301,8 @@ def test_random_calls_of_the_typed_functions_agree_bit_for_bit(bundled):
     and grasped, with and without a warm start, loads up to 40 kg; the grasp solve; the
     general case of grasp_root; the inverse kinematics inside and outside the reach; an
     infinite state), the fuzzy gains, the sliding-mode law (each switching, errors included),
-    the reference in each phase and the disturbance with and without noise, every result and
+    the network's kernels (activations, W' H, the weight update), the reference in each
+    phase and the disturbance with and without noise, every result and
     every error message hashed, compiled against pure."""
     resources, package = bundled
     compiled = _python(_RANDOM_CALLS, package, path=resources)

@@ -32,7 +32,9 @@ The outputs are ControllerOutput(tau_k, s_k, c1, c2) with the gains used in tau_
 
 Implementation: the law, M and M-dot are those of ``sliding_mode`` on Python floats
 (``sliding_mode_law``, and ``NominalModel``, the 2x2-block form of the nominal model); the
-network (25 x 12) and the weight update stay numpy.
+network and the weight update are the kernels of ``rbf`` on flat ``array('d')`` buffers that the
+controller owns (C loops in the compiled build), so a step allocates no numpy array but the
+two it returns.
 """
 
 from __future__ import annotations
@@ -43,7 +45,8 @@ import numpy as np
 
 from .errors import InputError
 from .fuzzy import FuzzyGainModifier
-from .rbf import input_normalisation, rbf_activations, rbf_centres, weight_derivative
+from .rbf import (activations_into, adapt_into, buffer, input_normalisation,
+                  network_output, rbf_centres)
 from .sliding_mode import (ControllerOutput, NominalModel, checked_inputs, saturated,
                            sliding_mode_law)
 
@@ -60,15 +63,24 @@ class FnnBsmcController:
     def __init__(self, params, n_grid: int = 1001) -> None:
         self.params = params
         self._lam = [float(v) for v in params.lam]
-        self._centres = rbf_centres(int(params.n_neurons))
-        self._z_c, self._z_s = input_normalisation(params.z_centre, params.z_scale)
+        n = int(params.n_neurons)
+        z_c, z_s = input_normalisation(params.z_centre, params.z_scale)
+        self._centres = buffer(rbf_centres(n))            # (l * 12,) mu_j row after row
+        self._z_c, self._z_s = buffer(z_c), buffer(z_s)   # (12,) each
+        self._z_bar = buffer(z_c)                         # (12,) scratch
+        self._H = buffer(np.zeros(n))                     # (l,) activations of the step
         self._fuzzy = FuzzyGainModifier(params, n_grid) if params.fuzzy else None
         self._model = NominalModel(params.robot)
         self.reset()
 
+    @property
+    def W(self) -> np.ndarray:
+        """W_hat, shape (l, 4): a view of the weight buffer (the step updates it in place)."""
+        return np.frombuffer(self._W, dtype=float).reshape(-1, 4)
+
     def reset(self) -> None:
         """W_hat := 0; the gain filter restarts from the raw value at the next step."""
-        self.W = np.zeros((int(self.params.n_neurons), 4))
+        self._W = buffer(np.zeros(4 * int(self.params.n_neurons)))   # (l * 4,) row after row
         self.c1 = float(self.params.c1_nominal)
         self.c2 = float(self.params.c2_nominal)
         self._first = True
@@ -86,7 +98,7 @@ class FnnBsmcController:
             raise InputError(f"FnnBsmcController state lacks {exc.args[0]!r}") from None
         if W.shape != self.W.shape:
             raise InputError(f"state W must have shape {self.W.shape}, got {W.shape}")
-        self.W, self.c1, self.c2, self._first = W, c1, c2, first
+        self._W, self.c1, self.c2, self._first = buffer(W), c1, c2, first
 
     def _update_gains(self, h: float, e: float, ed: float) -> None:
         if self._fuzzy is None:
@@ -107,19 +119,17 @@ class FnnBsmcController:
         self._update_gains(h, q[0] - q_ref[0], qd[0] - qd_ref[0])
         self._first = False
         c1, c2 = self.c1, self.c2
-        H = rbf_activations(q + qd + qdd_ref, self._centres, self._z_c, self._z_s, p.eta)
-        W = self.W
-        K_hat = H.dot(W).tolist()                                    # W_hat' H, eq. (22)
+        H = self._H
+        activations_into(H, self._z_bar, q + qd + qdd_ref, self._centres, self._z_c, self._z_s,
+                         p.eta)
+        K_hat = network_output(H, self._W)                           # W_hat' H, eq. (22)
         model = self._model
         tau, s = sliding_mode_law(q, qd, q_ref, qd_ref, qdd_ref, K_hat, c1, c2, self._lam,
                                   p.sigma, model.mass_blocks(q),
                                   model.mass_derivative_blocks(q, qd) if p.mdot_term else None,
                                   p.switching, p.boundary_layer, t)
-        s = np.array(s)
-        # Euler: W + h dW/dt, with the increment h dW/dt = h Gamma (H s' - delta W) formed as
-        # weight_derivative with the gain h gamma (Gamma is scalar) and W added in place to
-        # that fresh array; rebinding self.W (not W +=) keeps arrays from get_state untouched.
-        dW = weight_derivative(W, H, s, h * p.gamma, p.delta)
-        dW += W
-        self.W = dW
-        return ControllerOutput(np.array(saturated(tau, p.tau_max, p.tau_limit, t)), s, c1, c2)
+        tau = saturated(tau, p.tau_max, p.tau_limit, t)
+        # Euler: W + h dW/dt with the gain h gamma (Gamma is scalar), in place (get_state
+        # hands out copies). After the torque's check: a diverged step leaves W as it was.
+        adapt_into(self._W, H, s, h * p.gamma, p.delta)
+        return ControllerOutput(np.array(tau), np.array(s), c1, c2)
