@@ -58,6 +58,8 @@ CACHE = Path(__file__).resolve().parent / "build" / "cache" / "math"
 #: Parallel jobs of a build, both for Cython's translation to C and for the C compiler: one
 #: per core (the modules are independent; on 2 cores this halves a quiet machine's build).
 JOBS = os.cpu_count() or 1
+#: The bound of one package's compile [s]: about 25 s on 2 quiet cores, 60 s on busy ones.
+COMPILE_TIMEOUT = 900
 
 
 def extensions(package: str, folder: Path) -> list:
@@ -98,11 +100,11 @@ def cache_key(package_dir: Path) -> str:
     for part in (package_dir.name, EXT_SUFFIX, CYTHON_VERSION, repr(CFLAGS), repr(LDFLAGS),
                  repr(sorted(DIRECTIVES.items())), sys.version):
         digest.update(part.encode() + b"\0")
-    for stem in COMPILED:
-        for suffix in (".py", ".pxd"):
-            path = package_dir / f"{stem}{suffix}"
-            if path.is_file():
-                digest.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    paths = [package_dir / f"{stem}.py" for stem in COMPILED]
+    paths += sorted(package_dir.glob("*.pxd"))       # also those cimported only (libm.pxd)
+    for path in paths:
+        if path.is_file():
+            digest.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
     return digest.hexdigest()[:16]
 
 
@@ -116,8 +118,12 @@ def compile_package(package_dir: Path, cache: Path = CACHE) -> tuple[list[Path],
     if not from_cache:
         with tempfile.TemporaryDirectory(prefix="dualarm_compile_") as tmp:
             out = Path(tmp) / "out"
-            p = subprocess.run([sys.executable, __file__, str(package_dir), str(out)],
-                               capture_output=True, text=True)
+            try:
+                p = subprocess.run([sys.executable, __file__, str(package_dir), str(out)],
+                                   capture_output=True, text=True, timeout=COMPILE_TIMEOUT)
+            except subprocess.TimeoutExpired:
+                raise RuntimeError(f"compiling {package_dir.name} took over {COMPILE_TIMEOUT} s "
+                                   "and was stopped (a compiler that hangs?)") from None
             if p.returncode != 0:
                 tail = "\n".join((p.stderr or p.stdout).strip().splitlines()[-12:])
                 raise RuntimeError(f"compiling {package_dir.name} failed:\n{tail}")

@@ -41,9 +41,16 @@ KINDS = {
     # what the DisturbanceSource FMU calls since issue 25 (no such method before)
     "disturbance values": ("c = m('disturbance').DisturbanceSource("
                            "m('params').DisturbanceParams(scenario=2))", "c.values(2.5)"),
+    # The uncontrolled plant leaves its speed range within a few hundred steps: each call
+    # restores the state of t = 2.5 s first; "plant set_state" is that restore alone, to be
+    # subtracted.
     "plant step": ("c = m('plant').RobotPlant(m('params').RobotParams(), n_substeps=4); "
-                   "c.reset(); c.initialize(2.5, q.tolist(), qd.tolist(), 1.0)",
-                   "c.step(2.5, 1e-3, [1.0, -2.0, 0.5, 0.3], 0.0 * q, 1.0)"),
+                   "c.reset(); c.initialize(2.5, q.tolist(), qd.tolist(), 1.0); "
+                   "s0 = c.get_state()",
+                   "c.set_state(s0); c.step(2.5, 1e-3, [1.0, -2.0, 0.5, 0.3], 0.0 * q, 1.0)"),
+    "plant set_state": ("c = m('plant').RobotPlant(m('params').RobotParams(), n_substeps=4); "
+                        "c.reset(); c.initialize(2.5, q.tolist(), qd.tolist(), 1.0); "
+                        "s0 = c.get_state()", "c.set_state(s0)"),
 }
 
 _SCRIPT = """

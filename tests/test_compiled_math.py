@@ -202,7 +202,7 @@ def test_a_failing_compile_falls_back_to_pure_and_says_why(tmp_path):
 
 
 _RANDOM_CALLS = """
-    import hashlib, importlib, json, sys
+    import hashlib, importlib, json, math, sys
     import numpy as np
     name = sys.argv[1]
     package = importlib.import_module(name)
@@ -275,6 +275,11 @@ _RANDOM_CALLS = """
             rbf.adapt_into(W, H, rng.normal(0, 2, 4).tolist(), float(rng.uniform(0, 1)),
                            float(rng.uniform(0, 0.1)))
             record(list, W)
+        for special in (math.inf, -math.inf, math.nan, 1e308):   # libm's exp at the edges
+            H = rbf.buffer(np.zeros(l))
+            rbf.activations_into(H, rbf.buffer(np.zeros(12)), [special] * 12, centres, z_c, z_s,
+                                 1.0)
+            record(list, H)
     # The reference (typed hands' path and joint values): approach, carry and hold, with the
     # paper's constant carry speed and the quintic time scaling.
     import dataclasses

@@ -35,6 +35,7 @@ import math
 import numpy as np
 
 from .errors import InputError
+from .libm import *  # noqa: F403 - the C library's functions (libm.py)
 from .params import DisturbanceParams
 from .timing import event_threshold
 
@@ -87,10 +88,10 @@ def _joint_values(t: float, sines: tuple, step_from: tuple) -> tuple:
     out = [0.0, 0.0, 0.0, 0.0]
     for i in range(4):
         x = sines[4 + i] * t + sines[8 + i]
-        if not math.isfinite(x):        # math.sin(inf) would raise a bare "math domain error"
+        if not isfinite(x):        # math.sin(inf) would raise a bare "math domain error"
             raise InputError(f"t={t!r} s is out of range: the phase omega[{i + 1}] t + "
                              f"phase[{i + 1}] overflows")
-        out[i] = sines[i] * math.sin(x) + (sines[12 + i] if t >= step_from[i] else 0.0)
+        out[i] = sines[i] * sin(x) + (sines[12 + i] if t >= step_from[i] else 0.0)
     return tuple(out)
 
 

@@ -3,6 +3,7 @@
 # Python floats, and every other function keeps Python's semantics exactly. The grasp solve is
 # called as a C function (cimport); the .py imports the same name for the pure path.
 import cython
+from .libm cimport cos, sin
 from .grasp cimport solve_grasp
 
 @cython.locals(q1=cython.double, q2=cython.double, q3=cython.double, q4=cython.double,

@@ -61,7 +61,6 @@ file stays plain Python, and the compiled module gives the same doubles.
 from __future__ import annotations
 
 import math
-from math import cos, sin
 from typing import NamedTuple, Sequence
 
 import numpy as np
@@ -69,6 +68,7 @@ import numpy as np
 from . import kinematics
 from .grasp import (grasp_force_jacobian, grasp_force_values, grasp_forces,  # noqa: F401
                     slip_margin_values, slip_margins, solve_grasp)
+from .libm import *  # noqa: F403 - the C library's functions (libm.py)
 from .vectors import four_floats
 
 def inertia_constants(p) -> tuple:

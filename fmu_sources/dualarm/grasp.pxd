@@ -1,5 +1,6 @@
 # Types for the compiled build of grasp.py (as dynamics.pxd): the closed-form grasp solve.
 import cython
+from .libm cimport isfinite, sqrt
 
 @cython.locals(positive=cython.bint, n=cython.int, wx=cython.double, wy=cython.double,
                ay=cython.double)

@@ -40,12 +40,12 @@ and scalar ``math``.
 from __future__ import annotations
 
 import math
-from math import sqrt
 from typing import Sequence
 
 import numpy as np
 
 from .errors import DivergenceError
+from .libm import *  # noqa: F403 - the C library's functions (libm.py)
 
 
 def grasp_forces(a_m, load_mass: float, p) -> np.ndarray:
@@ -127,7 +127,7 @@ def solve_grasp(a0x: float, a0y: float, gx: float, gy: float, wa11: float, wa12:
             fs = half_m * ay
             ax = (a0x + 0.5 * dx * fmin - 0.5 * sx * fs) / d
             if (ax >= 0.0) == positive:
-                if not math.isfinite(ax + ay):
+                if not isfinite(ax + ay):
                     break
                 # grasp_force_values: F1 = F_min + m max(-ax, 0), F2 = F_min + m max(ax, 0)
                 if positive:
@@ -169,7 +169,7 @@ def grasp_root(A: float, B: float, c: float, g2: float, near: float) -> float | 
         if disc >= 0.0:
             S = sqrt(disc)
             roots += [(A * B + S) / q2, (A * B - S) / q2]
-    valid = [r for r in roots if (A * r - B) * c >= 0.0 and math.isfinite(r)]
+    valid = [r for r in roots if (A * r - B) * c >= 0.0 and isfinite(r)]
     if not valid:
         return None
     best = valid[0]                     # the first of the nearest, as min(..., key=) gives

@@ -1,6 +1,7 @@
 # Types for the compiled build of kinematics.py (as dynamics.pxd): one arm's closed-form
 # inverse kinematics and Jacobian entries on C doubles, for the trajectory's hot path.
 import cython
+from .libm cimport atan2, cos, isfinite, sin, sqrt
 
 @cython.locals(dx=cython.double, dy=cython.double, cb=cython.double, sb=cython.double,
                qa=cython.double, qb=cython.double)

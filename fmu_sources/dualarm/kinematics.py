@@ -19,6 +19,7 @@ import math
 import numpy as np
 
 from .errors import UnreachableError
+from .libm import *  # noqa: F403 - the C library's functions (libm.py)
 
 #: |sin| of the elbow angle below which a point counts as singular (J^-1 ill-conditioned).
 SINGULAR_SIN = 1e-3
@@ -57,8 +58,8 @@ def load_centre(q: np.ndarray, p) -> np.ndarray:
 def arm_jacobian_entries(qa: float, qb: float, la: float,
                          lb: float) -> tuple[float, float, float, float]:
     """(j11, j12, j21, j22) [m/rad] of one arm's hand Jacobian, row by row (floats)."""
-    sab, cab = math.sin(qa + qb), math.cos(qa + qb)
-    return (-la * math.sin(qa) - lb * sab, -lb * sab, la * math.cos(qa) + lb * cab, lb * cab)
+    sab, cab = sin(qa + qb), cos(qa + qb)
+    return (-la * sin(qa) - lb * sab, -lb * sab, la * cos(qa) + lb * cab, lb * cab)
 
 
 def arm_jacobian(qa: float, qb: float, la: float, lb: float) -> np.ndarray:
@@ -69,8 +70,8 @@ def arm_jacobian(qa: float, qb: float, la: float, lb: float) -> np.ndarray:
 def arm_jacobian_derivative_entries(qa: float, qb: float, qda: float, qdb: float, la: float,
                                     lb: float) -> tuple[float, float, float, float]:
     """Time derivative of ``arm_jacobian_entries``, row by row [m/(rad s)] (floats)."""
-    sa, ca = math.sin(qa), math.cos(qa)
-    sab, cab = math.sin(qa + qb), math.cos(qa + qb)
+    sa, ca = sin(qa), cos(qa)
+    sab, cab = sin(qa + qb), cos(qa + qb)
     wab = qda + qdb
     return (-la * ca * qda - lb * cab * wab, -lb * cab * wab,
             -la * sa * qda - lb * sab * wab, -lb * sab * wab)
@@ -141,15 +142,15 @@ def arm_inverse_kinematics(x: float, y: float, base_x: float, la: float, lb: flo
     """
     dx, dy = x - base_x, y
     cb = (dx * dx + dy * dy - la * la - lb * lb) / (2.0 * la * lb)
-    if not math.isfinite(cb) or abs(cb) > 1.0:
+    if not isfinite(cb) or abs(cb) > 1.0:
         raise UnreachableError(
             f"arm {arm} cannot reach ({x:.6g}, {y:.6g}) m: distance from its base "
             f"{math.hypot(dx, dy):.6g} m is outside [{abs(la - lb):.6g}, {la + lb:.6g}] m")
-    sb = elbow * math.sqrt(max(0.0, 1.0 - cb * cb))
+    sb = elbow * sqrt(max(0.0, 1.0 - cb * cb))
     if abs(sb) < SINGULAR_SIN:
         raise UnreachableError(
             f"arm {arm} is singular at ({x:.6g}, {y:.6g}) m: |sin q{2 * arm}| = {abs(sb):.3g} "
             f"< {SINGULAR_SIN}")
-    qb = math.atan2(sb, cb)
-    qa = math.atan2(dy, dx) - math.atan2(lb * sb, la + lb * cb)
+    qb = atan2(sb, cb)
+    qa = atan2(dy, dx) - atan2(lb * sb, la + lb * cb)
     return qa, qb

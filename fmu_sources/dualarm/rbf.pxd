@@ -2,6 +2,7 @@
 # step as C loops over typed memoryviews of the array('d') buffers; numpy's Python API is
 # not called on this path.
 import cython
+from .libm cimport exp
 
 @cython.locals(n=cython.Py_ssize_t, i=cython.Py_ssize_t, j=cython.Py_ssize_t,
                row=cython.Py_ssize_t, width=cython.double, total=cython.double,

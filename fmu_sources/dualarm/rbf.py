@@ -21,10 +21,11 @@ It gives uniform ultimate boundedness of (z1, s, W_tilde), not the strict V-dot 
 
 from __future__ import annotations
 
-import math
 from array import array
 
 import numpy as np
+
+from .libm import *  # noqa: F403 - the C library's functions (libm.py)
 
 #: Dimension of the network input Z = [q; qd; qdd_ref].
 N_INPUTS = 12
@@ -79,7 +80,7 @@ def activations_into(H, z_bar, Z, centres, z_c, z_s, eta: float) -> None:
         for i in range(n):
             d = z_bar[i] - centres[row + i]
             total += d * d
-        H[j] = math.exp(total / width)
+        H[j] = exp(total / width)
 
 
 def network_output(H, W) -> list:

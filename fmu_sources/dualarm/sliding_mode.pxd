@@ -1,6 +1,7 @@
 # Types for the compiled build of sliding_mode.py (as dynamics.pxd): the sliding-mode law of
 # both controllers on C doubles, joint by joint; its arguments stay Python sequences.
 import cython
+from .libm cimport isfinite, tanh
 
 cpdef double _switch(double v, str kind, double boundary_layer) except? -2.0
 

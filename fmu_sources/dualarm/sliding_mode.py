@@ -43,12 +43,14 @@ functions of ``dynamics`` and ``kinematics`` (the ones behind their matrix funct
 from __future__ import annotations
 
 import math
+
 from typing import NamedTuple, Sequence
 
 import numpy as np
 
 from . import dynamics, kinematics
 from .errors import DivergenceError, InputError
+from .libm import *  # noqa: F403 - the C library's functions (libm.py)
 from .timing import check_step_size, event_threshold
 
 INPUT_NAMES = ("q", "qd", "q_ref", "qd_ref", "qdd_ref")
@@ -88,7 +90,7 @@ def _switch(v: float, kind: str, boundary_layer: float) -> float:
     if kind == "sign":
         return 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
     if kind == "tanh":
-        return math.tanh(v / boundary_layer)
+        return tanh(v / boundary_layer)
     if kind == "sat":
         return max(-1.0, min(1.0, v / boundary_layer))
     _bad_switching(kind)
@@ -160,12 +162,12 @@ def sliding_mode_law(q, qd, q_ref, qd_ref, qdd_ref, K_hat, c1: float, c2: float,
         u2 = u2 + (n12 * z1 + n22 * z2)
         u3 = u3 + (n33 * z3 + n34 * z4)
         u4 = u4 + (n34 * z3 + n44 * z4)
-    if not math.isfinite(u1 + u2 + u3 + u4):
+    if not isfinite(u1 + u2 + u3 + u4):
         # Only reachable with absurd inputs (|qd| ~ 1e154 overflows qd^2): never publish NaN.
         # (A sum that overflows with four finite torques is no failure.)
         u = [u1, u2, u3, u4]
         for j, v in enumerate(u):
-            if not math.isfinite(v):
+            if not isfinite(v):
                 at = "" if t is None else f" at t={float(t)!r} s"
                 raise InputError(f"torque tau[{j + 1}]={-v!r} N m{at} is not finite: the control "
                                  f"law overflows for these inputs (tau={[-v for v in u]})")

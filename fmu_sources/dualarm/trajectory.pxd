@@ -1,6 +1,7 @@
 # Types for the compiled build of trajectory.py (as dynamics.pxd): the hands' path and the joint
 # reference on C doubles; the kinematics are called as C functions (cimport).
 import cython
+from .libm cimport cos, exp, sin
 from .kinematics cimport (arm_inverse_kinematics, arm_jacobian_derivative_entries,
                                  arm_jacobian_entries)
 

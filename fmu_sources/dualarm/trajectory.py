@@ -45,6 +45,7 @@ on its grid that no joint reaches that cut (no step of more than pi between grid
 from __future__ import annotations
 
 import math
+
 from typing import NamedTuple
 
 import numpy as np
@@ -52,6 +53,7 @@ import numpy as np
 from .errors import InputError, UnreachableError
 from .kinematics import (arm_inverse_kinematics, arm_jacobian_derivative_entries,
                          arm_jacobian_entries, hand_positions)
+from .libm import *  # noqa: F403 - the C library's functions (libm.py)
 from .params import TrajectoryParams
 from .timing import event_threshold
 
@@ -134,7 +136,7 @@ def _hand_values(t: float, path: tuple) -> tuple:
     if t < path[0]:
         a = path[1]
         xi1, yi1, xi2, yi2, xf1, yf1, xf2, yf2 = path[2:10]
-        e = math.exp(-a * t * t)
+        e = exp(-a * t * t)
         fv = -2.0 * a * t * e
         fa = (4.0 * a * a * t * t - 2.0 * a) * e
         d1, d2, d3, d4 = xi1 - xf1, yi1 - yf1, xi2 - xf2, yi2 - yf2
@@ -142,7 +144,7 @@ def _hand_values(t: float, path: tuple) -> tuple:
                 d1 * fv, d2 * fv, d3 * fv, d4 * fv,
                 d1 * fa, d2 * fa, d3 * fa, d4 * fa)
     th, thd, thdd = _carry_angle(t, path)
-    c, s = math.cos(th), math.sin(th)
+    c, s = cos(th), sin(th)
     r, x0, y0, h = path[15], path[16], path[17], path[18]
     xm, ym = x0 + r * c, y0 + r * s
     vx, vy = -r * s * thd, r * c * thd
