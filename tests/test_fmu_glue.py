@@ -76,7 +76,8 @@ def test_the_fmi3_glue_imports_and_steps_from_the_source_tree():
 def test_the_glue_packages_import_each_other_by_their_real_names():
     """No source file is rewritten for the FMUs: the glue names the core and the math
     package as they are in the source tree, the math package imports itself only
-    relatively (its compiled modules import through Cython, which no mapping reaches),
+    relatively (its compiled modules import through Cython, which no mapping reaches; the
+    only other cimport is of the C library, libc.math),
     the core imports no FMI library or glue, and neither glue imports the other."""
     def imports(path: Path) -> set:
         names = set()
@@ -89,7 +90,9 @@ def test_the_glue_packages_import_each_other_by_their_real_names():
 
     math_pxd = [ln for f in (SOURCES / "dualarm").glob("*.pxd")
                 for ln in f.read_text().splitlines() if "cimport" in ln and "from " in ln]
-    assert math_pxd and all(ln.lstrip().startswith("from .") for ln in math_pxd), math_pxd
+    # relative, or Cython's own declarations of the C library (libm.pxd)
+    assert math_pxd and all(ln.lstrip().startswith(("from .", "from libc.")) for ln in math_pxd), \
+        math_pxd
     for path in (SOURCES / "dualarm").glob("*.py"):
         assert "dualarm" not in imports(path), path
     for path in (SOURCES / "dualarm_fmi_core").glob("*.py"):

@@ -25,8 +25,8 @@ import numpy as np
 
 from .errors import InputError
 from .sliding_mode import (INPUT_NAMES, Blocks, ControllerOutput, NominalModel,  # noqa: F401
-                           checked_inputs, matrix_blocks, saturated, sliding_mode_law,
-                           switching_function, validate_inputs)
+                           checked_inputs, controller_output, matrix_blocks, saturated,
+                           sliding_mode_law, switching_function, validate_inputs)
 from .vectors import four_floats
 
 
@@ -99,6 +99,11 @@ class BsmcController:
 
         ``h`` is checked (> 0) but unused: the law is static.
         """
+        return controller_output(self.step_values(t, h, q, qd, q_ref, qd_ref, qdd_ref))
+
+    def step_values(self, t: float, h: float, q, qd, q_ref, qd_ref, qdd_ref) -> tuple:
+        """``step`` as ten floats, tau (4), s (4), c1, c2: one tuple for an FMU's output
+        buffer."""
         q, qd, q_ref, qd_ref, qdd_ref = checked_inputs(t, h, q, qd, q_ref, qd_ref, qdd_ref)
         p = self.params
         model = self._model
@@ -107,5 +112,5 @@ class BsmcController:
                                   self._c2, self._lam, p.sigma, model.mass_blocks(q),
                                   model.mass_derivative_blocks(q, qd) if p.mdot_term else None,
                                   p.switching, p.boundary_layer, t)
-        return ControllerOutput(np.array(saturated(tau, p.tau_max, p.tau_limit, t)), np.array(s), self._c1,
-                                self._c2)
+        tau = saturated(tau, p.tau_max, p.tau_limit, t)
+        return (tau[0], tau[1], tau[2], tau[3], s[0], s[1], s[2], s[3], self._c1, self._c2)

@@ -47,8 +47,8 @@ from .errors import InputError
 from .fuzzy import FuzzyGainModifier
 from .rbf import (activations_into, adapt_into, buffer, input_normalisation,
                   network_output, rbf_centres)
-from .sliding_mode import (ControllerOutput, NominalModel, checked_inputs, saturated,
-                           sliding_mode_law)
+from .sliding_mode import (ControllerOutput, NominalModel, checked_inputs, controller_output,
+                           saturated, sliding_mode_law)
 
 
 class FnnBsmcController:
@@ -114,6 +114,11 @@ class FnnBsmcController:
 
     def step(self, t: float, h: float, q, qd, q_ref, qd_ref, qdd_ref) -> ControllerOutput:
         """Torque at t_k from W_hat_k and the filtered gains, then W_hat_k -> W_hat_(k+1)."""
+        return controller_output(self.step_values(t, h, q, qd, q_ref, qd_ref, qdd_ref))
+
+    def step_values(self, t: float, h: float, q, qd, q_ref, qd_ref, qdd_ref) -> tuple:
+        """``step`` as ten floats, tau (4), s (4), c1, c2: one tuple for an FMU's output
+        buffer."""
         q, qd, q_ref, qd_ref, qdd_ref = checked_inputs(t, h, q, qd, q_ref, qd_ref, qdd_ref)
         p = self.params
         self._update_gains(h, q[0] - q_ref[0], qd[0] - qd_ref[0])
@@ -132,4 +137,4 @@ class FnnBsmcController:
         # Euler: W + h dW/dt with the gain h gamma (Gamma is scalar), in place (get_state
         # hands out copies). After the torque's check: a diverged step leaves W as it was.
         adapt_into(self._W, H, s, h * p.gamma, p.delta)
-        return ControllerOutput(np.array(tau), np.array(s), c1, c2)
+        return (tau[0], tau[1], tau[2], tau[3], s[0], s[1], s[2], s[3], c1, c2)

@@ -75,6 +75,12 @@ class ControllerOutput(NamedTuple):
     c2: float
 
 
+def controller_output(values: tuple) -> ControllerOutput:
+    """The ControllerOutput of a controller's ``step_values``: ten floats tau (4) [N m],
+    s (4) [N m s], c1 [1/s], c2 [N m], as (4,) arrays and floats."""
+    return ControllerOutput(np.array(values[0:4]), np.array(values[4:8]), values[8], values[9])
+
+
 def switching_values(s: Sequence[float], kind: str, boundary_layer: float) -> list:
     """sw(s) for four floats: sign(s), tanh(s / eps) or clip(s / eps, -1, 1)."""
     _check_switching(kind, boundary_layer)

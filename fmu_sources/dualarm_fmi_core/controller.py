@@ -20,8 +20,9 @@ from dualarm.params import from_flat
 
 class ControllerCore:
     """The ``SlaveCore`` hooks of a slave that wraps a controller object with ``reset()``,
-    ``step(t, h, q, qd, q_ref, qd_ref, qdd_ref) -> ControllerOutput(tau, s, c1, c2)``,
-    ``get_state()`` and ``set_state()``.
+    ``step_values(t, h, q, qd, q_ref, qd_ref, qdd_ref)`` (ten floats: tau (4), s (4), c1, c2,
+    the order of the controller's outputs in the interface), ``get_state()`` and
+    ``set_state()``.
 
     Each glue's ``ControllerSlave`` puts it before its ``DualArmSlave``; a wrapper sets
     ``definition`` and ``controller_class``.
@@ -44,15 +45,11 @@ class ControllerCore:
 
     def advance(self, t: float, h: float) -> None:
         # The controllers validate and copy their inputs at once (bsmc.validate_inputs) and
-        # keep none of them: the buffer views can be passed as they are. Outputs by name.
+        # keep none of them: the buffer views can be passed as they are. The outputs in one
+        # assignment, in the interface's order (tau, s, c1, c2).
         i = self.inputs
-        result = self.controller.step(t, h, i["q"], i["qd"], i["q_ref"], i["qd_ref"],
-                                      i["qdd_ref"])
-        out = self.outputs
-        out["tau"][:] = result.tau
-        out["s"][:] = result.s
-        out["c1"][0] = result.c1
-        out["c2"][0] = result.c2
+        self.output_buffer[:] = self.controller.step_values(t, h, i["q"], i["qd"], i["q_ref"],
+                                                            i["qd_ref"], i["qdd_ref"])
 
     def object_state(self) -> Any:
         return self.controller.get_state()
