@@ -33,8 +33,9 @@ The outputs are ControllerOutput(tau_k, s_k, c1, c2) with the gains used in tau_
 Implementation: the law, M and M-dot are those of ``sliding_mode`` on Python floats
 (``sliding_mode_law``, and ``NominalModel``, the 2x2-block form of the nominal model); the
 network and the weight update are the kernels of ``rbf`` on flat ``array('d')`` buffers that the
-controller owns (C loops in the compiled build), so a step allocates no numpy array but the
-two it returns.
+controller owns (C loops in the compiled build). ``step_values`` returns the ten outputs as
+one tuple (the FMU's output buffer) and allocates no numpy array; ``step`` wraps them as a
+ControllerOutput.
 """
 
 from __future__ import annotations
