@@ -28,6 +28,16 @@ Each path: all in one process, pinned to one core (``--cpu``), on FMUs built fro
 
 Runs 1-3 are interleaved and repeated; the figures are medians (the machine is noisy). The
 targets of issue 6 are printed with the measured values; see benchmarks/README.md.
+
+With ``--path both``, two more measurements can be added to the same run (issue 25):
+
+- ``--quick-start``: the README's quick-start command (its first ``sh`` block, read from the
+  README) in a fresh clone of this checkout's HEAD, in a temporary folder with an empty build
+  cache; the wall time of each ``&&`` part (venv and install, build_fmus.py, run, compare)
+  and of the whole. Uncommitted changes are not in the clone.
+- ``--sweep EXECUTORS``: ``benchmarks/bench_sweep.py --executors EXECUTORS`` (e.g.
+  ``processes,dask``) with ``--sweep-runs`` runs, its output printed as it comes: the sweep
+  throughput and Dask's overhead per run.
 """
 
 from __future__ import annotations
@@ -168,6 +178,34 @@ def compile_seconds(tmp: Path) -> float:
     return time.perf_counter() - t0
 
 
+def quick_start_command(readme: Path) -> str:
+    """The README's quick-start command: the first ``sh`` block after the "Quick start"
+    heading, one line."""
+    text = readme.read_text()
+    block = text[text.index("## Quick start"):].split("```sh", 1)[1].split("```", 1)[0]
+    return " ".join(block.split())
+
+
+def quick_start_seconds() -> dict:
+    """Wall time [s] of each ``&&`` part of the README's quick start and of all of them, run by
+    bash in a fresh clone of HEAD (a temporary folder, so no build cache)."""
+    command = quick_start_command(REPO / "README.md")
+    parts = [part.strip() for part in command.split("&&")]
+    times = {}
+    with tempfile.TemporaryDirectory(prefix="bench_quick_start_") as tmp:
+        clone = Path(tmp) / "clone"
+        subprocess.run(["git", "clone", "-q", str(REPO), str(clone)], check=True, timeout=300)
+        t_all = time.perf_counter()
+        for part in parts:
+            t0 = time.perf_counter()
+            subprocess.run(["bash", "-c", part], cwd=clone, check=True, timeout=1800,
+                           stdout=subprocess.DEVNULL)
+            times[part] = time.perf_counter() - t0
+            print(f"  {times[part]:6.1f} s  {part}", flush=True)
+        times["all"] = time.perf_counter() - t_all
+    return times
+
+
 def both_paths(argv: list[str], json_path: Path | None) -> None:
     """Run this benchmark once per path, each in a fresh process; print them side by side."""
     figures = {}
@@ -217,11 +255,32 @@ def main() -> None:
                              "grasp at 2 s are timed")
     parser.add_argument("--cpu", type=int, default=0, help="core to pin to (-1: no pinning)")
     parser.add_argument("--json", type=Path, help="also write the figures to this file")
+    parser.add_argument("--quick-start", action="store_true",
+                        help="also time the README's quick start in a fresh clone of HEAD")
+    parser.add_argument("--sweep", metavar="EXECUTORS",
+                        help="also run bench_sweep.py with these executors, e.g. processes,dask")
+    parser.add_argument("--sweep-runs", type=int, default=32, help="runs of that sweep")
     args = parser.parse_args()
     if args.path == "both":
-        return both_paths(["--repeats", str(args.repeats), "--stop-time", repr(args.stop_time),
-                           "--scaling-time", repr(args.scaling_time), "--cpu", str(args.cpu)],
-                          args.json)
+        both_paths(["--repeats", str(args.repeats), "--stop-time", repr(args.stop_time),
+                    "--scaling-time", repr(args.scaling_time), "--cpu", str(args.cpu)],
+                   args.json)
+        if args.quick_start:
+            print("\nthe README quick start in a fresh clone of HEAD (issue 25: within 60 s):",
+                  flush=True)
+            times = quick_start_seconds()
+            print(f"  [{'met' if times['all'] <= 60.0 else 'NOT met'}] quick start "
+                  f"{times['all']:.1f} s (on {os.cpu_count()} cores, load average "
+                  f"{os.getloadavg()[0]:.2f})")
+        if args.sweep:
+            print(f"\nbench_sweep.py --executors {args.sweep} --runs {args.sweep_runs}:",
+                  flush=True)
+            subprocess.run([sys.executable, str(REPO / "benchmarks" / "bench_sweep.py"),
+                            "--executors", args.sweep, "--runs", str(args.sweep_runs)],
+                           check=True)
+        return None
+    if args.quick_start or args.sweep:
+        parser.error("--quick-start and --sweep go with --path both")
     if args.repeats < 1 or args.stop_time <= 0:
         parser.error("--repeats must be >= 1 and --stop-time > 0")
     if args.scaling_time <= T_GRASP:
