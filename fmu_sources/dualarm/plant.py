@@ -229,7 +229,9 @@ class RobotPlant:
         if grasped is None:
             grasped = t >= self._grasp_from
         qdd, F, _ = forward_dynamics_values(self._c.values, q, qd, u, m, grasped, guess)
-        if not math.isfinite(math.fsum(qdd) + math.fsum(F)):
+        # One sum for the common case; then each value (a sum of finite values can overflow,
+        # and math.fsum raises on inf - inf rather than returning nan).
+        if not math.isfinite(sum(qdd) + sum(F)) and not all(map(math.isfinite, (*qdd, *F))):
             raise DivergenceError(f"acceleration or grasp force is not finite at t={t!r} s "
                                   f"(qdd={list(qdd)}, F={list(F)})")
         if grasped:
