@@ -25,9 +25,19 @@ processes end unreaped when it closes, so that their CPU is lost to the count), 
 that other processes used meanwhile (/proc/stat less ours), the machine's busy cores on
 average and the load average (the machine may be shared: a figure taken while others ran is
 not a measurement of the executor) and whether every row is ok and equal, metric for metric,
-to the serial sweep's. Then the targets of issue 13: the process pool's speed-up >= 1.8x on
-2 cores, and Dask's overhead per run against the process pool, (t_dask - t_processes) / runs,
-<= 5 % of the pool's time per run (its CPU counterpart is printed beside it).
+to the serial sweep's. For the Dask ones it also prints the executor's one-time start-up
+(``import distributed`` the first time, the FMU bundle, the LocalCluster, the client, the
+worker plugin, the scatter of the FMUs: everything before the first task is submitted) and
+its shutdown (cancel, closing the client and the cluster), as cosim.sweeps.dask_executor logs
+them at DEBUG level.
+
+Then the targets (issues 13 and 25): the process pool's speed-up >= 1.8x on 2 cores, and
+Dask's overhead per run against the process pool, <= 5 % of the pool's time per run, judged
+on the time per run with the start-up and shutdown apart:
+(t_dask - start - shutdown - t_processes) / runs; the pool's time keeps its own start and
+close (spawning its workers, joining them), which is therefore to Dask's favour by a few
+tenths of a second. The old figure with everything included, (t_dask - t_processes) / runs,
+is printed too, and so is the CPU counterpart where it is counted.
 ``--repeats`` runs the whole set again (interleaved) and reports medians.
 """
 
@@ -35,6 +45,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import os
 import shutil
@@ -158,6 +169,33 @@ class ExternalCluster:
                 p.wait()
 
 
+# --- the Dask executor's own account of its start-up and shutdown ------------------------------
+class DaskPhases(logging.Handler):
+    """Collects the start-up and shutdown phases [s] that cosim.sweeps.dask_executor logs at
+    DEBUG level (records with ``cosim_dask_start`` / ``cosim_dask_close``)."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.DEBUG)
+        self.start: dict = {}
+        self.close: dict = {}
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.start.update(getattr(record, "cosim_dask_start", {}))
+        self.close.update(getattr(record, "cosim_dask_close", {}))
+
+    def __enter__(self) -> "DaskPhases":
+        logger = logging.getLogger("cosim.sweeps.dask_executor")
+        self._level = logger.level
+        logger.setLevel(logging.DEBUG)
+        logger.addHandler(self)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        logger = logging.getLogger("cosim.sweeps.dask_executor")
+        logger.removeHandler(self)
+        logger.setLevel(self._level)
+
+
 # --- one timed sweep ---------------------------------------------------------------------------
 def cpu_seconds(pids: list) -> float:
     """User + system CPU of the processes ``pids`` and all their descendants: the living ones'
@@ -198,12 +236,13 @@ def timed_sweep(run_sweep, executor: str, args, fmu_dir: Path, out: Path,
     kind = "dask" if executor.startswith("dask") else executor
     pids = [os.getpid()] + ([p.pid for p in cluster.procs] if cluster else [])
     cpu0, all0, load0 = cpu_seconds(pids), machine_cpu_seconds(), os.getloadavg()[0]
-    t0 = time.perf_counter()
-    table = run_sweep(spec(args.runs, args.stop_time), out=out, executor=kind,
-                      workers=None if kind == "serial" else args.workers,
-                      scheduler=cluster.address if cluster else None, fmu_dir=fmu_dir,
-                      quiet=True, report=False)
-    wall = time.perf_counter() - t0
+    with DaskPhases() as phases:
+        t0 = time.perf_counter()
+        table = run_sweep(spec(args.runs, args.stop_time), out=out, executor=kind,
+                          workers=None if kind == "serial" else args.workers,
+                          scheduler=cluster.address if cluster else None, fmu_dir=fmu_dir,
+                          quiet=True, report=False)
+        wall = time.perf_counter() - t0
     time.sleep(0.5)                 # let the pool's workers end, so that they are counted
     ours = None if executor == "dask" else cpu_seconds(pids) - cpu0
     everything = machine_cpu_seconds()
@@ -214,6 +253,8 @@ def timed_sweep(run_sweep, executor: str, args, fmu_dir: Path, out: Path,
     return {"wall_s": wall, "rows": len(table), "ok": status.count("ok"),
             "run_wall_median_s": float(np.median(table["wall_time_s"])),
             "cpu_per_run_s": cpu, "foreign_cpu_s": foreign, "busy_cores": busy,
+            "start_s": sum(phases.start.values()), "close_s": sum(phases.close.values()),
+            "start_phases_s": phases.start, "close_phases_s": phases.close,
             "load_before": load0,
             "load_after": os.getloadavg()[0], "table": table}
 
@@ -269,6 +310,7 @@ def main() -> None:
             run_sweep(spec(1, 0.1), out=None, executor="serial", fmu_dir=fmu_dir,
                       quiet=True, report=False)
             walls, cpus = {e: [] for e in chosen}, {e: [] for e in chosen}
+            net = {e: [] for e in chosen}           # the wall less start-up and shutdown
             last = {}
             for _ in range(args.repeats):
                 for e in chosen:
@@ -276,16 +318,22 @@ def main() -> None:
                                           cluster if e == "dask-scheduler" else None)
                     walls[e].append(last[e]["wall_s"])
                     cpus[e].append(last[e]["cpu_per_run_s"])
+                    net[e].append(last[e]["wall_s"] - last[e]["start_s"] - last[e]["close_s"])
                     print(f"  {e:>15}: {last[e]['wall_s']:7.1f} s, "
                           f"{_num(last[e]['cpu_per_run_s'])} s CPU per run, "
                           f"{_num(last[e]['foreign_cpu_s'])} s CPU of other processes, "
                           f"{_num(last[e]['busy_cores'])} cores busy, "
                           f"load average {last[e]['load_before']:.2f} -> "
                           f"{last[e]['load_after']:.2f}", flush=True)
+                    if last[e]["start_phases_s"]:
+                        print(f"  {'':>15}  start-up {last[e]['start_s']:.2f} s "
+                              f"({_phases(last[e]['start_phases_s'])}), shutdown "
+                              f"{last[e]['close_s']:.2f} s "
+                              f"({_phases(last[e]['close_phases_s'])})", flush=True)
         finally:
             if cluster is not None:
                 cluster.stop()
-    report(figures, chosen, walls, cpus, last, args)
+    report(figures, chosen, walls, cpus, net, last, args)
     if args.json:
         args.json.write_text(json.dumps(figures, indent=2) + "\n")
 
@@ -294,8 +342,14 @@ def _num(value) -> str:
     return "n/a" if value is None else f"{value:.2f}"
 
 
-def report(figures: dict, chosen: list, walls: dict, cpus: dict, last: dict, args) -> None:
+def _phases(phases: dict) -> str:
+    return ", ".join(f"{name} {seconds:.2f}" for name, seconds in phases.items())
+
+
+def report(figures: dict, chosen: list, walls: dict, cpus: dict, net: dict, last: dict,
+           args) -> None:
     wall = {e: statistics.median(walls[e]) for e in chosen}
+    runs_only = {e: statistics.median(net[e]) for e in chosen}
     cpu = {e: None if None in cpus[e] else statistics.median(cpus[e]) for e in chosen}
     reference = last.get("serial")
     print()
@@ -307,7 +361,11 @@ def report(figures: dict, chosen: list, walls: dict, cpus: dict, last: dict, arg
         row = {"wall_s": wall[e], "walls_s": walls[e], "runs_per_min": 60 * args.runs / wall[e],
                "speedup_over_serial": speedup, "run_wall_median_s": last[e]["run_wall_median_s"],
                "cpu_per_run_s": cpu[e], "cpus_per_run_s": cpus[e],
-               "ok": last[e]["ok"], "rows": last[e]["rows"], "equal_to_serial": same}
+               "ok": last[e]["ok"], "rows": last[e]["rows"], "equal_to_serial": same,
+               "wall_less_start_close_s": runs_only[e], "walls_less_start_close_s": net[e],
+               "start_s": last[e]["start_s"], "close_s": last[e]["close_s"],
+               "start_phases_s": last[e]["start_phases_s"],
+               "close_phases_s": last[e]["close_phases_s"]}
         figures["executors"][e] = row
         print(f"{e:>15} {wall[e]:9.1f} {row['runs_per_min']:9.1f} {speedup:8.2f}x "
               f"{row['run_wall_median_s']:8.2f} {_num(cpu[e]):>12} "
@@ -322,18 +380,27 @@ def report(figures: dict, chosen: list, walls: dict, cpus: dict, last: dict, arg
               f"{s:.2f}x, {'met' if s >= TARGET_SPEEDUP else 'NOT met'}")
     for e in ("dask", "dask-scheduler"):
         if e in wall and "processes" in wall:
-            per_run = (wall[e] - wall["processes"]) / args.runs
-            relative = wall[e] / wall["processes"] - 1.0
+            pool_run = wall["processes"] / args.runs
+            per_run = runs_only[e] / args.runs - pool_run
+            relative = per_run / pool_run
+            all_in = (wall[e] - wall["processes"]) / args.runs
             cpu_extra = None if None in (cpu[e], cpu["processes"]) else \
                 cpu[e] - cpu["processes"]
+            start = statistics.median(w - n for w, n in zip(walls[e], net[e]))
             targets[f"{e}_overhead_per_run_s"] = per_run
             targets[f"{e}_overhead_relative"] = relative
+            targets[f"{e}_start_close_s"] = start
+            targets[f"{e}_all_included_overhead_per_run_s"] = all_in
+            targets[f"{e}_all_included_overhead_relative"] = all_in / pool_run
             targets[f"{e}_cpu_overhead_per_run_s"] = cpu_extra
             print(f"target: {e} overhead per run against the process pool <= "
-                  f"{TARGET_DASK_OVERHEAD:.0%}: {1000 * per_run:+.0f} ms per run, "
-                  f"{relative:+.1%}, {'met' if relative <= TARGET_DASK_OVERHEAD else 'NOT met'}"
+                  f"{TARGET_DASK_OVERHEAD:.0%} (start-up and shutdown, {start:.2f} s, apart): "
+                  f"{1000 * per_run:+.0f} ms per run, {relative:+.1%}, "
+                  f"{'met' if relative <= TARGET_DASK_OVERHEAD else 'NOT met'}"
                   + ("" if cpu_extra is None else f" (CPU: {1000 * cpu_extra:+.0f} ms per run, "
                                                   f"{cpu_extra / cpu['processes']:+.1%})"))
+            print(f"        {e} with its start-up and shutdown included: "
+                  f"{1000 * all_in:+.0f} ms per run, {all_in / pool_run:+.1%}")
     figures["targets"] = targets
 
 

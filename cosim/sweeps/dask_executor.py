@@ -71,6 +71,7 @@ from ..engine.interrupts import die_with_parent, exit_on_signal
 from .executors import SECOND_SIGNAL, RunContext, died_row, row_for
 from .spec import SpecError
 
+_log = logging.getLogger(__name__)
 #: A cached copy of the FMUs unused for this long goes when another is written [s].
 CACHE_MAX_AGE_S = 7 * 24 * 3600.0
 _private: dict = {}         # {unsafe cache root: this process's own folder instead}
@@ -324,11 +325,21 @@ def run_dask(jobs, ctx, workers: int, scheduler: str | None, fmu_files, controll
     holds one queued task beside the running one, which its death counts too: that task has
     its retry used, as with the resubmission before. ``worker-saturation = 1`` would spare
     it, but 48 runs of 0.5 s on 2 workers took 17.7 s with it, 12.2 s without.)"""
+    clock, start = time.perf_counter(), {}
+
+    def lap(phases: dict, name: str) -> None:
+        nonlocal clock
+        now = time.perf_counter()
+        phases[name] = now - clock
+        clock = now
+
     import dask
     from distributed import Client, LocalCluster, as_completed
     from distributed.scheduler import KilledWorker
+    lap(start, "import")
 
     bundle, token = fmu_bundle(fmu_files, controllers), uuid.uuid4().hex[:12]
+    lap(start, "bundle")
     log = logging.getLogger("distributed")
     level, cluster, client, futures = log.level, None, None, {}
     if not logging.getLogger().isEnabledFor(logging.DEBUG):
@@ -341,13 +352,19 @@ def run_dask(jobs, ctx, workers: int, scheduler: str | None, fmu_files, controll
                         cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
                                                processes=True, dashboard_address=":0",
                                                silence_logs=logging.ERROR)
+                    lap(start, "cluster")
                 client = Client(cluster or scheduler, timeout=CONNECT_S * 2)
+                lap(start, "client")
             except (OSError, TimeoutError) as exc:
                 raise SpecError(f"cannot reach the dask scheduler at {scheduler}: "
                                 f"{exc}") from None
         if cluster is not None:
             client.register_plugin(_die_with_sweep(os.getpid()))
+            lap(start, "plugin")
         [data] = client.scatter([bundle], broadcast=True)
+        lap(start, "scatter")
+        _log.debug("dask executor ready in %.2f s (%s)", sum(start.values()),
+                   _phases(start), extra={"cosim_dask_start": start})
         futures = {client.submit(dask_task, data, job, ctx, pure=False, retries=1,
                                  key=f"cosim-run-{job.run}-{job.name}-{token}"): job
                    for job in jobs}
@@ -373,13 +390,22 @@ def run_dask(jobs, ctx, workers: int, scheduler: str | None, fmu_files, controll
             _stop_tasks(client, futures, on_row)
         raise
     finally:
+        clock, close = time.perf_counter(), {}
         if futures and client is not None:
             client.cancel(list(futures))
-        for closable in (client, cluster):
+            lap(close, "cancel")
+        for name, closable in (("client", client), ("cluster", cluster)):
             if closable is not None:
                 with contextlib.suppress(Exception):
                     closable.close(timeout=CLOSE_S)
+                lap(close, name)
         log.setLevel(level)
+        _log.debug("dask executor closed in %.2f s (%s)", sum(close.values()), _phases(close),
+                   extra={"cosim_dask_close": close})
+
+
+def _phases(phases: dict) -> str:
+    return ", ".join(f"{name} {seconds:.2f} s" for name, seconds in phases.items())
 
 
 def _stop_tasks(client, futures: dict, on_row) -> None:
