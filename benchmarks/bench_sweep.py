@@ -20,8 +20,8 @@ For each it prints the wall time of the ``cosim.sweep`` call, runs per minute, t
 serial, the median of the rows' own ``wall_time_s`` (one run as the executor saw it), the CPU
 time per run of every process involved (this one and its descendants; for the separately
 started cluster also the scheduler, the workers and theirs: psutil, counted while they live
-and through their parents once reaped; not for the LocalCluster, whose workers' helper
-processes end unreaped when it closes, so that their CPU is lost to the count), the CPU
+and through their parents once reaped; the LocalCluster's workers end their helper
+processes, and reap them, when they close), the CPU
 that other processes used meanwhile (/proc/stat less ours), the machine's busy cores on
 average and the load average (the machine may be shared: a figure taken while others ran is
 not a measurement of the executor) and whether every row is ok and equal, metric for metric,
@@ -244,7 +244,7 @@ def timed_sweep(run_sweep, executor: str, args, fmu_dir: Path, out: Path,
                           quiet=True, report=False)
         wall = time.perf_counter() - t0
     time.sleep(0.5)                 # let the pool's workers end, so that they are counted
-    ours = None if executor == "dask" else cpu_seconds(pids) - cpu0
+    ours = cpu_seconds(pids) - cpu0
     everything = machine_cpu_seconds()
     busy = None if None in (all0, everything) else (everything - all0) / wall
     foreign = None if None in (ours, all0, everything) else everything - all0 - ours

@@ -723,6 +723,59 @@ def test_the_workers_fmu_cache_is_private_checked_and_pruned(toy_dir, tmp_path, 
             bundle["files"]["FnnBsmcController.fmu"]
 
 
+def test_the_workers_fmu_cache_hashes_a_copy_once_per_process(toy_dir, tmp_path, monkeypatch):
+    # A copy this process has hashed is used again without reading it while every file keeps
+    # its inode, size and modification time; a file rewritten changes them and is hashed
+    # (and replaced) again.
+    from cosim.sweeps import dask_executor
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    monkeypatch.setattr(dask_executor, "_verified", {})
+    p = plan(load_spec({"vary": {"plant.m[1]": "grid([1.0])"}}), toy_dir)
+    bundle = dask_executor.fmu_bundle(p.fmu_files, p.controllers)
+    hashed = []
+    intact = dask_executor._intact
+    monkeypatch.setattr(dask_executor, "_intact",
+                        lambda dest, b: hashed.append(dest) or intact(dest, b))
+    dest = dask_executor.fmu_cache(bundle)
+    assert hashed == [dest, dest]           # missing, then written and checked
+    hashed.clear()
+    for _ in range(3):
+        assert dask_executor.fmu_cache(bundle) == dest
+    assert hashed == []
+    victim = dest / "FnnBsmcController.fmu"
+    data = bytearray(victim.read_bytes())
+    data[-1] ^= 0xFF                        # same size, another byte, a later time
+    victim.write_bytes(bytes(data))
+    os.utime(victim, ns=(victim.stat().st_atime_ns, victim.stat().st_mtime_ns + 10**9))
+    assert dask_executor.fmu_cache(bundle) == dest
+    assert hashed and hashed[0] == dest
+    assert victim.read_bytes() == bundle["files"]["FnnBsmcController.fmu"]
+
+
+def test_a_local_dask_cluster_leaves_no_extracted_fmus_behind(toy_dir, tmp_path):
+    # Each helper extracts the FMUs into a folder of its own, removed when it exits as a
+    # process should: its worker closes it before the worker thread (which its
+    # PR_SET_PDEATHSIG is tied to) ends. Before, the helpers were SIGKILLed at the close and
+    # their folders stayed. The FMUs' cache (cosim-fmu-cache-*) is meant to stay.
+    spec = _spec(tmp_path, """
+        samples = 4
+        [base]
+        stop_time = 0.5
+        [vary]
+        "plant.m[1]" = "relative(0.1)"
+    """)
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    done = subprocess.run(_command(spec, tmp_path / "out", toy_dir, "--executor", "dask",
+                                   "--quiet"),
+                          env={**os.environ, "PYTHONPATH": str(REPO), "TMPDIR": str(tmp)},
+                          capture_output=True, text=True, timeout=180)
+    assert done.returncode == 0, done.stderr
+    assert set(SweepTable.read_csv(tmp_path / "out" / "runs.csv")["status"]) == {"ok"}
+    assert sorted(f.name for f in tmp.glob("cosim_fmus_*")) == []
+    assert list(tmp.glob(f"cosim-fmu-cache-{os.getuid()}/*/.complete"))
+
+
 # --- bad specs: exit 2, one line, no run ------------------------------------------------------
 def _free_port() -> int:
     with socket.socket() as s:

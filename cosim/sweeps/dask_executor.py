@@ -84,6 +84,21 @@ HELPER_STOP_S = 2.0
 CLOSE_S = 10.0
 #: The bound on reaching a scheduler and hearing it answer as one [s].
 CONNECT_S = 5.0
+#: The local cluster's settings beside ``allowed-failures``: the housekeeping its scheduler,
+#: nannies and workers do on a timer, slowed or off. Idle, a LocalCluster of 2 x 1 took 15 %
+#: of a core with Dask's defaults and 2 % with these (benchmarks/README.md), CPU that the
+#: runs on the same cores would lose. None of it is used by a sweep: the statistical profiler
+#: (every 10 ms per worker) feeds the dashboard's profile; the event-loop check (20 ms) only
+#: warns of a blocked loop; the system monitor (500 ms) samples CPU and memory for the
+#: dashboard and the heartbeats; the memory monitor (100 ms) guards thresholds that a worker
+#: holding a few kB per task does not near (a run's memory is its helper's, which Dask does
+#: not count). A scheduler of your own keeps its own settings (docs/sweeps.md).
+LOCAL_CLUSTER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
 
 
 def fmu_bundle(fmu_files: Mapping[str, Path], controllers: Mapping[str, str]) -> dict:
@@ -131,6 +146,20 @@ def _cache_root() -> Path:
     return _private[root]
 
 
+_verified: dict = {}        # {cache folder: _stamp of its files when this process hashed them}
+
+
+def _stamp(dest: Path, bundle: dict) -> tuple | None:
+    """(name, inode, size, mtime_ns) of each of the bundle's files in ``dest``; None if one is
+    missing. A file rewritten or replaced changes it (the key extract_fmu keeps its
+    extraction by, too)."""
+    try:
+        return tuple((n, st.st_ino, st.st_size, st.st_mtime_ns) for n in sorted(bundle["sha256"])
+                     for st in (os.stat(dest / n),))
+    except OSError:
+        return None
+
+
 def _intact(dest: Path, bundle: dict) -> bool:
     """Whether ``dest`` is complete and each file has the sha256 of the bundle's manifest."""
     try:
@@ -156,13 +185,22 @@ def _prune(root: Path, keep: Path) -> None:
 
 def fmu_cache(bundle: dict) -> Path:
     """The worker's folder of ``bundle``'s FMUs (module docstring): checked against the
-    bundle's sha256 on every use, written (atomically, by rename) when missing or damaged."""
+    bundle's sha256 on its first use in this process and whenever a file's inode, size or
+    modification time changed since (``_stamp``), written (atomically, by rename) when
+    missing or damaged."""
     root = _cache_root()
     dest = root / bundle["hash"]
     for _ in range(3):
-        if _intact(dest, bundle):
+        stamp = _stamp(dest, bundle)
+        if stamp is not None and _verified.get(dest) == stamp and (dest / ".complete").is_file():
             os.utime(dest / ".complete")        # in use: not pruned
             return dest
+        if _intact(dest, bundle):
+            if stamp is not None:               # taken before the hashing: a change since
+                _verified[dest] = stamp         # differs next time and is hashed again
+            os.utime(dest / ".complete")
+            return dest
+        _verified.pop(dest, None)
         _prune(root, dest)
         tmp = Path(tempfile.mkdtemp(prefix=".partial-", dir=root))
         for name, data in bundle["files"].items():
@@ -186,7 +224,9 @@ class _Helper:
     """A process of its own that runs jobs one at a time (pickles over two pipes). A Dask
     worker is threaded, so it must not fork the supervised child itself, and it is daemonic,
     so multiprocessing (and every pool built on it) refuses to start a child there: hence a
-    plain subprocess."""
+    plain subprocess. ``close_all`` ends the idle helpers of the process (a local cluster's
+    worker does when it closes, and any at exit), so that they leave as a process should
+    (their extraction of the FMUs goes with them) and are reaped."""
 
     def __init__(self):
         down_r, down_w = os.pipe()
@@ -198,32 +238,53 @@ class _Helper:
         os.close(down_r)
         os.close(up_w)
         self.down, self.up = os.fdopen(down_w, "wb"), os.fdopen(up_r, "rb")
+        self.lock, self.closed = threading.RLock(), False   # held while it runs a job
+        with _helpers_lock:
+            if not _helpers_at_exit:
+                _helpers_at_exit.append(atexit.register(_Helper.close_all))
+            _helpers.add(self)
 
     def call(self, job, ctx, cancelled=lambda: False) -> dict:
         """The row of ``job``; while it runs, ``cancelled()`` is asked every WATCH_S, and
         when it says so the run is stopped (``stop``) and HelperDied raised."""
-        try:
-            pickle.dump((job, ctx), self.down)
-            self.down.flush()
-            while not select.select([self.up], [], [], WATCH_S)[0]:
-                if cancelled():
-                    self.stop()
-                    raise HelperDied("its task was cancelled: the run was stopped")
-            return pickle.load(self.up)
-        except (OSError, EOFError, pickle.UnpicklingError) as exc:
-            code = self.proc.wait()
-            for f in (self.down, self.up):
-                with contextlib.suppress(OSError):
-                    f.close()
-            raise HelperDied(f"exit status {code}" if code >= 0 else
-                             f"{signal.Signals(-code).name}") from exc
-
+        with self.lock:
+            if self.closed:
+                raise HelperDied("it was closed")
+            try:
+                pickle.dump((job, ctx), self.down)
+                self.down.flush()
+                while not select.select([self.up], [], [], WATCH_S)[0]:
+                    if cancelled():
+                        self.stop()
+                        raise HelperDied("its task was cancelled: the run was stopped")
+                return pickle.load(self.up)
+            except (OSError, EOFError, pickle.UnpicklingError) as exc:
+                code = self.proc.wait()
+                self._closed()
+                raise HelperDied(f"exit status {code}" if code >= 0 else
+                                 f"{signal.Signals(-code).name}") from exc
 
     def stop(self) -> None:
         """SIGTERM (the run's stop request) and end of its jobs (so that it leaves once the
         run stopped, cleaning up as it exits); SIGKILL after HELPER_STOP_S."""
-        with contextlib.suppress(ProcessLookupError):
-            self.proc.send_signal(signal.SIGTERM)
+        with self.lock:
+            with contextlib.suppress(ProcessLookupError):
+                self.proc.send_signal(signal.SIGTERM)
+            self._end()
+
+    def close(self) -> bool:
+        """End an idle helper: the end of its jobs, so that it exits as a process should
+        (SIGKILL after HELPER_STOP_S); False, and nothing done, while it runs a job (a
+        cancelled task stops that one itself, and it dies with its worker anyway)."""
+        if not self.lock.acquire(blocking=False):
+            return False
+        try:
+            self._end()
+        finally:
+            self.lock.release()
+        return True
+
+    def _end(self) -> None:
         with contextlib.suppress(OSError):
             self.down.close()
         try:
@@ -231,9 +292,28 @@ class _Helper:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
+        self._closed()
+
+    def _closed(self) -> None:
+        self.closed = True
         for f in (self.down, self.up):
             with contextlib.suppress(OSError):
                 f.close()
+        with _helpers_lock:
+            _helpers.discard(self)
+
+    @staticmethod
+    def close_all() -> None:
+        """Close every idle helper of this process (at its exit)."""
+        with _helpers_lock:
+            helpers = list(_helpers)
+        for helper in helpers:
+            helper.close()
+
+
+_helpers: set = set()       # this process's living helpers
+_helpers_lock = threading.Lock()
+_helpers_at_exit: list = []     # close_all, once registered
 
 
 def helper_main(down: int, up: int, parent: int | None = None) -> None:
@@ -261,7 +341,7 @@ def dask_task(bundle: dict, job, ctx: RunContext) -> dict:
     helper process (started when there is none: the first task, or after one died)."""
     ctx = replace(ctx, fmu_dir=str(fmu_cache(bundle)), controller_files=bundle["controllers"])
     helper = getattr(_local, "helper", None)
-    if helper is None:
+    if helper is None or helper.closed:
         helper = _local.helper = _Helper()
     try:
         return helper.call(job, ctx, _cancelled_check())
@@ -288,7 +368,10 @@ def _cancelled_check():
 
 def _die_with_sweep(parent: int):
     """A worker plugin for the local cluster: its worker processes die with the sweep's
-    process ``parent`` (``die_with_parent``), even after kill -9. (Made here: distributed is
+    process ``parent`` (``die_with_parent``), even after kill -9, and a worker that closes
+    ends its idle helpers first (``_Helper.close_all``: the helper's PR_SET_PDEATHSIG is
+    tied to the worker thread that started it, which ends after the plugins' teardown, and
+    would SIGKILL it, leaving its extraction of the FMUs behind). (Made here: distributed is
     imported only when the dask executor runs.)"""
     from distributed import WorkerPlugin
 
@@ -299,6 +382,9 @@ def _die_with_sweep(parent: int):
             die_with_parent(parent)
             with contextlib.suppress(ValueError):   # a Ctrl-C is the sweep's to handle
                 signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+        def teardown(self, worker) -> None:
+            _Helper.close_all()
     return DieWithSweep()
 
 
@@ -345,7 +431,8 @@ def run_dask(jobs, ctx, workers: int, scheduler: str | None, fmu_files, controll
     if not logging.getLogger().isEnabledFor(logging.DEBUG):
         log.setLevel(logging.ERROR)         # its INFO lines would bury the progress bar
     try:
-        with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
+        with dask.config.set({"distributed.scheduler.allowed-failures": 1,
+                              **(LOCAL_CLUSTER_CONFIG if scheduler is None else {})}):
             try:
                 if scheduler is None:
                     with _sigint_ignored():     # the workers inherit it: the sweep decides
