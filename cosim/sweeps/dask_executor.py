@@ -371,9 +371,12 @@ def _die_with_sweep(parent: int):
     process ``parent`` (``die_with_parent``), even after kill -9, and a worker that closes
     ends its idle helpers first (``_Helper.close_all``: the helper's PR_SET_PDEATHSIG is
     tied to the worker thread that started it, which ends after the plugins' teardown, and
-    would SIGKILL it, leaving its extraction of the FMUs behind). (Made here: distributed is
-    imported only when the dask executor runs.)"""
+    would SIGKILL it, leaving its extraction of the FMUs behind). The plugin names this
+    module rather than referring to it, so that unpickling it in a starting worker does not
+    import the module (and its imports), which the worker's first task does as before.
+    (Made here: distributed is imported only when the dask executor runs.)"""
     from distributed import WorkerPlugin
+    module = __name__
 
     class DieWithSweep(WorkerPlugin):
         name = "cosim-die-with-sweep"
@@ -384,7 +387,9 @@ def _die_with_sweep(parent: int):
                 signal.signal(signal.SIGINT, signal.SIG_IGN)
 
         def teardown(self, worker) -> None:
-            _Helper.close_all()
+            loaded = sys.modules.get(module)    # None: no task ran here, so no helper
+            if loaded is not None:
+                loaded._Helper.close_all()
     return DieWithSweep()
 
 
