@@ -6,16 +6,18 @@
   are Dask's: each run is one task with ``retries=1`` (a task that raised runs once more),
   and the local cluster's scheduler has ``allowed-failures = 1`` (a task whose worker died is
   rescheduled once, then it is ``KilledWorker``); a scheduler of your own keeps its setting
-  (default 3). A worker that dies is restarted by its nanny.
+  (default 3). A worker that dies is restarted by its nanny. The local cluster also turns
+  off or slows the timed housekeeping a sweep does not use (``LOCAL_CLUSTER_CONFIG``).
 - The FMUs travel as bytes: the client reads every FMU of the sweep (``fmu_bundle``: plant,
   trajectory, disturbance, each controller; an unzipped controller folder is zipped) and
   scatters them as one object, broadcast to the workers; a task writes them once per host to
   ``<tempdir>/cosim-fmu-cache-<uid>/<sha256 of the bundle>/`` (``fmu_cache``, atomic by rename)
   and runs from there. That folder is this user's (mode 0o700; one another user owns or
   others may write is not used: a private one of the process instead), a copy is used only
-  while every file has its sha256 of the bundle's manifest (else it is written again), and
-  copies unused for ``CACHE_MAX_AGE_S`` go when a new one is written. The workers need the
-  project installed, and no shared file system.
+  while every file has its sha256 of the bundle's manifest (else it is written again;
+  hashed on a worker process's first use and again when a file's inode, size or mtime
+  changed: not the 11 MB again per run), and copies unused for ``CACHE_MAX_AGE_S`` go when a
+  new one is written. The workers need the project installed, and no shared file system.
 - A Dask worker runs threads, and forking a threaded process is unsafe (docs/design.md,
   "Isolation"), so a task does not run the FMUs in the worker: each worker thread has a helper
   process of its own (``python -c``, single-threaded; one run at a time), which runs
@@ -23,7 +25,10 @@
   dead child run once more there). The helper is a plain subprocess, because a Dask worker
   is daemonic and multiprocessing starts no child of a daemonic process. A helper that dies
   fails the task (``HelperDied``; the next task starts a new helper), which Dask retries
-  once; a second death, or ``KilledWorker``, is a ``crashed`` row.
+  once; a second death, or ``KilledWorker``, is a ``crashed`` row. A helper runs every run
+  of its thread, so its imports and its extraction of the FMUs are paid once, as in a pool
+  worker; a local cluster's worker that closes ends its idle helpers (they exit and remove
+  their extraction) before its thread ends, which PR_SET_PDEATHSIG would answer by a SIGKILL.
 - Stops and lifetimes: a task watches its own state while its helper runs (every
   ``WATCH_S``); when the client cancels it (the sweep stops, or its client is gone), it sends
   the helper SIGTERM, which the run takes as its stop request, and ends its jobs, so the
@@ -415,7 +420,10 @@ def run_dask(jobs, ctx, workers: int, scheduler: str | None, fmu_files, controll
     after its worker died (``allowed-failures = 1``), then reports KilledWorker. (A worker
     holds one queued task beside the running one, which its death counts too: that task has
     its retry used, as with the resubmission before. ``worker-saturation = 1`` would spare
-    it, but 48 runs of 0.5 s on 2 workers took 17.7 s with it, 12.2 s without.)"""
+    it, but 48 runs of 0.5 s on 2 workers took 17.7 s with it, 12.2 s without.) Its one-time
+    start-up (import, bundle, cluster, client, plugin, scatter) and shutdown (cancel, client,
+    cluster) are logged at DEBUG level, each phase in seconds in the record's
+    ``cosim_dask_start`` / ``cosim_dask_close`` (benchmarks/bench_sweep.py reports them)."""
     clock, start = time.perf_counter(), {}
 
     def lap(phases: dict, name: str) -> None:
