@@ -73,8 +73,7 @@ from typing import Mapping
 
 from ..engine.errors import ConfigurationError, Interrupted
 from ..engine.interrupts import die_with_parent, exit_on_signal
-from .executors import SECOND_SIGNAL, RunContext, died_row, row_for
-from .spec import SpecError
+from .executors import SECOND_SIGNAL, died_row, row_for
 
 _log = logging.getLogger(__name__)
 #: A cached copy of the FMUs unused for this long goes when another is written [s].
@@ -249,14 +248,16 @@ class _Helper:
                 _helpers_at_exit.append(atexit.register(_Helper.close_all))
             _helpers.add(self)
 
-    def call(self, job, ctx, cancelled=lambda: False) -> dict:
-        """The row of ``job``; while it runs, ``cancelled()`` is asked every WATCH_S, and
-        when it says so the run is stopped (``stop``) and HelperDied raised."""
+    def call(self, run: bytes, fmu_dir: str, controllers: Mapping, cancelled=lambda: False
+             ) -> dict:
+        """The row of ``run`` (pickled (job, ctx), ``helper_main``) on the FMUs of
+        ``fmu_dir``; while it runs, ``cancelled()`` is asked every WATCH_S, and when it says
+        so the run is stopped (``stop``) and HelperDied raised."""
         with self.lock:
             if self.closed:
                 raise HelperDied("it was closed")
             try:
-                pickle.dump((job, ctx), self.down)
+                pickle.dump((run, fmu_dir, dict(controllers)), self.down)
                 self.down.flush()
                 while not select.select([self.up], [], [], WATCH_S)[0]:
                     if cancelled():
@@ -309,7 +310,8 @@ class _Helper:
 
     @staticmethod
     def close_all() -> None:
-        """Close every idle helper of this process (at its exit)."""
+        """Close every idle helper of this process (a local cluster's worker that closes,
+        and any process at its exit)."""
         with _helpers_lock:
             helpers = list(_helpers)
         for helper in helpers:
@@ -322,8 +324,9 @@ _helpers_at_exit: list = []     # close_all, once registered
 
 
 def helper_main(down: int, up: int, parent: int | None = None) -> None:
-    """The helper's loop: read (job, ctx), write execute's row; end at EOF. It dies with
-    its worker (``parent``), and SIGTERM between runs ends it."""
+    """The helper's loop: read (pickled (job, ctx), the FMU folder, {controller ref: file}),
+    write execute's row; end at EOF. It dies with its worker (``parent``), and SIGTERM
+    between runs ends it."""
     from .executors import execute
     if parent is not None:
         die_with_parent(parent)
@@ -331,9 +334,11 @@ def helper_main(down: int, up: int, parent: int | None = None) -> None:
     with os.fdopen(down, "rb") as jobs, os.fdopen(up, "wb") as rows:
         while True:
             try:
-                job, ctx = pickle.load(jobs)
+                run, fmu_dir, controllers = pickle.load(jobs)
             except EOFError:
                 return
+            job, ctx = pickle.loads(run)
+            ctx = replace(ctx, fmu_dir=fmu_dir, controller_files=controllers)
             pickle.dump(execute(job, ctx), rows)
             rows.flush()
 
@@ -341,15 +346,18 @@ def helper_main(down: int, up: int, parent: int | None = None) -> None:
 _local = threading.local()
 
 
-def dask_task(bundle: dict, job, ctx: RunContext) -> dict:
-    """A dask worker's task: the FMUs from the bundle's cache, the run in this thread's
-    helper process (started when there is none: the first task, or after one died)."""
-    ctx = replace(ctx, fmu_dir=str(fmu_cache(bundle)), controller_files=bundle["controllers"])
+def dask_task(bundle: dict, run: bytes) -> dict:
+    """A dask worker's task: the FMUs from the bundle's cache, the run (its job and context,
+    pickled by the client: the worker passes the bytes on unread, so that it does not import
+    what unpickling a Job imports, cosim.sweeps.spec and scipy.stats with it, which the helper
+    imports anyway) in this thread's helper process (started when there is none: the first
+    task, or after one died or was closed)."""
+    fmu_dir = str(fmu_cache(bundle))
     helper = getattr(_local, "helper", None)
     if helper is None or helper.closed:
         helper = _local.helper = _Helper()
     try:
-        return helper.call(job, ctx, _cancelled_check())
+        return helper.call(run, fmu_dir, bundle["controllers"], _cancelled_check())
     except HelperDied:
         _local.helper = None
         raise
@@ -435,6 +443,8 @@ def run_dask(jobs, ctx, workers: int, scheduler: str | None, fmu_files, controll
     import dask
     from distributed import Client, LocalCluster, as_completed
     from distributed.scheduler import KilledWorker
+
+    from .spec import SpecError     # here: spec imports scipy.stats, which a worker needs not
     lap(start, "import")
 
     bundle, token = fmu_bundle(fmu_files, controllers), uuid.uuid4().hex[:12]
@@ -465,8 +475,8 @@ def run_dask(jobs, ctx, workers: int, scheduler: str | None, fmu_files, controll
         lap(start, "scatter")
         _log.debug("dask executor ready in %.2f s (%s)", sum(start.values()),
                    _phases(start), extra={"cosim_dask_start": start})
-        futures = {client.submit(dask_task, data, job, ctx, pure=False, retries=1,
-                                 key=f"cosim-run-{job.run}-{job.name}-{token}"): job
+        futures = {client.submit(dask_task, data, pickle.dumps((job, ctx)), pure=False,
+                                 retries=1, key=f"cosim-run-{job.run}-{job.name}-{token}"): job
                    for job in jobs}
         for future in as_completed(futures):
             job = futures.pop(future)
@@ -527,6 +537,7 @@ def check_scheduler(address: str) -> None:
     """SpecError unless ``address`` answers as a Dask scheduler within CONNECT_S (module
     docstring): a TCP connection opens, the comm handshake completes, and its identity says
     Scheduler."""
+    from .spec import SpecError     # here, as in run_dask
     scheme, sep, rest = address.rpartition("://")
     if sep and scheme not in ("tcp", "tls"):
         return
