@@ -849,3 +849,35 @@ def test_values_the_fmus_refuse_scheduler_and_options_exit_2(fmu_dir, toy_dir, t
                "--no-report", "--quiet")[0] == 0
     code, err = run("[vary]\n\"plant.m[1]\" = \"grid([2])\"", "--executor", "serial")
     assert code == 2 and "holds another sweep" in err
+
+
+@pytest.mark.skipif(not hasattr(os, "getuid"), reason="POSIX owners")
+def test_the_extracted_fmus_of_a_process_that_is_gone_are_removed(tmp_path, monkeypatch):
+    """A process killed by a signal skips its atexit cleanup; its extraction root (named by
+    its pid) is removed by the next process that extracts, and by the pool after its workers
+    ended. Roots of live processes and other folders stay."""
+    from cosim.engine import fmi2_instance
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    dead = tmp_path / f"cosim_fmus_{gone.pid}_abc"
+    live = tmp_path / f"cosim_fmus_{os.getppid()}_def"
+    mine = tmp_path / f"cosim_fmus_{os.getpid()}_ghi"
+    other = tmp_path / "cosim_fmus_notapid"
+    for folder in (dead, live, mine, other):
+        (folder / "x").mkdir(parents=True)
+    assert fmi2_instance.remove_orphaned_extractions() == 1
+    assert not dead.exists() and live.exists() and mine.exists() and other.exists()
+
+
+def test_a_process_pool_sweep_leaves_no_extracted_fmus_behind(toy_dir, tmp_path, monkeypatch):
+    """pebble ends its workers with SIGTERM (no atexit): the sweep removes their roots."""
+    spec = {"base": {"stop_time": 0.05}, "vary": {"plant.m[1]": "grid([1.0, 1.1])"}}
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    table = sweep(spec, executor="processes", workers=2, fmu_dir=toy_dir, report=False,
+                  out=tmp_path / "out")
+    assert [r["status"] for r in table.rows] == ["ok", "ok"]
+    # only this process's own root (its pre-flight reads the FMUs; atexit removes it) stays
+    left = [f.name for f in tmp_path.glob("cosim_fmus_*")]
+    assert all(name.startswith(f"cosim_fmus_{os.getpid()}_") for name in left), left

@@ -48,6 +48,44 @@ _c_double_p = ctypes.POINTER(ctypes.c_double)
 
 _EXTRACTED: dict = {}
 _EXTRACT_ROOT: list = []
+#: A process's extraction root in the temporary folder: ``cosim_fmus_<pid>_<random>``.
+EXTRACT_PREFIX = "cosim_fmus_"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:         # another user's process: alive
+        return True
+    return True
+
+
+def remove_orphaned_extractions() -> int:
+    """Delete the extraction roots of this user's processes that are gone; return how many.
+
+    A process removes its own root at exit (atexit), but one that ends by a signal does not
+    (a pebble worker stopped with SIGTERM, a supervised child the watchdog SIGKILLs, the OOM
+    killer): its extracted FMUs, about 11 MB a process for this project's five, would stay
+    in the temporary folder for good. The root's name carries its process id; a root whose
+    process no longer exists and that belongs to this user is removed. Called when a process
+    creates its root and by the sweep executors when their workers have ended. (A reused
+    process id only keeps a stale root until the next call finds it dead.)"""
+    if not hasattr(os, "getuid"):
+        return 0
+    removed = 0
+    for folder in Path(tempfile.gettempdir()).glob(EXTRACT_PREFIX + "*_*"):
+        try:
+            pid = int(folder.name[len(EXTRACT_PREFIX):].split("_", 1)[0])
+            if folder.stat().st_uid != os.getuid() or not folder.is_dir():
+                continue
+        except (ValueError, OSError):
+            continue
+        if pid != os.getpid() and not _alive(pid):
+            shutil.rmtree(folder, ignore_errors=True)
+            removed += 1
+    return removed
 
 
 def extract_fmu(path: Path) -> str:
@@ -59,7 +97,8 @@ def extract_fmu(path: Path) -> str:
     key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
     if key not in _EXTRACTED:
         if not _EXTRACT_ROOT:
-            root = tempfile.mkdtemp(prefix="cosim_fmus_")
+            remove_orphaned_extractions()
+            root = tempfile.mkdtemp(prefix=f"{EXTRACT_PREFIX}{os.getpid()}_")
             _EXTRACT_ROOT.append(root)
             atexit.register(shutil.rmtree, root, True)
         try:

@@ -200,6 +200,8 @@ def run_parallel(jobs, ctx, workers: int, on_row) -> None:
 
     from pebble import ProcessExpired
 
+    from ..engine.fmi2_instance import remove_orphaned_extractions
+
     queue, solo, deaths, inflight = deque(jobs), deque(), {}, {}
     pool = _pool(workers)
     try:
@@ -233,9 +235,11 @@ def run_parallel(jobs, ctx, workers: int, on_row) -> None:
                 on_row(row)
     except BaseException:
         _stop_pool(pool, inflight, on_row)
+        remove_orphaned_extractions()
         raise
     pool.close()
     pool.join()
+    remove_orphaned_extractions()   # pebble ends its workers by SIGTERM: no atexit ran there
 
 
 def _workers(pool) -> list:
