@@ -18,12 +18,10 @@ struct, never freed, and it dispatches on the instance name to the live instance
 
 from __future__ import annotations
 
-import atexit
 import ctypes
 import logging
 import math
 import os
-import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -37,6 +35,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
 
 from .errors import ConfigurationError, CosimError
 from .foreign_modules import own_modules
+from .scratch import process_root, remove_orphans
 from .system import ModelInfo, coerce_value
 from .transform import converted, linear
 
@@ -47,45 +46,14 @@ _LEVEL = (logging.DEBUG, logging.WARNING, logging.WARNING, logging.ERROR, loggin
 _c_double_p = ctypes.POINTER(ctypes.c_double)
 
 _EXTRACTED: dict = {}
-_EXTRACT_ROOT: list = []
-#: A process's extraction root in the temporary folder: ``cosim_fmus_<pid>_<random>``.
+#: The prefix of a process's extraction root (cosim.engine.scratch).
 EXTRACT_PREFIX = "cosim_fmus_"
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except OSError:         # another user's process: alive
-        return True
-    return True
-
-
 def remove_orphaned_extractions() -> int:
-    """Delete the extraction roots of this user's processes that are gone; return how many.
-
-    A process removes its own root at exit (atexit), but one that ends by a signal does not
-    (a pebble worker stopped with SIGTERM, a supervised child the watchdog SIGKILLs, the OOM
-    killer): its extracted FMUs, about 11 MB a process for this project's five, would stay
-    in the temporary folder for good. The root's name carries its process id; a root whose
-    process no longer exists and that belongs to this user is removed. Called when a process
-    creates its root and by the sweep executors when their workers have ended. (A reused
-    process id only keeps a stale root until the next call finds it dead.)"""
-    if not hasattr(os, "getuid"):
-        return 0
-    removed = 0
-    for folder in Path(tempfile.gettempdir()).glob(EXTRACT_PREFIX + "*_*"):
-        try:
-            pid = int(folder.name[len(EXTRACT_PREFIX):].split("_", 1)[0])
-            if folder.stat().st_uid != os.getuid() or not folder.is_dir():
-                continue
-        except (ValueError, OSError):
-            continue
-        if pid != os.getpid() and not _alive(pid):
-            shutil.rmtree(folder, ignore_errors=True)
-            removed += 1
-    return removed
+    """Remove the FMU extraction roots of this user's processes that are gone (a process that
+    a signal ended left its own behind); return how many (``scratch.remove_orphans``)."""
+    return remove_orphans(EXTRACT_PREFIX)
 
 
 def extract_fmu(path: Path) -> str:
@@ -96,15 +64,11 @@ def extract_fmu(path: Path) -> str:
     st = path.stat()
     key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
     if key not in _EXTRACTED:
-        if not _EXTRACT_ROOT:
-            remove_orphaned_extractions()
-            root = tempfile.mkdtemp(prefix=f"{EXTRACT_PREFIX}{os.getpid()}_")
-            _EXTRACT_ROOT.append(root)
-            atexit.register(shutil.rmtree, root, True)
+        root = process_root(EXTRACT_PREFIX)
         try:
-            _EXTRACTED[key] = str(extract(path, tempfile.mkdtemp(dir=_EXTRACT_ROOT[0])))
+            _EXTRACTED[key] = str(extract(path, tempfile.mkdtemp(dir=root)))
         except OSError as exc:      # a full disk, a file-size limit: before anything ran
-            raise ConfigurationError(f"cannot extract {path} into {_EXTRACT_ROOT[0]}: "
+            raise ConfigurationError(f"cannot extract {path} into {root}: "
                                      f"{exc.strerror or exc}") from None
     return _EXTRACTED[key]
 

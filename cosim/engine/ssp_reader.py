@@ -43,9 +43,7 @@ to the same URIs).
 
 from __future__ import annotations
 
-import atexit
 import math
-import shutil
 import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
@@ -55,6 +53,7 @@ from typing import Any, Callable
 from xml.parsers import expat
 
 from .errors import ConfigurationError
+from .scratch import process_root
 from .step_order import gauss_seidel_order, independent_outputs
 from .transform import transformed
 
@@ -183,9 +182,6 @@ class SspRead:
     warnings: list
 
 
-_EXTRACT_ROOT: list = []
-
-
 def _unpack(path: Path) -> Path:
     """The folder holding the SSD: ``path`` itself, its folder (an .ssd file), or the archive
     unpacked into a temporary folder kept until the process exits (the FMUs run from it)."""
@@ -210,10 +206,7 @@ def _unpack(path: Path) -> Path:
             corrupt = zf.testzip()
             if corrupt is not None:
                 raise ConfigurationError(f"{path} is corrupt: {corrupt} fails its CRC check")
-            if not _EXTRACT_ROOT:
-                _EXTRACT_ROOT.append(tempfile.mkdtemp(prefix="cosim_ssp_"))
-                atexit.register(shutil.rmtree, _EXTRACT_ROOT[0], True)
-            dest = Path(tempfile.mkdtemp(dir=_EXTRACT_ROOT[0]))
+            dest = Path(tempfile.mkdtemp(dir=process_root("cosim_ssp_")))
             zf.extractall(dest)
             return dest
     except (zipfile.BadZipFile, OSError) as exc:
