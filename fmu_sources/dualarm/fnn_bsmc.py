@@ -68,7 +68,7 @@ class FnnBsmcController:
         z_c, z_s = input_normalisation(params.z_centre, params.z_scale)
         self._centres = buffer(rbf_centres(n))            # (l * 12,) mu_j row after row
         self._z_c, self._z_s = buffer(z_c), buffer(z_s)   # (12,) each
-        self._z_bar = buffer(z_c)                         # (12,) scratch
+        self._z_bar = buffer(np.zeros(len(z_c)))          # (12,) scratch
         self._H = buffer(np.zeros(n))                     # (l,) activations of the step
         self._fuzzy = FuzzyGainModifier(params, n_grid) if params.fuzzy else None
         self._model = NominalModel(params.robot)

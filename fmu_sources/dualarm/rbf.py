@@ -141,9 +141,8 @@ def rbf_activations(Z, centres: np.ndarray, z_c: np.ndarray, z_s: np.ndarray,
     eta : Gaussian width (normalised units).
     """
     centres = np.asarray(centres, dtype=float)
-    H = buffer(np.zeros(centres.shape[0]))
-    activations_into(H, buffer(z_c), buffer(Z), buffer(centres), buffer(z_c), buffer(z_s),
-                     float(eta))
+    H, z_bar = buffer(np.zeros(centres.shape[0])), buffer(np.zeros(len(z_c)))
+    activations_into(H, z_bar, buffer(Z), buffer(centres), buffer(z_c), buffer(z_s), float(eta))
     return np.array(H)
 
 
