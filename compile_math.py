@@ -38,6 +38,7 @@ import hashlib
 import importlib.machinery
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import sysconfig
@@ -118,14 +119,26 @@ def compile_package(package_dir: Path, cache: Path = CACHE) -> tuple[list[Path],
     if not from_cache:
         with tempfile.TemporaryDirectory(prefix="dualarm_compile_") as tmp:
             out = Path(tmp) / "out"
+            # In a session of its own, so that a timeout or a stop (Ctrl-C, SIGTERM) ends the
+            # C compiler's processes too, not only the child that started them.
+            proc = subprocess.Popen([sys.executable, __file__, str(package_dir), str(out)],
+                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                    start_new_session=True)
             try:
-                p = subprocess.run([sys.executable, __file__, str(package_dir), str(out)],
-                                   capture_output=True, text=True, timeout=COMPILE_TIMEOUT)
-            except subprocess.TimeoutExpired:
-                raise RuntimeError(f"compiling {package_dir.name} took over {COMPILE_TIMEOUT} s "
-                                   "and was stopped (a compiler that hangs?)") from None
-            if p.returncode != 0:
-                tail = "\n".join((p.stderr or p.stdout).strip().splitlines()[-12:])
+                stdout, stderr = proc.communicate(timeout=COMPILE_TIMEOUT)
+            except BaseException as exc:
+                if hasattr(os, "killpg"):
+                    os.killpg(proc.pid, signal.SIGKILL)
+                else:
+                    proc.kill()
+                proc.wait()
+                if isinstance(exc, subprocess.TimeoutExpired):
+                    raise RuntimeError(f"compiling {package_dir.name} took over "
+                                       f"{COMPILE_TIMEOUT} s and was stopped (a compiler that "
+                                       "hangs?)") from None
+                raise
+            if proc.returncode != 0:
+                tail = "\n".join((stderr or stdout).strip().splitlines()[-12:])
                 raise RuntimeError(f"compiling {package_dir.name} failed:\n{tail}")
             built = Path(tmp) / "entry"
             shutil.copytree(out / package_dir.name, built)
